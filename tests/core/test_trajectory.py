@@ -1,0 +1,25 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from vprtool.core.trajectory import Trajectory, TrajectoryRangeError
+
+
+def test_interpolation_and_range() -> None:
+    tr = Trajectory(
+        np.array([0, 1_000_000_000, 2_000_000_000]), np.array([[0, 0, 3.0], [1, 2, -3.0], [3, 2, 0]])
+    )
+    p = tr.interpolate([500_000_000, 1_500_000_000])
+    assert p[0, :2] == pytest.approx([0.5, 1.0])
+    # yaw takes the short way across pi
+    assert abs(abs(p[0, 2]) - np.pi) < 0.2
+    assert p[1, :2] == pytest.approx([2.0, 2.0])
+    assert tr.interpolate([2_000_000_010], tolerance_ns=100)[0, 0] == pytest.approx(3.0)
+    with pytest.raises(TrajectoryRangeError):
+        tr.interpolate([2_500_000_000], tolerance_ns=100)
+
+
+def test_rejects_decreasing_time() -> None:
+    with pytest.raises(ValueError):
+        Trajectory(np.array([0, 2, 1]), np.zeros((3, 3)))

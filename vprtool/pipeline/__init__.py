@@ -1,0 +1,1 @@
+"""vprtool.pipeline"""
