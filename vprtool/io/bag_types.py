@@ -1,0 +1,357 @@
+"""Conversion between rosbags message objects and the :mod:`vprtool.core.types` dataclasses.
+
+Reading works on any rosbags message object with the ROS field names (ROS 1 and ROS 2
+deserialise to the same field layout apart from ``Header.seq``). Writing builds messages from a
+rosbags ``Typestore`` (ROS 2 Humble for MCAP/sqlite3, ROS 1 Noetic for ``.bag``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import cv2
+import numpy as np
+
+from vprtool.core.geometry import quaternion_from_yaw, yaw_from_quaternion
+from vprtool.core.types import Image, LaserScan, Odometry, PoseStamped, Transform
+from vprtool.errors import BagError
+
+# Message type names, always in the ROS 2 form; ROS 1 names are normalised to these.
+SCAN = "sensor_msgs/msg/LaserScan"
+ODOM = "nav_msgs/msg/Odometry"
+TF = "tf2_msgs/msg/TFMessage"
+TF_LEGACY = "tf/msg/tfMessage"  # ROS 1 ``tf`` package, same layout as TFMessage
+IMAGE = "sensor_msgs/msg/Image"
+COMPRESSED_IMAGE = "sensor_msgs/msg/CompressedImage"
+POSE = "geometry_msgs/msg/PoseStamped"
+POSE_COV = "geometry_msgs/msg/PoseWithCovarianceStamped"
+
+SCAN_TYPES: tuple[str, ...] = (SCAN,)
+ODOM_TYPES: tuple[str, ...] = (ODOM,)
+TF_TYPES: tuple[str, ...] = (TF, TF_LEGACY)
+IMAGE_TYPES: tuple[str, ...] = (IMAGE, COMPRESSED_IMAGE)
+POSE_TYPES: tuple[str, ...] = (POSE, POSE_COV)
+SUPPORTED_TYPES: tuple[str, ...] = SCAN_TYPES + ODOM_TYPES + TF_TYPES + IMAGE_TYPES + POSE_TYPES
+
+RAW_ENCODINGS: tuple[str, ...] = ("rgb8", "bgr8", "rgba8", "bgra8", "mono8")
+_CHANNELS = {"rgb8": 3, "bgr8": 3, "rgba8": 4, "bgra8": 4, "mono8": 1}
+
+#: ``Image.format`` of a compressed image whose bytes could not be decoded. The stream goes on;
+#: callers count these (see ``BagReader.corrupt_images``).
+CORRUPT = "corrupt"
+
+
+def normalize_msgtype(name: str) -> str:
+    """ROS 1 style ``pkg/Type`` → ROS 2 style ``pkg/msg/Type``; ROS 2 names pass unchanged."""
+    parts = name.split("/")
+    if len(parts) == 2:
+        return f"{parts[0]}/msg/{parts[1]}"
+    return name
+
+
+# --------------------------------------------------------------------------- reading
+
+
+def stamp_ns(header: Any) -> int:
+    """Nanoseconds of a ``std_msgs/Header`` stamp."""
+    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
+
+
+def _yaw(q: Any) -> float:
+    return float(yaw_from_quaternion(q.x, q.y, q.z, q.w))
+
+
+def scan_from_ros(msg: Any) -> LaserScan:
+    """``sensor_msgs/LaserScan`` → LaserScan (ranges copied to float32, NaN/inf kept)."""
+    return LaserScan(
+        t_ns=stamp_ns(msg.header),
+        frame_id=str(msg.header.frame_id),
+        angle_min=float(msg.angle_min),
+        angle_increment=float(msg.angle_increment),
+        range_min=float(msg.range_min),
+        range_max=float(msg.range_max),
+        ranges=np.array(msg.ranges, dtype=np.float32),
+        angle_max=float(msg.angle_max),
+        scan_time=float(msg.scan_time),
+        time_increment=float(msg.time_increment),
+    )
+
+
+def odometry_from_ros(msg: Any) -> Odometry:
+    """``nav_msgs/Odometry`` → Odometry (planar pose, body-frame twist)."""
+    p = msg.pose.pose
+    tw = msg.twist.twist
+    return Odometry(
+        t_ns=stamp_ns(msg.header),
+        frame_id=str(msg.header.frame_id),
+        child_frame_id=str(msg.child_frame_id),
+        x=float(p.position.x),
+        y=float(p.position.y),
+        yaw=_yaw(p.orientation),
+        vx=float(tw.linear.x),
+        vy=float(tw.linear.y),
+        wz=float(tw.angular.z),
+    )
+
+
+def transforms_from_ros(msg: Any) -> list[Transform]:
+    """``tf2_msgs/TFMessage`` → list of Transform, each with its own header stamp."""
+    out = []
+    for ts in msg.transforms:
+        tr = ts.transform
+        out.append(
+            Transform(
+                t_ns=stamp_ns(ts.header),
+                parent=str(ts.header.frame_id),
+                child=str(ts.child_frame_id),
+                x=float(tr.translation.x),
+                y=float(tr.translation.y),
+                yaw=_yaw(tr.rotation),
+                z=float(tr.translation.z),
+            )
+        )
+    return out
+
+
+def pose_from_ros(msg: Any, msgtype: str) -> PoseStamped:
+    """``PoseStamped`` / ``PoseWithCovarianceStamped`` → PoseStamped (covariance 6x6 kept)."""
+    cov = None
+    if msgtype == POSE_COV:
+        pose = msg.pose.pose
+        cov = np.array(msg.pose.covariance, dtype=np.float64).reshape(6, 6)
+    else:
+        pose = msg.pose
+    return PoseStamped(
+        t_ns=stamp_ns(msg.header),
+        frame_id=str(msg.header.frame_id),
+        x=float(pose.position.x),
+        y=float(pose.position.y),
+        yaw=_yaw(pose.orientation),
+        covariance=cov,
+    )
+
+
+def _sniff_format(data: bytes) -> str | None:
+    if data[:3] == b"\xff\xd8\xff":
+        return "jpeg"
+    if data[:8] == b"\x89PNG\r\n\x1a\n":
+        return "png"
+    return None
+
+
+def decode_compressed(data: bytes, t_ns: int, frame_id: str, fmt_hint: str = "") -> Image:
+    """Decode JPEG/PNG bytes to RGB uint8 with OpenCV.
+
+    Undecodable bytes give ``Image(rgb=None, format="corrupt")`` rather than an exception, so
+    one broken frame does not end a long stream.
+    """
+    fmt = _sniff_format(data) or (fmt_hint.split(";")[0].strip().lower() or "jpeg")
+    buf = np.frombuffer(data, dtype=np.uint8)
+    try:
+        bgr = cv2.imdecode(buf, cv2.IMREAD_COLOR) if buf.size else None
+    except cv2.error:
+        bgr = None
+    if bgr is None:
+        return Image(t_ns=t_ns, frame_id=frame_id, rgb=None, format=CORRUPT, encoded=data)
+    rgb = np.ascontiguousarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), dtype=np.uint8)
+    return Image(t_ns=t_ns, frame_id=frame_id, rgb=rgb, format=fmt, encoded=data)
+
+
+def decode_image(img: Image) -> Image:
+    """Decode an image read with ``decode_images=False`` (a no-op when ``rgb`` is set)."""
+    if img.rgb is not None or img.encoded is None or img.format == CORRUPT:
+        return img
+    return decode_compressed(img.encoded, img.t_ns, img.frame_id, img.format)
+
+
+def compressed_from_ros(msg: Any, topic: str, decode: bool = True) -> Image:
+    """``sensor_msgs/CompressedImage`` → Image (``encoded`` keeps the original bytes)."""
+    t_ns = stamp_ns(msg.header)
+    frame_id = str(msg.header.frame_id)
+    hint = str(msg.format)
+    if "compresseddepth" in hint.lower().replace(" ", ""):
+        raise BagError(
+            f"topic {topic}: CompressedImage format {hint!r} is a depth image, not a colour image; "
+            "choose a colour image topic with --image-topic"
+        )
+    data = bytes(msg.data)
+    if not decode:
+        fmt = _sniff_format(data) or (hint.split(";")[0].strip().lower() or "jpeg")
+        return Image(t_ns=t_ns, frame_id=frame_id, rgb=None, format=fmt, encoded=data)
+    return decode_compressed(data, t_ns, frame_id, hint)
+
+
+def raw_from_ros(msg: Any, topic: str) -> Image:
+    """``sensor_msgs/Image`` (rgb8, bgr8, rgba8, bgra8, mono8) → Image with RGB uint8 pixels.
+
+    Raises BagError for any other encoding. A buffer too short for ``height * step`` gives a
+    ``format="corrupt"`` image (as a broken compressed frame does).
+    """
+    t_ns = stamp_ns(msg.header)
+    frame_id = str(msg.header.frame_id)
+    enc = str(msg.encoding)
+    ch = _CHANNELS.get(enc.lower())
+    if ch is None:
+        raise BagError(
+            f"topic {topic}: raw image encoding {enc!r} is not supported (supported: "
+            f"{', '.join(RAW_ENCODINGS)}, or a CompressedImage in jpeg/png); convert the images, "
+            "e.g. republish them as rgb8 or compressed"
+        )
+    h, w, step = int(msg.height), int(msg.width), int(msg.step)
+    data = np.asarray(msg.data, dtype=np.uint8).reshape(-1)
+    if step < w * ch or data.size < h * step or h == 0 or w == 0:
+        return Image(t_ns=t_ns, frame_id=frame_id, rgb=None, format=CORRUPT, encoded=None)
+    px = data[: h * step].reshape(h, step)[:, : w * ch].reshape(h, w, ch)
+    enc = enc.lower()
+    if enc == "rgb8":
+        rgb = px.copy()
+    elif enc == "bgr8":
+        rgb = np.ascontiguousarray(px[:, :, ::-1])
+    elif enc == "rgba8":
+        rgb = np.ascontiguousarray(px[:, :, :3])
+    elif enc == "bgra8":
+        rgb = np.ascontiguousarray(px[:, :, 2::-1])
+    else:  # mono8
+        rgb = np.ascontiguousarray(np.repeat(px, 3, axis=2))
+    return Image(t_ns=t_ns, frame_id=frame_id, rgb=rgb, format=enc, encoded=None)
+
+
+# --------------------------------------------------------------------------- writing
+
+
+class RosBuilder:
+    """Builds rosbags message objects of one typestore from vprtool dataclasses."""
+
+    def __init__(self, typestore: Any, ros1: bool) -> None:
+        self.ts = typestore
+        self.ros1 = ros1
+        self._seq: dict[str, int] = {}
+        T = typestore.types
+        self._Header = T["std_msgs/msg/Header"]
+        self._Time = T["builtin_interfaces/msg/Time"]
+        self._Point = T["geometry_msgs/msg/Point"]
+        self._Vector3 = T["geometry_msgs/msg/Vector3"]
+        self._Quat = T["geometry_msgs/msg/Quaternion"]
+        self._Pose = T["geometry_msgs/msg/Pose"]
+
+    def header(self, t_ns: int, frame_id: str, topic: str) -> Any:
+        sec, nsec = divmod(int(t_ns), 1_000_000_000)
+        stamp = self._Time(sec=sec, nanosec=nsec)
+        if self.ros1:
+            # ROS 1 headers carry a per-publisher sequence number.
+            seq = self._seq.get(topic, 0)
+            self._seq[topic] = seq + 1
+            return self._Header(seq=seq, stamp=stamp, frame_id=frame_id)
+        return self._Header(stamp=stamp, frame_id=frame_id)
+
+    def quat(self, yaw: float) -> Any:
+        x, y, z, w = quaternion_from_yaw(float(yaw))
+        return self._Quat(x=x, y=y, z=z, w=w)
+
+    def pose(self, x: float, y: float, yaw: float, z: float = 0.0) -> Any:
+        return self._Pose(
+            position=self._Point(x=float(x), y=float(y), z=float(z)), orientation=self.quat(yaw)
+        )
+
+    def scan(self, topic: str, s: LaserScan) -> Any:
+        n = int(s.ranges.size)
+        angle_max = (
+            float(s.angle_max)
+            if s.angle_max is not None
+            else float(s.angle_min + s.angle_increment * max(n - 1, 0))
+        )
+        return self.ts.types[SCAN](
+            header=self.header(s.t_ns, s.frame_id, topic),
+            angle_min=float(s.angle_min),
+            angle_max=angle_max,
+            angle_increment=float(s.angle_increment),
+            time_increment=float(s.time_increment),
+            scan_time=float(s.scan_time),
+            range_min=float(s.range_min),
+            range_max=float(s.range_max),
+            ranges=np.ascontiguousarray(s.ranges, dtype=np.float32).reshape(-1),
+            intensities=np.zeros(0, dtype=np.float32),
+        )
+
+    def odometry(self, topic: str, o: Odometry) -> Any:
+        T = self.ts.types
+        twist = T["geometry_msgs/msg/Twist"](
+            linear=self._Vector3(x=float(o.vx), y=float(o.vy), z=0.0),
+            angular=self._Vector3(x=0.0, y=0.0, z=float(o.wz)),
+        )
+        zeros = np.zeros(36, dtype=np.float64)
+        return T[ODOM](
+            header=self.header(o.t_ns, o.frame_id, topic),
+            child_frame_id=o.child_frame_id,
+            pose=T["geometry_msgs/msg/PoseWithCovariance"](pose=self.pose(o.x, o.y, o.yaw), covariance=zeros),
+            twist=T["geometry_msgs/msg/TwistWithCovariance"](twist=twist, covariance=zeros.copy()),
+        )
+
+    def tf_message(self, topic: str, tfs: list[Transform]) -> Any:
+        T = self.ts.types
+        stamped = []
+        for tf in tfs:
+            x, y, z, w = quaternion_from_yaw(float(tf.yaw))
+            stamped.append(
+                T["geometry_msgs/msg/TransformStamped"](
+                    header=self.header(tf.t_ns, tf.parent, topic),
+                    child_frame_id=tf.child,
+                    transform=T["geometry_msgs/msg/Transform"](
+                        translation=self._Vector3(x=float(tf.x), y=float(tf.y), z=float(tf.z)),
+                        rotation=self._Quat(x=x, y=y, z=z, w=w),
+                    ),
+                )
+            )
+        return T[TF](transforms=stamped)
+
+    def raw_image(self, topic: str, img: Image, rgb: np.ndarray) -> Any:
+        h, w = int(rgb.shape[0]), int(rgb.shape[1])
+        data = np.ascontiguousarray(rgb, dtype=np.uint8).reshape(-1)
+        return self.raw_image_bytes(topic, img.t_ns, img.frame_id, data, h, w, "rgb8", w * 3)
+
+    def raw_image_bytes(
+        self,
+        topic: str,
+        t_ns: int,
+        frame_id: str,
+        data: np.ndarray,
+        height: int,
+        width: int,
+        encoding: str,
+        step: int,
+    ) -> Any:
+        """A ``sensor_msgs/Image`` with any encoding and row stride (bytes), as given."""
+        return self.ts.types[IMAGE](
+            header=self.header(t_ns, frame_id, topic),
+            height=int(height),
+            width=int(width),
+            encoding=encoding,
+            is_bigendian=0,
+            step=int(step),
+            data=np.ascontiguousarray(data, dtype=np.uint8).reshape(-1),
+        )
+
+    def compressed_image(self, topic: str, img: Image, data: bytes, fmt: str) -> Any:
+        return self.ts.types[COMPRESSED_IMAGE](
+            header=self.header(img.t_ns, img.frame_id, topic),
+            format=fmt,
+            data=np.frombuffer(data, dtype=np.uint8),
+        )
+
+    def pose_stamped(self, topic: str, p: PoseStamped, with_covariance: bool) -> Any:
+        T = self.ts.types
+        header = self.header(p.t_ns, p.frame_id, topic)
+        pose = self.pose(p.x, p.y, p.yaw)
+        if not with_covariance:
+            return T[POSE](header=header, pose=pose)
+        cov = (
+            np.zeros(36, dtype=np.float64)
+            if p.covariance is None
+            else np.asarray(p.covariance, dtype=np.float64).reshape(-1)
+        )
+        if cov.size != 36:
+            raise BagError(f"topic {topic}: pose covariance must have 36 values (6x6), got {cov.size}")
+        return T[POSE_COV](
+            header=header,
+            pose=T["geometry_msgs/msg/PoseWithCovariance"](pose=pose, covariance=cov),
+        )

@@ -1,0 +1,738 @@
+"""Read and write robot bags: ROS 1 ``.bag``, ROS 2 folders (sqlite3 ``.db3`` or MCAP) and
+single ``.mcap`` / ``.db3`` files, on top of ``rosbags``.
+
+Reading streams ``(topic, t_ns, message)`` lazily with the :mod:`vprtool.core.types`
+dataclasses; nothing is loaded whole. ``t_ns`` is the bag's record (log) time in nanoseconds;
+each dataclass's own ``t_ns`` is its header stamp (for the bags we write the two are equal).
+
+Message type names are always given in the ROS 2 form (``sensor_msgs/msg/LaserScan``), for
+ROS 1 bags too.
+
+Writing (``BagWriter``) is atomic: the bag is built in a hidden sibling folder and renamed into
+place on a clean close, so an interrupted write never leaves anything at ``path``. For the same
+calls, the bytes written are identical run to run (no wall-clock time is stored).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shutil
+import tempfile
+from collections.abc import Iterable, Iterator
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from types import TracebackType
+from typing import Any, Literal
+
+import cv2
+import numpy as np
+
+from vprtool.core.tf import TfBuffer
+from vprtool.core.types import Image, LaserScan, Odometry, PoseStamped, Transform
+from vprtool.errors import BagError, TfError
+from vprtool.io import bag_types as bt
+from vprtool.io.bag_types import (
+    COMPRESSED_IMAGE,
+    CORRUPT,
+    IMAGE,
+    IMAGE_TYPES,
+    ODOM,
+    ODOM_TYPES,
+    POSE,
+    POSE_COV,
+    POSE_TYPES,
+    RAW_ENCODINGS,
+    SCAN,
+    SCAN_TYPES,
+    SUPPORTED_TYPES,
+    TF,
+    TF_TYPES,
+    decode_image,
+    normalize_msgtype,
+)
+
+__all__ = [
+    "BagFormat",
+    "BagInfo",
+    "BagReader",
+    "BagWriter",
+    "TopicInfo",
+    "open_bag",
+    "decode_image",
+    "CORRUPT",
+    "RAW_ENCODINGS",
+    "SCAN",
+    "ODOM",
+    "TF",
+    "IMAGE",
+    "COMPRESSED_IMAGE",
+    "POSE",
+    "POSE_COV",
+    "SCAN_TYPES",
+    "ODOM_TYPES",
+    "TF_TYPES",
+    "IMAGE_TYPES",
+    "POSE_TYPES",
+    "SUPPORTED_TYPES",
+]
+
+BagFormat = Literal["mcap", "sqlite3", "ros1"]
+Storage = Literal["rosbag1", "sqlite3", "mcap"]
+FORMATS: tuple[str, ...] = ("mcap", "sqlite3", "ros1")
+
+_MAGIC_ROS1 = b"#ROSBAG V2.0"
+_MAGIC_MCAP = b"\x89MCAP0\r\n"
+_MAGIC_SQLITE = b"SQLite format 3\x00"
+_SUFFIX = {"rosbag1": ".bag", "mcap": ".mcap", "sqlite3": ".db3"}
+_REPAIR = {
+    "rosbag1": "or repair it with `rosbag reindex`",
+    "mcap": "or repair it with `mcap recover`",
+    "sqlite3": "or salvage it with `sqlite3 FILE .recover`",
+}
+
+
+def _hint(kind: str | None) -> str:
+    how = _REPAIR.get(kind or "", "")
+    return (
+        "the file may be truncated (interrupted recording or incomplete copy) or corrupt; "
+        f"copy it again{', ' + how if how else ''}"
+    )
+
+
+def _check_sqlite(path: Path) -> None:
+    """Catch a truncated sqlite3 file early; SQLite itself only notices on a late page read."""
+    try:
+        size = path.stat().st_size
+        with path.open("rb") as f:
+            head = f.read(100)
+    except OSError as err:
+        raise BagError(f"cannot read bag {path}: {err.strerror or err}") from err
+    if len(head) < 100:
+        raise BagError(f"cannot open bag {path}: the sqlite3 header is incomplete; {_hint('sqlite3')}")
+    page = int.from_bytes(head[16:18], "big")
+    page = 65536 if page == 1 else page
+    pages = int.from_bytes(head[28:32], "big")
+    # The in-header page count is only trustworthy when "version-valid-for" matches the
+    # change counter (SQLite file format, section 1.3.7).
+    if head[92:96] == head[24:28] and pages and size < page * pages:
+        raise BagError(
+            f"cannot open bag {path}: the file has {size} bytes but its header promises "
+            f"{page * pages}; {_hint('sqlite3')}"
+        )
+
+
+@dataclass(frozen=True)
+class TopicInfo:
+    """One topic of a bag: name, ROS 2 style message type, message count, mean rate (Hz).
+
+    ``rate_hz`` is ``(count - 1) / bag duration``: exact for a regular topic that spans the bag.
+    """
+
+    name: str
+    msgtype: str
+    count: int
+    rate_hz: float = 0.0
+
+
+@dataclass(frozen=True)
+class BagInfo:
+    """Summary of a bag (what ``vprtool bag info`` prints). Times in ns since the epoch."""
+
+    path: str
+    storage: str
+    start_ns: int
+    end_ns: int
+    duration_s: float
+    message_count: int
+    topics: list[TopicInfo] = field(default_factory=list)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-ready dict."""
+        return asdict(self)
+
+
+# =========================================================================== reading
+
+
+def _sniff(path: Path) -> Storage:
+    """Storage kind of a single file from its magic bytes; BagError when it is none of them."""
+    try:
+        with path.open("rb") as f:
+            head = f.read(16)
+    except PermissionError as err:
+        raise BagError(f"cannot read bag {path}: permission denied; check the file's permissions") from err
+    except OSError as err:
+        raise BagError(f"cannot read bag {path}: {err.strerror or err}") from err
+    if not head:
+        raise BagError(f"bag {path} is empty (0 bytes); the recording or copy failed, record it again")
+    if head.startswith(_MAGIC_ROS1):
+        return "rosbag1"
+    if head.startswith(_MAGIC_MCAP):
+        return "mcap"
+    if head.startswith(_MAGIC_SQLITE):
+        return "sqlite3"
+    raise BagError(
+        f"{path} is not a bag: it is neither a ROS 1 bag, an MCAP file nor a ROS 2 sqlite3 "
+        f"database (it starts with {head[:12]!r}); point at a .bag file, a ROS 2 bag folder "
+        "or a .mcap/.db3 file"
+    )
+
+
+def _find_bag(path: Path) -> tuple[Path, Storage | None]:
+    """Resolve what rosbags should open: a ROS 2 folder (storage None) or a single file."""
+    if not os.path.lexists(path):
+        raise BagError(
+            f"bag not found: {path}; check the path (ROS 1: a .bag file; ROS 2: the bag folder "
+            "with metadata.yaml, or a single .mcap/.db3 file)"
+        )
+    if path.name == "metadata.yaml" and path.is_file():
+        path = path.parent  # the user pointed inside the bag folder
+    if path.is_dir():
+        if (path / "metadata.yaml").is_file():
+            return path, None
+        # A folder holding one bag file but no metadata.yaml (e.g. copied without it).
+        files = sorted(p for p in path.iterdir() if p.suffix in (".mcap", ".db3", ".bag") and p.is_file())
+        if len(files) == 1:
+            return files[0], _sniff(files[0])
+        what = f"{len(files)} .bag/.mcap/.db3 files" if files else "no .bag/.mcap/.db3 file"
+        raise BagError(
+            f"{path} is a folder but not a ROS 2 bag: it has no metadata.yaml and {what}; "
+            "point at the bag folder itself, or at a .bag/.mcap/.db3 file"
+        )
+    if not path.is_file():
+        raise BagError(f"{path} is not a regular file or folder; point at a bag file or folder")
+    return path, _sniff(path)
+
+
+def _rate(count: int, duration_ns: int) -> float:
+    if count < 2 or duration_ns <= 0:
+        return 0.0
+    return (count - 1) / (duration_ns * 1e-9)
+
+
+class BagReader:
+    """An open bag. Use :func:`open_bag`; close it (or use ``with``) when done.
+
+    Attributes: ``path``; ``storage`` ("rosbag1" | "sqlite3" | "mcap"); ``start_ns`` and
+    ``end_ns`` (record times of the first and last message, ns since the epoch; 0 for an
+    empty bag); ``message_count``; ``topics`` ({name: TopicInfo}, sorted by name);
+    ``corrupt_images`` (images yielded with ``format="corrupt"`` so far).
+    """
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        from rosbags.highlevel import AnyReader
+        from rosbags.rosbag2 import Reader as Reader2
+
+        self.path = Path(path)
+        self.corrupt_images = 0
+        self._tmpdir: str | None = None
+        target, kind = _find_bag(self.path)
+        hint_kind: str | None = kind
+        if kind == "sqlite3":
+            _check_sqlite(target)
+        elif kind is None:
+            for db in sorted(target.glob("*.db3")):
+                _check_sqlite(db)
+            hint_kind = "mcap" if any(target.glob("*.mcap")) else "sqlite3"
+        if kind is not None and target.suffix != _SUFFIX[kind]:
+            # rosbags picks the reader from the suffix; show it the file under the right one.
+            self._tmpdir = tempfile.mkdtemp(prefix="vprtool-bag-")
+            link = Path(self._tmpdir) / f"bag{_SUFFIX[kind]}"
+            os.symlink(target.resolve(), link)
+            target = link
+        try:
+            self._reader = AnyReader([target], default_typestore=_writer_typestore(False))
+            self._reader.open()
+        except BaseException as err:
+            self._cleanup()
+            if isinstance(err, (KeyboardInterrupt, SystemExit)):
+                raise
+            raise BagError(f"cannot open bag {self.path}: {_describe(err)}; {_hint(hint_kind)}") from err
+
+        if kind is None:
+            storage = self._reader.readers[0]
+            assert isinstance(storage, Reader2)
+            ident = type(storage.storage).__name__
+            sub = getattr(storage.storage, "storages", [])
+            ident = type(sub[0]).__name__ if sub else ident
+            kind = "mcap" if "Mcap" in ident else "sqlite3"
+        self.storage: Storage = kind
+
+        counts: dict[str, int] = {}
+        types: dict[str, str] = {}
+        self._conns: dict[str, list[Any]] = {}
+        for conn in self._reader.connections:
+            counts[conn.topic] = counts.get(conn.topic, 0) + max(int(conn.msgcount), 0)
+            types.setdefault(conn.topic, normalize_msgtype(conn.msgtype))
+            self._conns.setdefault(conn.topic, []).append(conn)
+        self.message_count = int(sum(counts.values()))
+        if self.message_count:
+            self.start_ns = int(self._reader.start_time)
+            # rosbags reports the end as one past the last message.
+            self.end_ns = max(int(self._reader.end_time) - 1, self.start_ns)
+        else:
+            self.start_ns = self.end_ns = 0
+        dur = self.end_ns - self.start_ns
+        self.topics: dict[str, TopicInfo] = {
+            name: TopicInfo(name, types[name], counts[name], _rate(counts[name], dur))
+            for name in sorted(counts)
+        }
+
+    # ---------------------------------------------------------------- lifecycle
+
+    def _cleanup(self) -> None:
+        if self._tmpdir is not None:
+            shutil.rmtree(self._tmpdir, ignore_errors=True)
+            self._tmpdir = None
+
+    def close(self) -> None:
+        """Close the bag (idempotent)."""
+        reader = getattr(self, "_reader", None)
+        if reader is not None and reader.stack is not None:
+            reader.close()
+        self._cleanup()
+
+    def __enter__(self) -> BagReader:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------- summary
+
+    @property
+    def duration_s(self) -> float:
+        """Seconds from the first to the last message."""
+        return (self.end_ns - self.start_ns) * 1e-9
+
+    def info(self) -> BagInfo:
+        """Storage, time span and per-topic type/count/rate."""
+        return BagInfo(
+            path=str(self.path),
+            storage=self.storage,
+            start_ns=self.start_ns,
+            end_ns=self.end_ns,
+            duration_s=self.duration_s,
+            message_count=self.message_count,
+            topics=list(self.topics.values()),
+        )
+
+    def topics_of_type(self, *msgtypes: str) -> list[str]:
+        """Sorted names of the topics whose type is one of ``msgtypes`` (ROS 1 or 2 spelling)."""
+        want = {normalize_msgtype(m) for m in msgtypes}
+        return [t.name for t in self.topics.values() if t.msgtype in want]
+
+    def resolve_topic(self, topic: str | None, msgtypes: tuple[str, ...], what: str) -> str:
+        """The topic to read for ``what`` (e.g. "image", used in messages and ``--what-topic``).
+
+        Given ``topic``: it must exist with one of ``msgtypes``. None: the single topic of those
+        types. Otherwise BagError listing the candidates.
+        """
+        cands = self.topics_of_type(*msgtypes)
+        flag = f"--{what.replace(' ', '-')}-topic"
+        types = ", ".join(msgtypes)
+        if topic is not None:
+            info = self.topics.get(topic)
+            if info is not None and info.msgtype in {normalize_msgtype(m) for m in msgtypes}:
+                return topic
+            listing = ", ".join(cands) if cands else "none"
+            if info is not None:
+                raise BagError(
+                    f"topic {topic} in {self.path} has type {info.msgtype}, not a {what} type "
+                    f"({types}); {what} topics in this bag: {listing}"
+                )
+            raise BagError(
+                f"topic {topic} is not in {self.path}; {what} topics ({types}) in this bag: "
+                f"{listing}; choose one with {flag}"
+            )
+        if len(cands) == 1:
+            return cands[0]
+        if not cands:
+            allt = ", ".join(f"{t.name} ({t.msgtype})" for t in self.topics.values()) or "none"
+            raise BagError(f"no {what} topic ({types}) in {self.path}; topics in this bag: {allt}")
+        raise BagError(f"several {what} topics: {', '.join(cands)}; choose one with {flag}")
+
+    # ------------------------------------------------------------------ messages
+
+    def _connections(self, topics: Iterable[str]) -> list[Any]:
+        conns: list[Any] = []
+        for name in topics:
+            info = self.topics.get(name)
+            if info is None:
+                avail = ", ".join(self.topics) or "none"
+                raise BagError(f"topic {name} is not in {self.path}; topics in this bag: {avail}")
+            if info.msgtype not in SUPPORTED_TYPES:
+                raise BagError(
+                    f"topic {name} has type {info.msgtype}, which vprtool cannot decode "
+                    f"(supported: {', '.join(SUPPORTED_TYPES)})"
+                )
+            conns.extend(self._conns[name])
+        return conns
+
+    def messages(
+        self,
+        topics: str | Iterable[str] | None = None,
+        start_ns: int | None = None,
+        end_ns: int | None = None,
+        decode_images: bool = True,
+    ) -> Iterator[tuple[str, int, Any]]:
+        """Stream ``(topic, t_ns, msg)`` in record-time order, lazily.
+
+        ``topics``: one name, several, or None for every topic of a supported type.
+        ``start_ns``/``end_ns``: record-time window in ns, both inclusive.
+        ``msg`` is LaserScan, Odometry, list[Transform] (TFMessage), Image or PoseStamped.
+        Images: ``rgb`` is RGB uint8 (H, W, 3). With ``decode_images=False`` compressed images
+        keep only ``encoded`` (decode later with :func:`decode_image`); raw ones are cheap and
+        are always converted. A compressed image that cannot be decoded (or a raw one whose
+        buffer is too short) is yielded with ``rgb=None, format="corrupt"`` and counted in
+        ``corrupt_images``; an unsupported raw encoding raises BagError.
+        Unknown or undecodable topics raise BagError at the call, before any message.
+        """
+        if topics is None:
+            names = [t.name for t in self.topics.values() if t.msgtype in SUPPORTED_TYPES]
+        elif isinstance(topics, str):
+            names = [topics]
+        else:
+            names = list(topics)
+        # Validated here, not in the generator, so a wrong topic fails at the call.
+        conns = self._connections(names)
+        if not conns:
+            return iter(())
+        return self._stream(conns, start_ns, end_ns, decode_images)
+
+    def _stream(
+        self, conns: list[Any], start_ns: int | None, end_ns: int | None, decode_images: bool
+    ) -> Iterator[tuple[str, int, Any]]:
+        reader = self._reader
+        stop = None if end_ns is None else int(end_ns) + 1
+        it = reader.messages(connections=conns, start=start_ns, stop=stop)
+        while True:
+            try:
+                conn, t_ns, raw = next(it)
+            except StopIteration:
+                return
+            except Exception as err:
+                raise BagError(
+                    f"error reading bag {self.path}: {_describe(err)}; {_hint(self.storage)}"
+                ) from err
+            msgtype = normalize_msgtype(conn.msgtype)
+            try:
+                ros = reader.deserialize(raw, conn.msgtype)
+            except Exception as err:
+                raise BagError(
+                    f"cannot decode a {msgtype} message on {conn.topic} at t={t_ns} ns in "
+                    f"{self.path}: {_describe(err)}; {_hint(self.storage)}"
+                ) from err
+            yield conn.topic, int(t_ns), self._convert(ros, msgtype, conn.topic, decode_images)
+
+    def _convert(self, ros: Any, msgtype: str, topic: str, decode_images: bool) -> Any:
+        if msgtype == SCAN:
+            return bt.scan_from_ros(ros)
+        if msgtype == ODOM:
+            return bt.odometry_from_ros(ros)
+        if msgtype in TF_TYPES:
+            return bt.transforms_from_ros(ros)
+        if msgtype == COMPRESSED_IMAGE:
+            img = bt.compressed_from_ros(ros, topic, decode=decode_images)
+        elif msgtype == IMAGE:
+            img = bt.raw_from_ros(ros, topic)
+        else:
+            return bt.pose_from_ros(ros, msgtype)
+        if img.format == CORRUPT:
+            self.corrupt_images += 1
+        return img
+
+    def read_tf(self, tolerance_ns: int = 0, topics: Iterable[str] | None = None) -> TfBuffer:
+        """Fill a :class:`TfBuffer` from the bag's TF topics (streamed).
+
+        Default topics: every TFMessage topic; those named ``.../tf_static`` are static.
+        Transforms from a frame to itself or with an empty frame name are skipped, as tf2
+        rejects them.
+        """
+        names = self.topics_of_type(*TF_TYPES) if topics is None else list(topics)
+        buf = TfBuffer(tolerance_ns=tolerance_ns)
+        for topic, _, tfs in self.messages(names):
+            static = topic.rstrip("/").endswith("tf_static")
+            for tf in tfs:
+                try:
+                    buf.add(tf, static=static)
+                except TfError:
+                    continue
+        return buf
+
+
+def _describe(err: BaseException) -> str:
+    text = " ".join(str(a) for a in err.args).strip().rstrip(".") if err.args else ""
+    name = type(err).__name__
+    # rosbags' own errors carry a readable sentence; other exceptions need their type.
+    if text and (name.endswith("ReaderError") or name.endswith("WriterError")):
+        return text
+    return f"{name}: {text}" if text else name
+
+
+def open_bag(path: str | os.PathLike[str]) -> BagReader:
+    """Open a ROS 1 ``.bag``, a ROS 2 bag folder (sqlite3 or MCAP) or a single ``.mcap``/``.db3``.
+
+    Raises BagError (missing path, folder that is not a bag, truncated/corrupt or non-bag file,
+    unreadable file) with a message saying what to do.
+    """
+    return BagReader(path)
+
+
+# =========================================================================== writing
+
+
+_TYPESTORES: dict[bool, Any] = {}
+
+
+def _writer_typestore(ros1: bool) -> Any:
+    """Shared per process: a typestore caches its generated (de)serialisers, which are slow to build."""
+    ts = _TYPESTORES.get(ros1)
+    if ts is None:
+        from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+        if ros1:
+            ts = get_typestore(Stores.ROS1_NOETIC)
+            # Noetic's store lacks tf2_msgs; this definition has the real ROS 1 md5sum.
+            ts.register(get_types_from_msg("geometry_msgs/TransformStamped[] transforms", TF))
+        else:
+            ts = get_typestore(Stores.ROS2_HUMBLE)
+        _TYPESTORES[ros1] = ts
+    return ts
+
+
+def _tf_static_qos() -> list[Any]:
+    from rosbags.interfaces import (
+        Qos,
+        QosDurability,
+        QosHistory,
+        QosLiveliness,
+        QosReliability,
+        QosTime,
+    )
+
+    # rosbag2 stores "infinite" durations as the largest representable rclcpp Duration.
+    inf = QosTime(9223372036, 854775807)
+    return [
+        Qos(
+            QosHistory.KEEP_LAST,
+            1,
+            QosReliability.RELIABLE,
+            QosDurability.TRANSIENT_LOCAL,
+            inf,
+            inf,
+            QosLiveliness.AUTOMATIC,
+            inf,
+            False,
+        )
+    ]
+
+
+class BagWriter:
+    """Write vprtool messages into a new bag, atomically.
+
+    ``fmt``: ``"mcap"`` or ``"sqlite3"`` (ROS 2, CDR, Humble types; ``path`` is the bag folder)
+    or ``"ros1"`` (``path`` is the ``.bag`` file, Noetic types). ``path`` must not exist unless
+    ``overwrite``. Every message's header stamp and record time are the message's ``t_ns``
+    (nanoseconds, >= 0). Use as a context manager; on an exception nothing is left at ``path``.
+    """
+
+    def __init__(self, path: str | os.PathLike[str], fmt: str = "mcap", *, overwrite: bool = False) -> None:
+        if fmt not in FORMATS:
+            raise BagError(f"unknown bag format {fmt!r}; choose one of {', '.join(FORMATS)}")
+        self.path = Path(path)
+        self.fmt = fmt
+        self.overwrite = overwrite
+        if os.path.lexists(self.path) and not overwrite:
+            raise BagError(f"{self.path} already exists; remove it or choose another output path")
+        ts = _writer_typestore(fmt == "ros1")
+        self.typestore = ts
+        #: Low-level builder of rosbags messages for :meth:`write_message`.
+        self.ros = bt.RosBuilder(ts, ros1=fmt == "ros1")
+        self._conns: dict[tuple[str, str], Any] = {}
+        self._writer: Any = None
+        self._tmp: Path | None = None
+        self.count = 0
+
+    # ---------------------------------------------------------------- lifecycle
+
+    def open(self) -> BagWriter:
+        """Start writing into a hidden temporary sibling of ``path``."""
+        from rosbags.rosbag1 import Writer as Writer1
+        from rosbags.rosbag2 import StoragePlugin
+        from rosbags.rosbag2 import Writer as Writer2
+
+        if self._writer is not None:
+            return self
+        parent = self.path.parent
+        parent.mkdir(parents=True, exist_ok=True)
+        self._tmp = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.", suffix=".partial", dir=parent))
+        # Inside the temporary folder the bag has its final name: ROS 2 names the storage file
+        # after the bag folder and records that name in metadata.yaml.
+        inner = self._tmp / self.path.name
+        try:
+            if self.fmt == "ros1":
+                self._writer = Writer1(inner)
+            else:
+                plugin = StoragePlugin.MCAP if self.fmt == "mcap" else StoragePlugin.SQLITE3
+                self._writer = Writer2(inner, version=8, storage_plugin=plugin)
+            self._writer.open()
+        except Exception as err:
+            self._discard()
+            raise BagError(f"cannot create bag {self.path}: {_describe(err)}") from err
+        return self
+
+    def close(self) -> None:
+        """Finish the bag and move it to ``path``."""
+        if self._writer is None or self._tmp is None:
+            return
+        writer, self._writer = self._writer, None
+        try:
+            try:
+                writer.close()
+            except Exception as err:
+                raise BagError(f"cannot finish bag {self.path}: {_describe(err)}") from err
+            inner = self._tmp / self.path.name
+            if os.path.lexists(self.path):
+                if not self.overwrite:
+                    raise BagError(f"{self.path} appeared while writing; not overwriting it")
+                # Move the old bag into the temporary folder: it goes when that folder goes.
+                os.replace(self.path, self._tmp / ".old")
+            os.replace(inner, self.path)
+        finally:
+            self._discard()
+
+    def abort(self) -> None:
+        """Drop everything written so far; nothing appears at ``path``."""
+        writer, self._writer = self._writer, None
+        if writer is not None:
+            # Best effort: the temporary folder is removed below whatever the writer says.
+            with contextlib.suppress(Exception):
+                writer.abort()
+        self._discard()
+
+    def _discard(self) -> None:
+        if self._tmp is not None:
+            shutil.rmtree(self._tmp, ignore_errors=True)
+            self._tmp = None
+
+    def __enter__(self) -> BagWriter:
+        return self.open()
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+    # ------------------------------------------------------------------ writing
+
+    def _connection(self, topic: str, msgtype: str, static_tf: bool = False) -> Any:
+        key = (topic, msgtype)
+        conn = self._conns.get(key)
+        if conn is None:
+            if self._writer is None:
+                self.open()
+            if self.fmt == "ros1":
+                conn = self._writer.add_connection(
+                    topic, msgtype, typestore=self.typestore, latching=1 if static_tf else None
+                )
+            else:
+                qos = _tf_static_qos() if static_tf else ()
+                conn = self._writer.add_connection(
+                    topic, msgtype, typestore=self.typestore, offered_qos_profiles=qos
+                )
+            self._conns[key] = conn
+        return conn
+
+    def write_message(self, topic: str, msgtype: str, t_ns: int, msg: Any) -> None:
+        """Low level: write a rosbags message object built from ``self.typestore``.
+
+        ``msgtype`` in the ROS 2 form; ``t_ns`` is the record time (ns, >= 0).
+        """
+        if int(t_ns) < 0:
+            raise BagError(f"topic {topic}: negative time {t_ns} ns; bag times start at the epoch")
+        msgtype = normalize_msgtype(msgtype)
+        conn = self._connection(topic, msgtype, static_tf=msgtype in TF_TYPES and topic.endswith("tf_static"))
+        try:
+            if self.fmt == "ros1":
+                data = self.typestore.serialize_ros1(msg, msgtype)
+            else:
+                data = self.typestore.serialize_cdr(msg, msgtype)
+        except Exception as err:
+            raise BagError(f"topic {topic}: cannot serialise a {msgtype}: {_describe(err)}") from err
+        self._writer.write(conn, int(t_ns), data)
+        self.count += 1
+
+    def write_scan(self, topic: str, scan: LaserScan) -> None:
+        """Write a ``sensor_msgs/msg/LaserScan`` at ``scan.t_ns``."""
+        self.write_message(topic, SCAN, scan.t_ns, self.ros.scan(topic, scan))
+
+    def write_odometry(self, topic: str, odom: Odometry) -> None:
+        """Write a ``nav_msgs/msg/Odometry`` (pose of child in frame, body twist) at ``odom.t_ns``."""
+        self.write_message(topic, ODOM, odom.t_ns, self.ros.odometry(topic, odom))
+
+    def write_tf(
+        self,
+        transforms: list[Transform],
+        static: bool = False,
+        *,
+        topic: str | None = None,
+        t_ns: int | None = None,
+    ) -> None:
+        """Write one ``tf2_msgs/msg/TFMessage`` on ``/tf`` (or ``/tf_static`` when ``static``).
+
+        Each transform keeps its own stamp; the record time is ``t_ns`` or the latest stamp.
+        ROS 2 ``/tf_static`` is offered with transient-local QoS, ROS 1 as latched.
+        """
+        if not transforms:
+            raise BagError("write_tf needs at least one transform")
+        name = topic or ("/tf_static" if static else "/tf")
+        rec = max(tf.t_ns for tf in transforms) if t_ns is None else t_ns
+        self.write_message(name, TF, rec, self.ros.tf_message(name, list(transforms)))
+
+    def write_image(self, topic: str, img: Image, compressed: bool = True, jpeg_quality: int = 90) -> None:
+        """Write an image at ``img.t_ns``.
+
+        ``compressed``: ``sensor_msgs/msg/CompressedImage``; ``img.encoded`` is written as it is
+        when ``img.format`` is jpeg or png, else ``img.rgb`` is JPEG-encoded at ``jpeg_quality``.
+        Otherwise a raw ``sensor_msgs/msg/Image`` in rgb8 from ``img.rgb``.
+        """
+        if compressed and img.encoded is not None and img.format in ("jpeg", "png"):
+            msg = self.ros.compressed_image(topic, img, img.encoded, img.format)
+            self.write_message(topic, COMPRESSED_IMAGE, img.t_ns, msg)
+            return
+        rgb = img.rgb
+        if rgb is None:
+            rgb = decode_image(img).rgb
+        if rgb is None:
+            raise BagError(f"topic {topic}: image at t={img.t_ns} ns has no pixels to write")
+        rgb = np.asarray(rgb)
+        if rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3:
+            raise BagError(f"topic {topic}: image must be RGB uint8 (H, W, 3), got {rgb.dtype} {rgb.shape}")
+        if compressed:
+            ok, buf = cv2.imencode(
+                ".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)]
+            )
+            if not ok:
+                raise BagError(f"topic {topic}: OpenCV could not JPEG-encode the image")
+            msg = self.ros.compressed_image(topic, img, buf.tobytes(), "jpeg")
+            self.write_message(topic, COMPRESSED_IMAGE, img.t_ns, msg)
+        else:
+            self.write_message(topic, IMAGE, img.t_ns, self.ros.raw_image(topic, img, rgb))
+
+    def write_pose(self, topic: str, pose: PoseStamped, with_covariance: bool = False) -> None:
+        """Write a ``PoseStamped`` or (``with_covariance``) ``PoseWithCovarianceStamped``."""
+        msgtype = POSE_COV if with_covariance else POSE
+        self.write_message(topic, msgtype, pose.t_ns, self.ros.pose_stamped(topic, pose, with_covariance))
