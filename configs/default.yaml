@@ -16,3 +16,5 @@ filter:
   init_sigma_xy: 0.4
   init_sigma_yaw: 0.35
   converge_score: 0.85
+detect:
+  detector: scan-fit   # the filter's convergence score: robust to people and moved furniture

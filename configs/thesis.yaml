@@ -26,3 +26,5 @@ filter:
   converge_score: 0.85
   update_min_d: 0.05
   update_min_a: 0.05
+detect:
+  detector: max-weight # Eq. 3.11, with a particle-count-independent normalisation

@@ -58,7 +58,7 @@ class QueryConfig:
     image_topic: str | None = None
     rate_hz: float = 2.5  # thesis: 18 images per 2*pi turn at 1 rad/s
     spin_min_rate: float = 0.3  # rad/s: odometry yaw rate that counts as spinning
-    spin_max_speed: float = 0.05  # m/s: translation allowed while spinning
+    spin_max_speed: float = 0.1  # m/s: odometry translation allowed while spinning (drift, wheel slip)
     start_s: float | None = None
     end_s: float | None = None
 
@@ -96,6 +96,7 @@ class FilterConfig:
     laser_max_range: float = 12.0
     likelihood_max_dist: float = 2.0
     beams: int = 60
+    likelihood_scale: float = 1.0  # exponent on the scan likelihood; < 1 tempers correlated beams
     update_min_d: float = 0.05  # thesis: 0.05 m
     update_min_a: float = 0.05  # thesis: 0.05 rad
     resample_ess: float = 0.5  # resample when ESS < this fraction of N
@@ -115,9 +116,11 @@ class EvalConfig:
 
 @dataclass
 class DetectConfig:
-    detector: str = "max-weight"  # max-weight | entropy | wfast-wslow
+    detector: str = "max-weight"  # max-weight (thesis) | scan-fit | entropy | wfast-wslow
     threshold: float | None = None  # None = the detector's own default
     min_duration_s: float = 0.5
+    init_sigma_xy: float = 0.1  # m, tracking filter seeded around the known initial pose
+    init_sigma_yaw: float = 0.1  # rad
     alpha_fast: float = 0.1
     alpha_slow: float = 0.001
 

@@ -1,0 +1,685 @@
+"""``vprtool detect``: run the tracking particle filter over a bag and report kidnap events.
+
+Thesis section 3.2 (trigger mechanism). The filter starts at the initial pose (given, or
+``map → base_link`` from the bag's TF at the first scan), tracks with odometry and scans, and
+after every sensor update the chosen detector scores the particle set:
+
+- ``max-weight``: the best particle's per-beam likelihood (geometric mean) normalised between a
+  complete miss and a perfect hit (Eq. 3.11 made independent of the particle and beam counts);
+- ``scan-fit``: the best particle's convergence score, the mean over beams of
+  ``exp(-d²/2σ²)`` (also count-independent; robust to moved furniture and people, see
+  :data:`SPECS`);
+- ``entropy``: weight entropy over ``log N`` (Eq. 3.9-3.10);
+- ``wfast-wslow``: AMCL's ratio of fast and slow averages of the per-beam evidence.
+
+An event needs the score past the threshold for ``min_duration_s`` and ends only when it
+recovers past the release level (hysteresis), so one kidnap is one event. Detection is armed
+once the score has been on the good side of the release level: a kidnap is the loss of a
+localisation the filter had. The filter is not re-initialised after an event (detection only;
+``vprtool relocalize`` recovers).
+
+Writes into ``out_dir`` (atomically): ``score.csv`` (header :data:`CSV_HEADER`; ``score`` is
+the chosen detector's), ``score.png`` (like thesis Fig. 3.4), ``events.json`` and
+``config.yaml``. ``t_s`` is seconds from the bag's first message.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from vprtool.config import Config, write_effective_config
+from vprtool.core.detectors import (
+    DETECTORS,
+    DetectorSpec,
+    Event,
+    extract_events,
+    max_weight_score,
+    wfast_wslow,
+)
+from vprtool.core.geometry import interpolate_pose
+from vprtool.core.particle_filter import ParticleFilter
+from vprtool.core.sensor import LikelihoodField
+from vprtool.core.tf import TfBuffer
+from vprtool.core.types import LaserScan
+from vprtool.errors import ConfigError, RunError, TfError
+from vprtool.io.bag_types import ODOM_TYPES, SCAN_TYPES
+from vprtool.io.bags import BagReader, open_bag
+from vprtool.io.files import atomic_dir, atomic_write_json, atomic_write_text
+from vprtool.io.maps import load_map
+
+Progress = Callable[[str, int, "int | None"], None]
+
+__all__ = ["DetectResult", "detect", "score_detection", "track", "TrackTrace"]
+
+#: Detectors offered by ``detect``: the core ones plus ``scan-fit``, the filter's own
+#: convergence score of the best particle (mean over beams of exp(-d²/2σ²): the soft fraction
+#: of the scan that lands on the map). Unlike ``max-weight`` (a geometric mean, which a few
+#: beams on unmapped objects drag down) it degrades gracefully in a changed world.
+SPECS: dict[str, DetectorSpec] = {
+    "scan-fit": DetectorSpec("scan-fit", below=True, threshold=0.5, release=0.6),
+    **DETECTORS,
+}
+
+#: Scans whose nearest odometry sample is farther than this in time are skipped (ns).
+ODOM_TOLERANCE_NS = 500_000_000
+CSV_HEADER = (
+    "t_s,score,max_weight,entropy,wfast_wslow,scan_fit,thesis_max_weight,ess,particles,x,y,yaw,spread"
+)
+
+
+@dataclass
+class TrackTrace:
+    """Per-update statistics of a tracking run (arrays of equal length, one per update).
+
+    ``t_s``: seconds from the bag's first message; ``pose`` (n, 3) the filter estimate in
+    ``map``; the score columns are the three detectors' scores and the thesis' raw
+    normalised max weight (rescaled from [1/N, 1] to [0, 1]).
+    """
+
+    t_s: NDArray[np.float64]
+    max_weight: NDArray[np.float64]
+    entropy: NDArray[np.float64]
+    wfast_wslow: NDArray[np.float64]
+    thesis_max_weight: NDArray[np.float64]
+    ess: NDArray[np.float64]
+    particles: NDArray[np.int64]
+    pose: NDArray[np.float64]
+    spread: NDArray[np.float64]
+    fit: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    log_evidence: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    n_beams: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    scans: int = 0
+    skipped_scans: int = 0
+
+    def series(self, detector: str) -> NDArray[np.float64]:
+        """The score series of ``detector`` (a key of :data:`vprtool.core.detectors.DETECTORS`)."""
+        if detector == "max-weight":
+            return self.max_weight
+        if detector == "entropy":
+            return self.entropy
+        if detector == "wfast-wslow":
+            return self.wfast_wslow
+        if detector == "scan-fit":
+            return self.fit
+        raise ConfigError(f"unknown detector '{detector}': use one of {', '.join(SPECS)}")
+
+
+@dataclass
+class DetectResult:
+    """What :func:`detect` found and wrote. Times in seconds from the bag's first message."""
+
+    out_dir: Path
+    bag: Path
+    detector: str
+    threshold: float
+    release: float
+    below: bool
+    min_duration_s: float
+    events: list[Event]
+    trace: TrackTrace
+    initial_pose: tuple[float, float, float]
+    armed_at_s: float | None
+    duration_s: float
+    bag_start_ns: int
+    score_csv: Path
+    plot: Path
+    events_json: Path
+    evaluation: dict[str, Any] | None = None
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def score(self) -> NDArray[np.float64]:
+        return self.trace.series(self.detector)
+
+
+# ============================================================================ bag input
+
+
+def _interp_odom(
+    t: int, a: tuple[int, NDArray[np.float64]], b: tuple[int, NDArray[np.float64]]
+) -> NDArray[np.float64]:
+    (ta, pa), (tb, pb) = a, b
+    if tb <= ta:
+        return pb
+    f = min(max((t - ta) / (tb - ta), 0.0), 1.0)
+    return interpolate_pose(pa, pb, f)
+
+
+def scans_with_odometry(
+    bag: BagReader,
+    scan_topic: str,
+    odom_topic: str | None,
+    tf: TfBuffer | None,
+    odom_frame: str = "odom",
+    base_frame: str = "base_link",
+    start_ns: int | None = None,
+) -> Iterator[tuple[int, NDArray[np.float64] | None, LaserScan]]:
+    """Stream ``(t_ns, odom_pose, scan)``: each scan with the odometry pose (``base_link`` in
+    ``odom``) interpolated at its stamp — from the Odometry topic when given, else from TF.
+    ``odom_pose`` is None when no odometry lies within :data:`ODOM_TOLERANCE_NS`."""
+    if odom_topic is None:
+        assert tf is not None
+        for _, t, scan in bag.messages(scan_topic, start_ns=start_ns):
+            try:
+                yield t, tf.lookup(odom_frame, base_frame, scan.t_ns), scan
+            except TfError:
+                yield t, None, scan
+        return
+    prev: tuple[int, NDArray[np.float64]] | None = None
+    pending: list[tuple[int, LaserScan]] = []
+    for topic, t, msg in bag.messages([scan_topic, odom_topic], start_ns=start_ns):
+        if topic == scan_topic:
+            pending.append((t, msg))
+            continue
+        cur = (int(msg.t_ns), np.array([msg.x, msg.y, msg.yaw], dtype=np.float64))
+        keep: list[tuple[int, LaserScan]] = []
+        for ts, scan in pending:
+            st = scan.t_ns
+            if st > cur[0]:
+                keep.append((ts, scan))
+            elif prev is None:
+                yield ts, (cur[1] if cur[0] - st <= ODOM_TOLERANCE_NS else None), scan
+            elif (
+                cur[0] - prev[0] > 2 * ODOM_TOLERANCE_NS
+                and min(st - prev[0], cur[0] - st) > ODOM_TOLERANCE_NS
+            ):
+                yield ts, None, scan
+            else:
+                yield ts, _interp_odom(st, prev, cur), scan
+        pending = keep
+        prev = cur
+    for ts, scan in pending:
+        ok = prev is not None and scan.t_ns - prev[0] <= ODOM_TOLERANCE_NS
+        yield ts, (prev[1] if ok and prev is not None else None), scan
+
+
+def _initial_pose_from_tf(
+    tf: TfBuffer, t_ns: int, map_frame: str, base_frame: str
+) -> tuple[tuple[float, float, float], int]:
+    """Pose of ``base_frame`` in ``map_frame`` at the first scan, or at the first
+    ``map → odom`` stamp after it; returns the pose and the time it holds at."""
+    try:
+        p = tf.lookup(map_frame, base_frame, t_ns)
+        return (float(p[0]), float(p[1]), float(p[2])), t_ns
+    except TfError as first:
+        for a, b in ((map_frame, "odom"), ("odom", map_frame)):
+            try:
+                rng = tf.time_range(a, b)
+            except TfError:
+                continue
+            if rng is not None and rng[0] >= t_ns:
+                p = tf.lookup(map_frame, base_frame, rng[0])
+                return (float(p[0]), float(p[1]), float(p[2])), rng[0]
+        raise RunError(
+            f"no initial pose: the bag has no {map_frame}→{base_frame} transform at its first "
+            f"scan ({first}); give the start pose with --initial-pose x,y,yaw"
+        ) from None
+
+
+# ============================================================================ tracking
+
+
+def track(
+    bag_path: str | os.PathLike[str],
+    map_yaml: str | os.PathLike[str],
+    cfg: Config,
+    initial_pose: tuple[float, float, float] | None = None,
+    progress: Progress | None = None,
+    *,
+    scan_topic: str | None = None,
+    odom_topic: str | None = None,
+    init_sigma_xy: float | None = None,
+    init_sigma_yaw: float | None = None,
+    rng: np.random.Generator | None = None,
+) -> tuple[TrackTrace, dict[str, Any]]:
+    """Run the tracking filter over a bag; per-update detector inputs and scores.
+
+    Filter settings from ``cfg.filter`` (particles, alphas, sensor model, beams, update
+    thresholds, resampling); ``cfg.detect.alpha_fast/alpha_slow`` for w_fast/w_slow.
+    ``init_sigma_xy`` (m) / ``init_sigma_yaw`` (rad): spread of the initial particles around
+    the initial pose (default ``cfg.detect.init_sigma_xy``/``init_sigma_yaw`` when the config
+    has them, else 0.1 m / 0.1 rad: the robot is localised when tracking starts).
+    Returns the trace and an info dict (topics, initial pose, laser pose, notes).
+    """
+    f = cfg.filter
+    d = cfg.detect
+    sx = init_sigma_xy if init_sigma_xy is not None else float(getattr(d, "init_sigma_xy", 0.1))
+    sy = init_sigma_yaw if init_sigma_yaw is not None else float(getattr(d, "init_sigma_yaw", 0.1))
+    rng = rng if rng is not None else np.random.default_rng(cfg.seed)
+    grid = load_map(Path(map_yaml))
+    map_frame = cfg.database.map_frame
+    base_frame = cfg.database.base_frame
+    notes: list[str] = []
+    with open_bag(bag_path) as bag:
+        st = bag.resolve_topic(scan_topic, SCAN_TYPES, "scan")
+        ot: str | None
+        if odom_topic is not None or bag.topics_of_type(*ODOM_TYPES):
+            ot = bag.resolve_topic(odom_topic, ODOM_TYPES, "odom")
+        else:
+            ot = None
+        tf = bag.read_tf(tolerance_ns=50_000_000)
+        first = None
+        for item in bag.messages(st):
+            first = item
+            break
+        if first is None:
+            raise RunError(f"bag {bag_path} has no scans on {st}; nothing to track")
+        _, t_first, scan0 = first
+        start_ns: int | None = None
+        if initial_pose is None:
+            pose0, t_init = _initial_pose_from_tf(tf, scan0.t_ns, map_frame, base_frame)
+            if t_init != scan0.t_ns:
+                start_ns = t_init
+                notes.append(
+                    f"tracking starts at the first {map_frame}→odom stamp, {(t_init - bag.start_ns) * 1e-9:.3f} s"
+                )
+        else:
+            pose0 = (float(initial_pose[0]), float(initial_pose[1]), float(initial_pose[2]))
+        if ot is None:
+            notes.append(f"no Odometry topic: odometry from TF odom→{base_frame}")
+        try:
+            lp = tf.lookup(base_frame, scan0.frame_id, scan0.t_ns)
+            laser_pose = (float(lp[0]), float(lp[1]), float(lp[2]))
+        except TfError:
+            laser_pose = (0.0, 0.0, 0.0)
+            notes.append(f"no TF {base_frame}→{scan0.frame_id}: laser assumed at the robot centre")
+        sensor = LikelihoodField(
+            grid,
+            z_hit=f.z_hit,
+            z_rand=f.z_rand,
+            sigma_hit=f.sigma_hit,
+            max_range=f.laser_max_range,
+            max_dist=f.likelihood_max_dist,
+            beams=f.beams,
+            laser_pose=laser_pose,
+        )
+        pf = ParticleFilter(
+            sensor,
+            alphas=f.alphas,
+            update_min_d=f.update_min_d,
+            update_min_a=f.update_min_a,
+            resample_ess=f.resample_ess,
+            kld=f.kld,
+            min_particles=f.min_particles,
+            max_particles=f.max_particles,
+            pf_err=f.pf_err,
+            pf_z=f.pf_z,
+        )
+        pf.init_gaussian([(pose0[0], pose0[1], pose0[2], 1.0)], sx, sy, f.particles, rng)
+        t_list: list[float] = []
+        mw_ll: list[float] = []
+        nb: list[int] = []
+        ent: list[float] = []
+        lev: list[float] = []
+        thesis: list[float] = []
+        ess: list[float] = []
+        npart: list[int] = []
+        poses: list[NDArray[np.float64]] = []
+        spread: list[float] = []
+        fit: list[float] = []
+        n_scans = 0
+        skipped = 0
+        total = bag.topics[st].count
+        angles: NDArray[np.float64] | None = None
+        for t, odom, scan in scans_with_odometry(
+            bag, st, ot, tf if ot is None else None, "odom", base_frame, start_ns
+        ):
+            n_scans += 1
+            if progress is not None and n_scans % 25 == 0:
+                progress("detect", n_scans, total)
+            if odom is None:
+                skipped += 1
+                continue
+            if angles is None or angles.size != scan.ranges.size:
+                angles = scan.angles()
+            if not pf.step(odom, scan.ranges, angles, rng, scan.range_min, scan.range_max):
+                continue
+            s = pf.last_stats
+            assert s is not None
+            e = pf.estimate()
+            t_list.append((t - bag.start_ns) * 1e-9)
+            mw_ll.append(s.max_log_likelihood)
+            nb.append(s.n_beams)
+            ent.append(s.entropy)
+            lev.append(s.log_evidence)
+            # The thesis' normalised max weight, rescaled from [1/N, 1] to [0, 1].
+            thesis.append((s.n_particles * s.max_weight - 1.0) / max(s.n_particles - 1, 1))
+            ess.append(s.ess)
+            npart.append(s.n_particles)
+            poses.append(e.pose)
+            spread.append(e.spread)
+            fit.append(s.score)
+        if progress is not None:
+            progress("detect", n_scans, total)
+        info = {
+            "scan_topic": st,
+            "odom_topic": ot,
+            "initial_pose": pose0,
+            "laser_pose": laser_pose,
+            "bag_start_ns": bag.start_ns,
+            "duration_s": bag.duration_s,
+            "notes": notes,
+            "p_max": sensor.p_max,
+            "p_min": sensor.p_min,
+        }
+    nb_a = np.asarray(nb, dtype=np.float64)
+    trace = TrackTrace(
+        t_s=np.asarray(t_list, dtype=np.float64),
+        max_weight=max_weight_score(np.asarray(mw_ll), nb_a, sensor.p_max, sensor.p_min),
+        entropy=np.asarray(ent, dtype=np.float64),
+        wfast_wslow=wfast_wslow(np.asarray(lev), nb_a, d.alpha_fast, d.alpha_slow),
+        thesis_max_weight=np.asarray(thesis, dtype=np.float64),
+        ess=np.asarray(ess, dtype=np.float64),
+        particles=np.asarray(npart, dtype=np.int64),
+        pose=np.asarray(poses, dtype=np.float64).reshape(-1, 3),
+        spread=np.asarray(spread, dtype=np.float64),
+        fit=np.asarray(fit, dtype=np.float64),
+        log_evidence=np.asarray(lev, dtype=np.float64),
+        n_beams=np.asarray(nb, dtype=np.int64),
+        scans=n_scans,
+        skipped_scans=skipped,
+    )
+    if skipped:
+        notes.append(
+            f"{skipped} scans had no odometry within {ODOM_TOLERANCE_NS * 1e-9:g} s and were skipped"
+        )
+    return trace, info
+
+
+def events_from_trace(
+    trace: TrackTrace,
+    detector: str,
+    threshold: float | None = None,
+    release: float | None = None,
+    min_duration_s: float = 0.5,
+) -> tuple[list[Event], float, float, bool, float | None]:
+    """Events of ``detector`` in a trace with hysteresis; returns (events, threshold,
+    release, below, armed_at_s). None threshold/release: the detector's defaults."""
+    if detector not in SPECS:
+        raise ConfigError(f"unknown detector '{detector}': use one of {', '.join(SPECS)}")
+    spec = SPECS[detector]
+    thr = spec.threshold if threshold is None else float(threshold)
+    if release is not None:
+        rel = float(release)
+    elif threshold is None:
+        rel = spec.release
+    else:
+        # Keep the default hysteresis gap when only the threshold is given.
+        rel = thr + (spec.release - spec.threshold)
+    s = trace.series(detector)
+    good = s >= rel if spec.below else s <= rel
+    idx = np.nonzero(good)[0]
+    if idx.size == 0:
+        return [], thr, rel, spec.below, None
+    a = int(idx[0])
+    ev = extract_events(
+        trace.t_s[a:], s[a:], thr, below=spec.below, release=rel, min_duration_s=min_duration_s
+    )
+    return ev, thr, rel, spec.below, float(trace.t_s[a])
+
+
+# ============================================================================ evaluation
+
+
+def _event_time(e: Any) -> tuple[float, float]:
+    """(t_detect, t_start) of an Event or a dict from events.json."""
+    if isinstance(e, Event):
+        return e.t_detect, e.t_start
+    if isinstance(e, dict):
+        t = float(e["t_s"])
+        return t, float(e.get("t_start_s", t))
+    t = float(e)
+    return t, t
+
+
+def score_detection(
+    events: Sequence[Any],
+    true_kidnap_times_s: Sequence[float],
+    duration_s: float,
+    tolerance_s: float = 2.0,
+) -> dict[str, Any]:
+    """Score detected events against the true kidnap times (seconds, same time base).
+
+    A kidnap is detected by the first event whose detection time lies in
+    ``[t_kidnap, t_kidnap + tolerance_s]``; its delay is ``t_detect - t_kidnap``. Otherwise it
+    is missed (``late_s`` gives the delay of a later event before the next kidnap, if any; that
+    event is neither a repeat nor a false alarm).
+    Other events after a kidnap and before the next are ``repeats`` (the tracking filter is
+    not re-initialised, so it stays lost); every remaining event is a false alarm, counted
+    per hour of ``duration_s``.
+    """
+    times = sorted(_event_time(e) for e in events)
+    kid = sorted(float(k) for k in true_kidnap_times_s)
+    used = [False] * len(times)
+    delays: list[float | None] = []
+    late: list[float | None] = []
+    for i, k in enumerate(kid):
+        nxt = kid[i + 1] if i + 1 < len(kid) else math.inf
+        match = None
+        later = None
+        for j, (td, _) in enumerate(times):
+            if used[j] or td < k:
+                continue
+            if td <= k + tolerance_s and match is None:
+                match = j
+            elif td > k + tolerance_s and td < nxt and later is None:
+                later = j
+        if match is not None:
+            used[match] = True
+            delays.append(times[match][0] - k)
+            late.append(None)
+        else:
+            delays.append(None)
+            late.append(None if later is None else times[later][0] - k)
+            if later is not None:
+                used[later] = True
+    repeats = 0
+    false_alarms = 0
+    fa_times: list[float] = []
+    for j, (td, _) in enumerate(times):
+        if used[j]:
+            continue
+        if any(k <= td for k in kid):
+            repeats += 1
+        else:
+            false_alarms += 1
+            fa_times.append(td)
+    got = [x for x in delays if x is not None]
+    hours = max(float(duration_s), 1e-9) / 3600.0
+    return {
+        "kidnaps": len(kid),
+        "detected": len(got),
+        "missed": len(kid) - len(got),
+        "delays_s": delays,
+        "late_s": late,
+        "mean_delay_s": float(np.mean(got)) if got else None,
+        "max_delay_s": float(np.max(got)) if got else None,
+        "false_alarms": false_alarms,
+        "false_alarm_times_s": fa_times,
+        "false_alarms_per_hour": false_alarms / hours,
+        "repeats": repeats,
+        "duration_s": float(duration_s),
+        "tolerance_s": float(tolerance_s),
+    }
+
+
+# ============================================================================ output
+
+
+def _csv(trace: TrackTrace, score: NDArray[np.float64]) -> str:
+    lines = [CSV_HEADER]
+    for i in range(trace.t_s.size):
+        x, y, yaw = trace.pose[i]
+        lines.append(
+            f"{trace.t_s[i]:.6f},{score[i]:.6f},{trace.max_weight[i]:.6f},{trace.entropy[i]:.6f},"
+            f"{trace.wfast_wslow[i]:.6f},{trace.fit[i]:.6f},{trace.thesis_max_weight[i]:.6g},{trace.ess[i]:.3f},"
+            f"{int(trace.particles[i])},{x:.4f},{y:.4f},{yaw:.5f},{trace.spread[i]:.4f}"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def plot_score(
+    trace: TrackTrace,
+    detector: str,
+    threshold: float,
+    events: Sequence[Event],
+    title: str,
+    true_kidnap_times_s: Sequence[float] | None = None,
+) -> bytes:
+    """PNG of the score over time (like thesis Fig. 3.4): the chosen detector's score, the
+    threshold, detected events (shaded from start to end, a marker at detection), true kidnaps."""
+    from matplotlib.figure import Figure
+
+    from vprtool.report.plots import render_png
+
+    fig = Figure(figsize=(8.0, 3.6))
+    ax = fig.add_subplot(1, 1, 1)
+    t = trace.t_s
+    s = trace.series(detector)
+    names = {
+        "max-weight": "normalised max weight",
+        "entropy": "weight entropy / log N",
+        "wfast-wslow": "w_fast / w_slow",
+        "scan-fit": "scan fit of the best particle",
+    }
+    ax.plot(t, s, color="#1f77b4", lw=1.4, label=names.get(detector, detector))
+    if detector != "max-weight" and trace.max_weight.size:
+        ax.plot(t, trace.max_weight, color="#7f7f7f", lw=0.8, alpha=0.6, label="normalised max weight")
+    ax.axhline(threshold, color="#ff7f0e", ls="--", lw=1.0, label=f"threshold {threshold:g}")
+    t_end = float(t[-1]) if t.size else 0.0
+    for i, e in enumerate(events):
+        ax.axvspan(e.t_start, e.t_end if e.t_end is not None else t_end, color="#d62728", alpha=0.12, lw=0)
+        ax.axvline(e.t_detect, color="#d62728", lw=1.2, label="detected" if i == 0 else None)
+    for i, k in enumerate(true_kidnap_times_s or []):
+        ax.axvline(k, color="k", ls=":", lw=1.2, label="true kidnap" if i == 0 else None)
+    top = max(1.05, float(np.nanmax(s)) * 1.05) if s.size else 1.05
+    ax.set_ylim(-0.02, top)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("score")
+    ax.set_title(title, fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower left", fontsize=8, framealpha=0.85)
+    fig.tight_layout()
+    return render_png(fig)
+
+
+def detect(
+    bag: str | os.PathLike[str],
+    map_yaml: str | os.PathLike[str],
+    out_dir: str | os.PathLike[str],
+    cfg: Config,
+    initial_pose: tuple[float, float, float] | None = None,
+    progress: Progress | None = None,
+    *,
+    scan_topic: str | None = None,
+    odom_topic: str | None = None,
+    true_kidnap_times_s: Sequence[float] | None = None,
+    tolerance_s: float = 2.0,
+    overwrite: bool = False,
+) -> DetectResult:
+    """Track a bag on ``map_yaml`` and report kidnap events of ``cfg.detect.detector``.
+
+    ``initial_pose``: (x, y, yaw) in ``map`` at the first scan; None: from the bag's TF.
+    ``cfg.detect``: ``detector``, ``threshold`` (None = the detector's default; the release
+    level keeps the default hysteresis gap), ``min_duration_s``. ``true_kidnap_times_s``
+    (seconds from the bag's first message): when given, events.json also holds
+    :func:`score_detection`. ``out_dir`` must not exist (or be empty) unless ``overwrite``.
+    """
+    d = cfg.detect
+    if d.detector not in SPECS:
+        raise ConfigError(f"unknown detector '{d.detector}': use one of {', '.join(SPECS)}")
+    if d.min_duration_s < 0:
+        raise ConfigError(f"detect.min_duration_s must be >= 0, got {d.min_duration_s}")
+    out = Path(out_dir)
+    if out.exists() and not overwrite and (not out.is_dir() or any(out.iterdir())):
+        raise RunError(
+            f"output folder {out} already exists and is not empty; remove it or choose another --out"
+        )
+    trace, info = track(
+        bag, map_yaml, cfg, initial_pose, progress, scan_topic=scan_topic, odom_topic=odom_topic
+    )
+    if trace.t_s.size == 0:
+        raise RunError(
+            f"the filter never updated on {bag}: the robot did not move more than "
+            f"{cfg.filter.update_min_d} m / {cfg.filter.update_min_a} rad, or no scan had odometry"
+        )
+    events, thr, rel, below, armed = events_from_trace(trace, d.detector, d.threshold, None, d.min_duration_s)
+    notes = list(info["notes"])
+    if armed is None:
+        notes.append("the filter was never localised (score never reached the release level): no detection")
+    duration = float(info["duration_s"])
+    evaluation = None
+    if true_kidnap_times_s is not None:
+        evaluation = score_detection(events, true_kidnap_times_s, duration, tolerance_s)
+    score = trace.series(d.detector)
+    with atomic_dir(out, overwrite=True) as tmp:
+        atomic_write_text(tmp / "score.csv", _csv(trace, score))
+        title = f"{Path(bag).name}: {d.detector} ({len(events)} event{'s' if len(events) != 1 else ''})"
+        from vprtool.io.files import atomic_write_bytes
+
+        atomic_write_bytes(
+            tmp / "score.png", plot_score(trace, d.detector, thr, events, title, true_kidnap_times_s)
+        )
+        atomic_write_json(
+            tmp / "events.json",
+            {
+                "bag": str(Path(bag)),
+                "map": str(Path(map_yaml)),
+                "detector": d.detector,
+                "threshold": thr,
+                "release": rel,
+                "fires": "below" if below else "above",
+                "min_duration_s": d.min_duration_s,
+                "armed_at_s": armed,
+                "bag_start_ns": int(info["bag_start_ns"]),
+                "duration_s": duration,
+                "initial_pose": {
+                    "x": info["initial_pose"][0],
+                    "y": info["initial_pose"][1],
+                    "yaw": info["initial_pose"][2],
+                },
+                "updates": int(trace.t_s.size),
+                "scans": trace.scans,
+                "events": [
+                    {
+                        "t_s": e.t_detect,
+                        "score": e.peak,
+                        "t_start_s": e.t_start,
+                        "t_end_s": e.t_end,
+                    }
+                    for e in events
+                ],
+                "evaluation": evaluation,
+                "notes": notes,
+            },
+        )
+        write_effective_config(cfg, tmp)
+    final = out.resolve()
+    return DetectResult(
+        out_dir=final,
+        bag=Path(bag),
+        detector=d.detector,
+        threshold=thr,
+        release=rel,
+        below=below,
+        min_duration_s=d.min_duration_s,
+        events=events,
+        trace=trace,
+        initial_pose=info["initial_pose"],
+        armed_at_s=armed,
+        duration_s=duration,
+        bag_start_ns=int(info["bag_start_ns"]),
+        score_csv=final / "score.csv",
+        plot=final / "score.png",
+        events_json=final / "events.json",
+        evaluation=evaluation,
+        notes=notes,
+    )
