@@ -6,6 +6,7 @@ usage errors exit 2; ``--debug`` shows the traceback.
 
 from __future__ import annotations
 
+import json
 import sys
 import traceback
 from datetime import datetime, timezone
@@ -18,7 +19,8 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from vprtool import __version__
-from vprtool.errors import VprError
+from vprtool.config import write_effective_config
+from vprtool.errors import ConfigError, VprError
 
 out = Console(highlight=False)
 err = Console(stderr=True, highlight=False)
@@ -177,6 +179,451 @@ def map_info_cmd(map_yaml: Annotated[Path, typer.Argument(help="map_server YAML 
     table.add_row("occupied", f"{100 * info['occupied_fraction']:.1f} %")
     table.add_row("unknown", f"{100 * info['unknown_fraction']:.1f} %")
     out.print(table)
+
+
+# --- sim ----------------------------------------------------------------------------------
+@app.command(
+    "sim",
+    help="Write realistic bags, a saved map and Vicon ground truth (static + dynamic trials). "
+    "Example: vprtool sim out/lab --world lab --trials 10 --seed 1",
+)
+def sim_cmd(
+    out_dir: Annotated[Path, typer.Argument(help="Output folder (must not exist, or be empty).")],
+    world: Annotated[
+        str | None, typer.Option(help="lab | office | willow | path of a map_server YAML.")
+    ] = None,
+    trials: Annotated[int | None, typer.Option(help="Number of kidnap positions.")] = None,
+    env: Annotated[str | None, typer.Option(help="static | dynamic | both.")] = None,
+    fmt: Annotated[str | None, typer.Option("--format", help="Bag format: mcap | sqlite3 | ros1.")] = None,
+    image_size: Annotated[str | None, typer.Option(help="Camera image size WxH, e.g. 320x240.")] = None,
+    camera_rate: Annotated[float | None, typer.Option(help="Trial camera rate (Hz).")] = None,
+    gt_format: Annotated[str | None, typer.Option(help="timestamped | vicon-tracker.")] = None,
+    seed: SeedOpt = None,
+    config: ConfigOpt = None,
+    sets: SetOpt = None,
+) -> None:
+    from vprtool.pipeline.sim import simulate
+
+    cfg = _config(config, sets, seed)
+    sc = cfg.sim
+    if world is not None:
+        sc.world = world
+    if trials is not None:
+        sc.trials = trials
+    if env is not None:
+        sc.env = env
+    if fmt is not None:
+        sc.format = fmt
+    if camera_rate is not None:
+        sc.camera_rate_hz = camera_rate
+    if gt_format is not None:
+        sc.gt_format = gt_format
+    if image_size is not None:
+        try:
+            w, h = (int(v) for v in image_size.lower().split("x"))
+        except ValueError:
+            raise ConfigError(f"--image-size {image_size!r} must look like WxH, e.g. 320x240") from None
+        sc.image_width, sc.image_height = w, h
+    with RichProgress() as progress:
+        result = simulate(out_dir, sc, cfg.seed, progress=progress)
+    write_effective_config(cfg, out_dir)
+    out.print(f"wrote {out_dir} ({result.summary()})")
+    out.print(f"manifest: {out_dir / 'manifest.json'}")
+
+
+# --- build-db -------------------------------------------------------------------------------
+@app.command(
+    "build-db",
+    help="Build an image/pose database from a mapping bag (extract, sparsify 15 cm / 10 deg, embed). "
+    "Example: vprtool build-db out/lab/mapping --out db",
+)
+def build_db_cmd(
+    bag: Annotated[Path, typer.Argument(help="Mapping bag (ROS 1 .bag, ROS 2 folder, or .mcap).")],
+    out_dir: Annotated[Path, typer.Option("--out", "-o", help="Database folder to write.")],
+    image_topic: Annotated[str | None, typer.Option(help="Image topic (auto-detected by type).")] = None,
+    pose_source: Annotated[
+        str | None, typer.Option(help="'tf' or a pose topic (PoseStamped, Odometry ...).")
+    ] = None,
+    map_frame: Annotated[str | None, typer.Option(help="Map frame id.")] = None,
+    base_frame: Annotated[str | None, typer.Option(help="Robot base frame id.")] = None,
+    rate: Annotated[float | None, typer.Option(help="At most this many images per second (Hz).")] = None,
+    min_dist: Annotated[
+        float | None, typer.Option(help="Sparsify: keep when moved at least this far (m).")
+    ] = None,
+    min_yaw_deg: Annotated[
+        float | None, typer.Option(help="Sparsify: or turned at least this much (deg).")
+    ] = None,
+    backbone: Annotated[str | None, typer.Option(help="resnet50 | efficientnet-lite0.")] = None,
+    weights: Annotated[
+        Path | None, typer.Option(help="Backbone weights file (torchvision format for resnet50).")
+    ] = None,
+    device: Annotated[str | None, typer.Option(help="auto | cpu | cuda.")] = None,
+    batch_size: Annotated[int | None, typer.Option(help="Images per forward pass.")] = None,
+    float16: Annotated[bool, typer.Option("--float16", help="Store descriptors as float16.")] = False,
+    force: Annotated[bool, typer.Option("--force", help="Replace a different database in --out.")] = False,
+    config: ConfigOpt = None,
+    sets: SetOpt = None,
+) -> None:
+    from vprtool.pipeline.build_db import build_db
+
+    cfg = _config(config, sets)
+    d, m = cfg.database, cfg.model
+    for obj, name, val in (
+        (d, "image_topic", image_topic),
+        (d, "pose_source", pose_source),
+        (d, "map_frame", map_frame),
+        (d, "base_frame", base_frame),
+        (d, "rate_hz", rate),
+        (d, "min_dist", min_dist),
+        (d, "min_yaw_deg", min_yaw_deg),
+        (m, "backbone", backbone),
+        (m, "weights", str(weights) if weights else None),
+        (m, "device", device),
+        (m, "batch_size", batch_size),
+    ):
+        if val is not None:
+            setattr(obj, name, val)
+    if float16:
+        m.dtype = "float16"
+    with RichProgress() as progress:
+        result = build_db(bag, out_dir, cfg, force=force, progress=progress)
+    table = Table("stage", "value", title=f"database {out_dir}")
+    for k, v in result.summary_rows():
+        table.add_row(k, v)
+    out.print(table)
+
+
+# --- relocalize -----------------------------------------------------------------------------
+@app.command(
+    "relocalize",
+    help="Relocalize kidnapped robots: query spin, top-N retrieval, DBSCAN, particle filter on the map. "
+    "Example: vprtool relocalize out/lab/manifest.json --db db --map out/lab/map.yaml --out runs/vpr",
+)
+def relocalize_cmd(
+    bags: Annotated[list[Path], typer.Argument(help="Query bags, or a simulator manifest.json.")],
+    map_yaml: Annotated[Path, typer.Option("--map", help="Saved map (map_server YAML).")],
+    out_dir: Annotated[Path, typer.Option("--out", "-o", help="Run folder; one sub-folder per bag.")],
+    db: Annotated[Path | None, typer.Option("--db", help="Image database (required in vpr mode).")] = None,
+    mode: Annotated[
+        str, typer.Option(help="vpr (VPR seeds the filter) | global (lidar only, uniform).")
+    ] = "vpr",
+    start: Annotated[
+        float | None, typer.Option(help="Query window start, seconds from the bag's first message.")
+    ] = None,
+    end: Annotated[
+        float | None, typer.Option(help="Query window end, seconds from the bag's first message.")
+    ] = None,
+    seed: SeedOpt = None,
+    config: ConfigOpt = None,
+    sets: SetOpt = None,
+) -> None:
+    from vprtool.pipeline.relocalize import relocalize, summary_table_rows
+
+    cfg = _config(config or "default", sets, seed)
+    if start is not None:
+        cfg.query.start_s = start
+    if end is not None:
+        cfg.query.end_s = end
+    with RichProgress() as progress:
+        results = relocalize(
+            bags, map_yaml=map_yaml, out_dir=out_dir, db_dir=db, mode=mode, cfg=cfg, progress=progress
+        )
+    header, rows = summary_table_rows(results)
+    table = Table(*header, title=f"relocalization ({mode}) → {out_dir}")
+    for r in rows:
+        table.add_row(*r)
+    out.print(table)
+
+
+# --- evaluate -------------------------------------------------------------------------------
+@app.command(
+    "evaluate",
+    help="Score relocalization runs against (Vicon) ground truth: Table 5.1, error plots, vpr vs global. "
+    "Example: vprtool evaluate runs/vpr runs/global --gt out/lab/manifest.json --out report",
+)
+def evaluate_cmd(
+    run_dirs: Annotated[list[Path], typer.Argument(help="Run folders written by relocalize.")],
+    gt: Annotated[
+        Path, typer.Option("--gt", help="Ground-truth file, folder of them, or simulator manifest.json.")
+    ],
+    out_dir: Annotated[Path, typer.Option("--out", "-o", help="Report folder.")] = Path("report"),
+    calibration: Annotated[Path | None, typer.Option(help="SE(2) Vicon→map calibration YAML.")] = None,
+    calibrate: Annotated[
+        Path | None, typer.Option(help="Ground truth of a calibration (mapping) run.")
+    ] = None,
+    calibrate_bag: Annotated[
+        Path | None, typer.Option(help="Bag of the calibration run (TF map→base_link).")
+    ] = None,
+    success_dist: Annotated[
+        float | None, typer.Option(help="Success: final position error at most this (m).")
+    ] = None,
+    success_yaw_deg: Annotated[
+        float | None, typer.Option(help="Success: final yaw error at most this (deg).")
+    ] = None,
+    gt_start: Annotated[
+        float | None, typer.Option(help="Vicon recording start (s since epoch) if no sidecar.")
+    ] = None,
+    rotation: Annotated[
+        str, typer.Option(help="Vicon rotation convention: euler-xyz | helical.")
+    ] = "euler-xyz",
+    config: ConfigOpt = None,
+    sets: SetOpt = None,
+) -> None:
+    from vprtool.pipeline.evaluate import evaluate
+
+    cfg = _config(config, sets)
+    if success_dist is not None:
+        cfg.eval.success_dist = success_dist
+    if success_yaw_deg is not None:
+        cfg.eval.success_yaw_deg = success_yaw_deg
+    result = evaluate(
+        run_dirs,
+        gt,
+        out_dir,
+        cfg.eval,
+        calibration=calibration,
+        calibrate_gt=calibrate,
+        calibrate_bag=calibrate_bag,
+        gt_start_ns=None if gt_start is None else int(round(gt_start * 1e9)),
+        rotation=rotation,
+        full_config=cfg,
+    )
+    for renderable in result.renderables():
+        out.print(renderable)
+    out.print(f"report: {out_dir / 'report.md'}")
+
+
+# --- demo -----------------------------------------------------------------------------------
+@app.command(
+    "demo",
+    help="Run the whole chain on the bundled samples (build-db, relocalize vpr + global, evaluate). "
+    "Example: vprtool demo --out demo-out",
+)
+def demo_cmd(
+    out_dir: Annotated[
+        Path, typer.Option("--out", "-o", help="Folder for the database, runs and report.")
+    ] = Path("demo-out"),
+    samples: Annotated[
+        Path | None, typer.Option(help="Simulator output to use instead of data-samples/lab.")
+    ] = None,
+    simulate: Annotated[
+        int | None, typer.Option(help="Simulate a fresh lab set with this many trials instead.")
+    ] = None,
+    seed: SeedOpt = None,
+    config: ConfigOpt = None,
+    sets: SetOpt = None,
+) -> None:
+    from vprtool.pipeline.demo import run_demo
+
+    cfg = _config(config or "default", sets, seed)
+    with RichProgress() as progress:
+        result = run_demo(out_dir, cfg, samples=samples, simulate_trials=simulate, progress=progress)
+    write_effective_config(cfg, out_dir)
+    for renderable in result.evaluation.renderables():
+        out.print(renderable)
+    total = sum(result.timings.values())
+    out.print(f"database: {result.db_dir}   runs: {', '.join(str(p) for p in result.run_dirs.values())}")
+    out.print(f"report and plots: {result.report_dir / 'report.md'}   ({total:.0f} s)")
+
+
+# --- detect ---------------------------------------------------------------------------------
+def _parse_pose(text: str) -> tuple[float, float, float]:
+    try:
+        x, y, yaw = (float(v) for v in text.split(","))
+    except ValueError:
+        raise ConfigError(f"--initial-pose {text!r} must be x,y,yaw (metres, metres, radians)") from None
+    return x, y, yaw
+
+
+@app.command(
+    "detect",
+    help="Find kidnap events in a recorded run with a tracking particle filter (max-weight, entropy, w_fast/w_slow). "
+    "Example: vprtool detect run.bag --map map.yaml --out detect",
+)
+def detect_cmd(
+    bag: Annotated[Path, typer.Argument(help="A recorded run (scans + odometry).")],
+    map_yaml: Annotated[Path, typer.Option("--map", help="Saved map (map_server YAML).")],
+    out_dir: Annotated[
+        Path, typer.Option("--out", "-o", help="Folder for the score CSV, plot and events.")
+    ] = Path("detect"),
+    initial_pose: Annotated[
+        str | None, typer.Option(help="x,y,yaw at the first scan (default: from the bag's TF map→base_link).")
+    ] = None,
+    detector: Annotated[str | None, typer.Option(help="max-weight | entropy | wfast-wslow.")] = None,
+    threshold: Annotated[
+        float | None, typer.Option(help="Detector threshold (default: the detector's own).")
+    ] = None,
+    truth: Annotated[
+        str | None,
+        typer.Option(help="True kidnap times (s from bag start), comma-separated, to score detection."),
+    ] = None,
+    force: Annotated[bool, typer.Option("--force", help="Write into a non-empty --out.")] = False,
+    seed: SeedOpt = None,
+    config: ConfigOpt = None,
+    sets: SetOpt = None,
+) -> None:
+    from vprtool.pipeline.detect import detect
+
+    cfg = _config(config or "default", sets, seed)
+    if detector is not None:
+        cfg.detect.detector = detector
+    if threshold is not None:
+        cfg.detect.threshold = threshold
+    times = None
+    if truth is not None:
+        try:
+            times = [float(v) for v in truth.split(",") if v.strip()]
+        except ValueError:
+            raise ConfigError(f"--truth {truth!r} must be comma-separated seconds, e.g. 12.5,40") from None
+    pose = _parse_pose(initial_pose) if initial_pose else None
+    with RichProgress() as progress:
+        result = detect(
+            bag,
+            map_yaml,
+            out_dir,
+            cfg,
+            initial_pose=pose,
+            progress=progress,
+            true_kidnap_times_s=times,
+            overwrite=force,
+        )
+    table = Table(
+        "event",
+        "start (s)",
+        "detected (s)",
+        "end (s)",
+        "peak score",
+        title=f"kidnap events ({result.detector})",
+    )
+    for i, e in enumerate(result.events, 1):
+        end = f"{e.t_end:.2f}" if e.t_end is not None else "—"
+        table.add_row(str(i), f"{e.t_start:.2f}", f"{e.t_detect:.2f}", end, f"{e.peak:.3f}")
+    out.print(table)
+    if result.evaluation:
+        ev = result.evaluation
+        out.print(f"detection vs truth: {json.dumps(ev, default=str)}")
+    out.print(f"scores: {result.score_csv}   plot: {result.plot}   events: {result.events_json}")
+
+
+# --- import carmen ---------------------------------------------------------------------------
+@import_app.command(
+    "carmen",
+    help="Convert a CARMEN laser log (FLASER lines, .log or .log.gz) to a ROS 2 bag, a map and ground truth. "
+    "Example: vprtool import carmen intel-corrected.log.gz --out intel",
+)
+def import_carmen_cmd(
+    log: Annotated[Path, typer.Argument(help="CARMEN log file (plain or gzip).")],
+    out_dir: Annotated[Path, typer.Option("--out", "-o", help="Output folder.")],
+    fov_deg: Annotated[
+        float, typer.Option(help="Laser field of view (deg), centred on the heading.")
+    ] = 180.0,
+    odom_noise: Annotated[
+        str | None, typer.Option(help="Odometry noise alphas a1,a2,a3,a4 for the synthesised drift.")
+    ] = None,
+    fmt: Annotated[str, typer.Option("--format", help="Bag format: mcap | sqlite3 | ros1.")] = "mcap",
+    resolution: Annotated[float, typer.Option(help="Map resolution (m/cell).")] = 0.05,
+    force: Annotated[bool, typer.Option("--force", help="Replace an existing --out.")] = False,
+    seed: SeedOpt = None,
+) -> None:
+    from vprtool.pipeline.carmen import DEFAULT_ODOM_NOISE, import_carmen
+
+    noise = DEFAULT_ODOM_NOISE
+    if odom_noise is not None:
+        try:
+            vals = tuple(float(v) for v in odom_noise.split(","))
+            if len(vals) != 4:
+                raise ValueError
+        except ValueError:
+            raise ConfigError(f"--odom-noise {odom_noise!r} must be four numbers a1,a2,a3,a4") from None
+        noise = vals  # type: ignore[assignment]
+    with RichProgress() as progress:
+        r = import_carmen(
+            log,
+            out_dir,
+            fov_deg=fov_deg,
+            odom_noise=noise,
+            seed=seed or 0,
+            fmt=fmt,
+            resolution=resolution,
+            progress=progress,
+            overwrite=force,
+        )
+    table = Table("property", "value", show_header=False, title=f"imported {log.name}")
+    table.add_row("bag", str(r.bag))
+    table.add_row(
+        "map", f"{r.map_yaml} ({r.map_size_cells[0]} x {r.map_size_cells[1]} cells at {r.map_resolution:g} m)"
+    )
+    table.add_row(
+        "scans x beams", f"{r.scans} x {r.beams} (first beam {r.first_beam_deg:g} deg, FOV {r.fov_deg:g} deg)"
+    )
+    table.add_row("duration", f"{r.duration_s:.1f} s, path {r.path_length_m:.1f} m")
+    table.add_row("map crispness", f"{100 * r.crispness:.1f} % of endpoints within one cell of a wall")
+    table.add_row(
+        "synthetic odometry drift",
+        f"{r.odom_final_error_m:.2f} m, {r.odom_final_error_deg:.1f} deg at the end",
+    )
+    out.print(table)
+
+
+# --- db -------------------------------------------------------------------------------------
+@db_app.command(
+    "info", help="Counts, extent, backbone and thresholds of a database. Example: vprtool db info db"
+)
+def db_info_cmd(db: Annotated[Path, typer.Argument(help="Database folder written by build-db.")]) -> None:
+    from vprtool.io.database import database_info
+
+    info = database_info(db)
+    table = Table("property", "value", show_header=False, title=f"database {db}")
+    for k, v in info.summary_rows():
+        table.add_row(k, v)
+    out.print(table)
+
+
+@db_app.command(
+    "sparsify",
+    help="Write a sparser copy of a database (distance OR yaw threshold), without re-embedding. "
+    "Example: vprtool db sparsify db --out db-30cm --min-dist 0.3 --min-yaw-deg 20",
+)
+def db_sparsify_cmd(
+    db: Annotated[Path, typer.Argument(help="Database folder.")],
+    out_dir: Annotated[Path, typer.Option("--out", "-o", help="New database folder.")],
+    min_dist: Annotated[float, typer.Option(help="Keep when moved at least this far (m).")] = 0.15,
+    min_yaw_deg: Annotated[float, typer.Option(help="Or turned at least this much (deg).")] = 10.0,
+    force: Annotated[bool, typer.Option("--force", help="Replace an existing --out.")] = False,
+) -> None:
+    from vprtool.io.database import sparsify_database
+
+    r = sparsify_database(db, out_dir, min_dist=min_dist, min_yaw_deg=min_yaw_deg, force=force)
+    out.print(f"kept {r.n_out} of {r.n_in} images (≥ {r.min_dist:g} m or ≥ {r.min_yaw_deg:g} deg) → {r.dst}")
+
+
+@db_app.command(
+    "plot",
+    help="Plot database poses as arrows on the map (dense path vs sparse database, like thesis Figs 3.2/3.3). "
+    "Example: vprtool db plot db --map map.yaml --out db.png",
+)
+def db_plot_cmd(
+    db: Annotated[Path, typer.Argument(help="Database folder.")],
+    map_yaml: Annotated[Path, typer.Option("--map", help="Saved map (map_server YAML).")],
+    out_png: Annotated[Path, typer.Option("--out", "-o", help="PNG to write.")] = Path("database.png"),
+    bag: Annotated[
+        Path | None,
+        typer.Option(help="The mapping bag, to draw the dense path (all images) under the database."),
+    ] = None,
+) -> None:
+    from vprtool.io.database import load_database
+    from vprtool.io.maps import load_map
+    from vprtool.report.plots import plot_database
+
+    grid = load_map(map_yaml)
+    database = load_database(db, check_images=False)
+    dense = database.poses
+    if bag is not None:
+        from vprtool.pipeline.build_db import dense_poses
+
+        dense = dense_poses(bag, _config(None, None))
+    plot_database(grid, dense, out_png, sparse_poses=database.poses)
+    out.print(f"wrote {out_png} ({len(database.poses)} database poses)")
 
 
 # --- entry point ------------------------------------------------------------------------------

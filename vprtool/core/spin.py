@@ -32,9 +32,9 @@ def find_spins(
     y: ArrayLike,
     yaw: ArrayLike,
     min_rate: float = 0.3,
-    max_speed: float = 0.05,
+    max_speed: float = 0.1,
     min_rotation: float = np.pi,
-    smooth_s: float = 0.5,
+    smooth_s: float = 1.0,
 ) -> list[Spin]:
     """Intervals where the robot turns at ≥ ``min_rate`` rad/s while moving ≤ ``max_speed`` m/s.
 

@@ -1,0 +1,134 @@
+"""relocalize end to end on a simulated lab: VPR seeds, the filter converges, results are
+reproducible, and global mode runs the same filter from a uniform cloud."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.pipeline.conftest import small_cfg
+from vprtool.errors import ConfigError, RunError
+from vprtool.pipeline.relocalize import expand_jobs, relocalize
+
+
+def _truth_at(lab: Path, name: str, t_s: float, bag_start_ns: int) -> np.ndarray:
+    """True map-frame pose from the simulator's hidden truth (tests only)."""
+    from vprtool.io.groundtruth import read_trajectory
+
+    manifest = json.loads((lab / "manifest.json").read_text())
+    trial = next(t for t in manifest["trials"] if t["name"] == name)
+    off = json.loads((lab / "truth" / "vicon_to_map.json").read_text())
+    traj = read_trajectory(lab / trial["gt"])
+    from vprtool.core.calibration import apply_se2
+
+    p = traj.interpolate([bag_start_ns + int(round(t_s * 1e9))], tolerance_ns=int(5e7))
+    return apply_se2([off["x"], off["y"], off["yaw"]], p)[0]
+
+
+@pytest.fixture(scope="module")
+def vpr_runs(lab: Path, lab_db: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list]:
+    out = tmp_path_factory.mktemp("runs") / "vpr"
+    res = relocalize([lab / "manifest.json"], lab / "map.yaml", out, lab_db, "vpr", small_cfg(), plots=True)
+    return out, res
+
+
+def test_vpr_mode_converges_close_to_the_truth(lab: Path, vpr_runs: tuple[Path, list]) -> None:
+    out, results = vpr_runs
+    assert len(results) == 4
+    good = 0
+    for r in results:
+        assert (out / r.name / "result.json").exists() and (out / r.name / "trace.csv").exists()
+        if r.converged:
+            t = _truth_at(lab, r.name, r.final_pose["t_s"], r.bag_start_ns)
+            err = math.hypot(r.final_pose["x"] - t[0], r.final_pose["y"] - t[1])
+            yaw = abs(math.remainder(r.final_pose["yaw"] - t[2], 2 * math.pi))
+            good += err < 0.3 and yaw < math.radians(15)
+    assert good >= 3, [(r.name, r.converged, r.final_pose) for r in results]
+
+
+def test_result_json_has_the_contract_keys(vpr_runs: tuple[Path, list]) -> None:
+    out, results = vpr_runs
+    r = json.loads((out / results[0].name / "result.json").read_text())
+    for key in (
+        "name",
+        "bag",
+        "mode",
+        "initial_pose",
+        "final_pose",
+        "converged",
+        "time_to_converge_s",
+        "clusters",
+        "hypotheses",
+        "timings",
+        "bag_start_ns",
+        "trigger_t_s",
+    ):
+        assert key in r
+    assert set(r["initial_pose"]) == {"x", "y", "yaw", "t_s"}
+    assert r["mode"] == "vpr" and r["clusters"] and r["hypotheses"]
+    header = (out / results[0].name / "trace.csv").read_text().splitlines()[0]
+    assert header == "t_s,x,y,yaw,score,spread,particles"
+    assert (out / "config.yaml").exists()
+    for png in ("matches.png", "clusters.png", "particles_init.png", "particles_final.png"):
+        assert (out / results[0].name / png).stat().st_size > 1000
+
+
+def test_initial_yaw_from_rotation_is_close(lab: Path, vpr_runs: tuple[Path, list]) -> None:
+    _, results = vpr_runs
+    errs = []
+    for r in results:
+        t = _truth_at(lab, r.name, r.initial_pose["t_s"], r.bag_start_ns)
+        errs.append(abs(math.degrees(math.remainder(r.initial_pose["yaw"] - t[2], 2 * math.pi))))
+    assert float(np.median(errs)) < 20.0, errs
+
+
+def test_same_seed_same_numbers(lab: Path, lab_db: Path, tmp_path: Path) -> None:
+    bag = [lab / "bags" / "trial_01_static"]
+    a = relocalize(bag, lab / "map.yaml", tmp_path / "a", lab_db, "vpr", small_cfg(seed=3), plots=False)[0]
+    b = relocalize(bag, lab / "map.yaml", tmp_path / "b", lab_db, "vpr", small_cfg(seed=3), plots=False)[0]
+    assert a.final_pose == b.final_pose and a.initial_pose == b.initial_pose
+    assert (tmp_path / "a" / a.name / "trace.csv").read_text() == (
+        tmp_path / "b" / b.name / "trace.csv"
+    ).read_text()
+
+
+def test_global_mode_needs_no_database(lab: Path, tmp_path: Path) -> None:
+    cfg = small_cfg(**{"filter.particles": 3000, "filter.time_limit_s": 15})
+    res = relocalize(
+        [lab / "bags" / "trial_01_static"], lab / "map.yaml", tmp_path / "g", None, "global", cfg, plots=False
+    )
+    r = res[0]
+    assert r.mode == "global" and r.initial_pose is None
+    trace = (tmp_path / "g" / r.name / "trace.csv").read_text().splitlines()
+    assert len(trace) > 5
+    # the filter narrows the cloud: spread falls from map scale
+    spreads = [float(line.split(",")[5]) for line in trace[1:]]
+    assert spreads[-1] < spreads[0]
+
+
+def test_bad_input(lab: Path, lab_db: Path, tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="--db"):
+        relocalize(
+            [lab / "bags" / "trial_01_static"], lab / "map.yaml", tmp_path / "x", None, "vpr", small_cfg()
+        )
+    with pytest.raises(ConfigError, match="mode"):
+        relocalize(
+            [lab / "bags" / "trial_01_static"], lab / "map.yaml", tmp_path / "x", lab_db, "magic", small_cfg()
+        )
+    with pytest.raises(RunError, match="share the run name"):
+        expand_jobs([lab / "bags" / "trial_01_static", lab / "bags" / "trial_01_static"])
+    # the mapping run drives around: --start/--end after the end of the bag finds no images
+    with pytest.raises(RunError):
+        relocalize(
+            [lab / "bags" / "trial_01_static"],
+            lab / "map.yaml",
+            tmp_path / "y",
+            lab_db,
+            "vpr",
+            small_cfg(**{"query.start_s": 1000.0, "query.end_s": 1001.0}),
+        )
+    assert not (tmp_path / "y" / "trial_01_static").exists()

@@ -1,0 +1,602 @@
+"""``vprtool relocalize``: query spin → top-N retrieval → DBSCAN → initial pose → particle filter.
+
+Thesis chapter 3.2–3.5. One call handles several bags (or a simulator ``manifest.json``) and
+writes, per bag, ``RUN_DIR/<name>/result.json``, ``trace.csv`` and plots (atomically).
+
+Times: ``t_s`` values are seconds from the bag's first message; ``bag_start_ns`` in
+result.json turns them back into bag time (ns).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vprtool.config import Config, write_effective_config
+from vprtool.core.clustering import cluster_matches, hypotheses_default, initial_pose_thesis
+from vprtool.core.geometry import angle_diff
+from vprtool.core.grid import OccupancyGrid
+from vprtool.core.particle_filter import ParticleFilter
+from vprtool.core.retrieval import Index
+from vprtool.core.sensor import LikelihoodField
+from vprtool.core.spin import find_spins
+from vprtool.core.trajectory import Trajectory
+from vprtool.errors import BagError, ConfigError, RunError, TfError
+from vprtool.io.bag_types import IMAGE_TYPES, ODOM, SCAN
+from vprtool.io.bags import open_bag
+from vprtool.io.files import atomic_dir, atomic_write_json
+from vprtool.io.maps import load_map
+
+Progress = Callable[[str, int, "int | None"], None]
+MODES = ("vpr", "global")
+
+
+@dataclass
+class BagJob:
+    """One bag to relocalize and the name its results go under."""
+
+    name: str
+    bag: Path
+
+
+@dataclass
+class RelocResult:
+    """What one relocalization produced (also written as result.json)."""
+
+    name: str
+    bag: str
+    mode: str
+    bag_start_ns: int
+    initial_pose: dict[str, float] | None
+    final_pose: dict[str, float]
+    converged: bool
+    time_to_converge_s: float | None
+    trigger_t_s: float
+    converged_t_s: float | None
+    spin: dict[str, float] | None
+    clusters: list[dict[str, Any]] = field(default_factory=list)
+    hypotheses: list[dict[str, Any]] = field(default_factory=list)
+    queries: int = 0
+    matches: int = 0
+    timings: dict[str, float] = field(default_factory=dict)
+    run_dir: str = ""
+    reason: str = ""
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "bag": self.bag,
+            "mode": self.mode,
+            "bag_start_ns": self.bag_start_ns,
+            "initial_pose": self.initial_pose,
+            "final_pose": self.final_pose,
+            "converged": self.converged,
+            "time_to_converge_s": self.time_to_converge_s,
+            "trigger_t_s": self.trigger_t_s,
+            "converged_t_s": self.converged_t_s,
+            "reason": self.reason,
+            "spin": self.spin,
+            "queries": self.queries,
+            "matches": self.matches,
+            "clusters": self.clusters,
+            "hypotheses": self.hypotheses,
+            "timings": self.timings,
+        }
+
+
+# --- inputs -----------------------------------------------------------------------------------
+def expand_jobs(inputs: list[Path]) -> list[BagJob]:
+    """Bags as given, or the trials of a simulator manifest.json (named by trial)."""
+    jobs: list[BagJob] = []
+    for p in inputs:
+        p = Path(p)
+        if p.suffix == ".json" and p.is_file():
+            try:
+                manifest = json.loads(p.read_text())
+                trials = manifest["trials"]
+                jobs += [BagJob(str(t["name"]), (p.parent / t["bag"]).resolve()) for t in trials]
+            except (json.JSONDecodeError, KeyError, TypeError) as e:
+                raise RunError(f"{p} is not a simulator manifest.json (trials[].name/bag): {e}") from None
+        else:
+            name = p.name[:-4] if p.name.endswith(".bag") else p.stem if p.suffix == ".mcap" else p.name
+            jobs.append(BagJob(name, p))
+    names = [j.name for j in jobs]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise RunError(
+            f"several bags share the run name(s) {', '.join(dup)}: rename them or run them separately"
+        )
+    if not jobs:
+        raise RunError("no bags given")
+    return jobs
+
+
+@dataclass
+class _Odom:
+    t_ns: np.ndarray
+    poses: np.ndarray  # (n, 3) odom frame, yaw wrapped
+
+    def at(self, t_ns: np.ndarray | int) -> np.ndarray:
+        traj = Trajectory(self.t_ns, self.poses, "odom")
+        return traj.interpolate(np.atleast_1d(t_ns), tolerance_ns=int(0.2e9))
+
+
+def _read_odom(bag: Any, topic: str) -> _Odom:
+    ts, ps = [], []
+    last = None
+    for _, t, msg in bag.messages([topic]):
+        if last is not None and t <= last:
+            continue
+        ts.append(t)
+        ps.append((msg.x, msg.y, msg.yaw))
+        last = t
+    if len(ts) < 2:
+        raise BagError(
+            f"{bag.path}: odometry topic {topic} has fewer than 2 messages; the filter needs odometry"
+        )
+    return _Odom(np.asarray(ts, dtype=np.int64), np.asarray(ps, dtype=np.float64))
+
+
+def _laser_offset(bag: Any, base_frame: str, laser_frame: str, t_ns: int) -> np.ndarray:
+    """Pose of the laser in base_link from TF (static or not); zero when the bag has no TF for it."""
+    if not laser_frame or laser_frame == base_frame:
+        return np.zeros(3)
+    try:
+        tf = bag.read_tf(tolerance_ns=int(1e9))
+        return np.asarray(tf.lookup(base_frame, laser_frame, t_ns), dtype=np.float64)
+    except (TfError, BagError):
+        return np.zeros(3)
+
+
+# --- the filter loop --------------------------------------------------------------------------
+def _scan_stream(bag: Any, topic: str, start_ns: int, end_ns: int) -> Any:
+    for _, t, scan in bag.messages([topic], start_ns=start_ns, end_ns=end_ns):
+        yield t, scan
+
+
+def _pose_dict(p: np.ndarray, t_s: float) -> dict[str, float]:
+    return {"x": float(p[0]), "y": float(p[1]), "yaw": float(p[2]), "t_s": float(t_s)}
+
+
+def _make_filter(grid: OccupancyGrid, cfg: Config, laser_pose: np.ndarray) -> ParticleFilter:
+    f = cfg.filter
+    sensor = LikelihoodField(
+        grid,
+        z_hit=f.z_hit,
+        z_rand=f.z_rand,
+        sigma_hit=f.sigma_hit,
+        max_range=f.laser_max_range,
+        max_dist=f.likelihood_max_dist,
+        beams=f.beams,
+        laser_pose=tuple(float(v) for v in laser_pose),
+    )
+    return ParticleFilter(
+        sensor,
+        alphas=tuple(f.alphas),
+        update_min_d=f.update_min_d,
+        update_min_a=f.update_min_a,
+        resample_ess=f.resample_ess,
+        kld=f.kld,
+        min_particles=f.min_particles,
+        max_particles=f.max_particles,
+        pf_err=f.pf_err,
+        pf_z=f.pf_z,
+        likelihood_scale=f.likelihood_scale,
+    )
+
+
+def _run_filter(
+    pf: ParticleFilter,
+    bag: Any,
+    scan_topic: str,
+    odom: _Odom,
+    t0_ns: int,
+    bag_start_ns: int,
+    cfg: Config,
+    rng: np.random.Generator,
+) -> tuple[list[tuple[float, ...]], np.ndarray, bool, int, np.ndarray | None]:
+    """Feed scans after ``t0_ns`` with odometry until convergence or the time limit.
+
+    Returns trace rows, final pose, converged flag, time of the final pose (ns), and the
+    map-frame scan endpoints at the final pose (for the plot).
+    """
+    f = cfg.filter
+    limit_ns = t0_ns + int(f.time_limit_s * 1e9)
+    end_ns = min(limit_ns, int(odom.t_ns[-1]))
+    trace: list[tuple[float, ...]] = []
+    final = pf.estimate().pose
+    t_final = t0_ns
+    converged = False
+    last_scan = None
+    # The particles describe the robot at t0, so the odometry is anchored there; like AMCL the
+    # whole motion since the last update goes into one motion-model step once it exceeds
+    # update_min_d / update_min_a (the first scan is always weighed).
+    last = odom.at(t0_ns)[0]
+    for t, scan in _scan_stream(bag, scan_topic, t0_ns + 1, end_ns):
+        cur = odom.at(t)[0]
+        moved_d = float(np.hypot(cur[0] - last[0], cur[1] - last[1]))
+        moved_a = abs(float(angle_diff(cur[2], last[2])))
+        if trace and moved_d <= f.update_min_d and moved_a <= f.update_min_a:
+            continue
+        pf.predict(last, cur, rng)
+        last = cur
+        pf.update(scan.ranges, scan.angles(), rng, scan.range_min, scan.range_max, force=True)
+        est = pf.estimate()
+        trace.append(
+            (
+                (t - bag_start_ns) * 1e-9,
+                float(est.pose[0]),
+                float(est.pose[1]),
+                float(est.pose[2]),
+                float(est.score),
+                float(est.spread),
+                float(pf.n),
+            )
+        )
+        final = est.pose
+        t_final = t
+        last_scan = scan
+        if est.score >= f.converge_score and est.spread <= f.converge_spread:
+            converged = True
+            break
+    scan_xy = None
+    if last_scan is not None:
+        scan_xy = pf.scan_points(
+            final, last_scan.ranges, last_scan.angles(), last_scan.range_min, last_scan.range_max
+        )
+    return trace, np.asarray(final), converged, t_final, scan_xy
+
+
+# --- VPR --------------------------------------------------------------------------------------
+@dataclass
+class VprContext:
+    """What is loaded once per call in vpr mode: the database, its index and backbone."""
+
+    db: Any
+    index: Index
+    backbone: Any
+
+
+def load_vpr(db_dir: Path, cfg: Config) -> VprContext:
+    from vprtool.io.database import load_database
+    from vprtool.models import load_backbone
+
+    db = load_database(db_dir)
+    meta = db.meta
+    backbone = load_backbone(
+        meta["backbone"], weights=cfg.model.weights or meta.get("weights_path"), device=cfg.model.device
+    )
+    want = meta.get("weights_sha256")
+    if want and backbone.weights_sha256 != want:
+        raise ConfigError(
+            f"database {db_dir} was built with {meta['backbone']} weights {want[:12]}…, "
+            f"but the loaded weights are {backbone.weights_sha256[:12]}…: pass the same --set model.weights=FILE "
+            "or rebuild the database"
+        )
+    index = Index(
+        np.asarray(db.descriptors, dtype=np.float32), metric=cfg.retrieval.metric, dim=None, exact=True
+    )
+    return VprContext(db=db, index=index, backbone=backbone)
+
+
+def _query_images(
+    bag: Any, topic: str, start_ns: int, end_ns: int, rate_hz: float
+) -> tuple[list[int], list[np.ndarray]]:
+    """Images on a regular grid of ``rate_hz`` inside the window (camera stamps jitter, so each
+    grid slot takes the first image within a quarter period before it or later)."""
+    step = int(1e9 / rate_hz) if rate_hz > 0 else 0
+    ts: list[int] = []
+    imgs: list[np.ndarray] = []
+    target = start_ns
+    for _, t, img in bag.messages([topic], start_ns=start_ns, end_ns=end_ns):
+        if img.rgb is None or t < target - step // 4:
+            continue
+        ts.append(t)
+        imgs.append(img.rgb)
+        while target - step // 4 <= t and step > 0:
+            target += step
+    return ts, imgs
+
+
+def _vpr_hypotheses(
+    ctx: VprContext, bag: Any, image_topic: str, spin_start: int, t_ref: int, odom: _Odom, cfg: Config
+) -> tuple[list[dict[str, Any]], list[dict[str, Any]], dict[str, Any]]:
+    q_t, q_imgs = _query_images(bag, image_topic, spin_start, t_ref, cfg.query.rate_hz)
+    if not q_imgs:
+        raise RunError(
+            f"{bag.path}: no decodable image on {image_topic} during the spin; check --image-topic"
+        )
+    desc = ctx.backbone.embed(q_imgs)
+    matches = ctx.index.search(np.asarray(desc, dtype=np.float32), cfg.retrieval.top_n)
+    db_poses = np.asarray(ctx.db.poses, dtype=np.float64)
+    matched = db_poses[matches.db_idx]
+    c = cfg.cluster
+    result = cluster_matches(
+        matched[:, :2], matches.query_idx, matches.distance, c.eps, c.min_samples, c.lower_min_samples
+    )
+    q_t_arr = np.asarray(q_t, dtype=np.int64)
+    if c.mode == "thesis":
+        h = initial_pose_thesis(result, matched)
+        hyps = [h] if h is not None else []
+    else:
+        odom_q = odom.at(q_t_arr[matches.query_idx])[:, 2]
+        odom_ref = float(odom.at(t_ref)[0, 2])
+        hyps = hypotheses_default(result, matched, odom_q, odom_ref, c.top_k)
+    if not hyps:
+        raise RunError(
+            f"{bag.path}: DBSCAN found no cluster among {len(matches)} matches; check the database"
+        )
+    info = {
+        "query_t_ns": q_t,
+        "matches": matches,
+        "matched": matched,
+        "labels": result.labels,
+        "min_samples_used": result.min_samples_used,
+    }
+    return [cl.to_dict() for cl in result], hyps, info
+
+
+def _scan_check(
+    pf: ParticleFilter, hyps: list[dict[str, Any]], bag: Any, scan_topic: str, t_ref: int
+) -> list[dict[str, Any]]:
+    """Score each hypothesis against the scan nearest t_ref; refine its yaw by a coarse sweep."""
+    scan = None
+    for _, t, s in bag.messages([scan_topic], start_ns=t_ref - int(0.5e9), end_ns=t_ref + int(0.5e9)):
+        scan = s
+        if t >= t_ref:
+            break
+    if scan is None:
+        return hyps
+    out = []
+    for h in hyps:
+        yaws = h["yaw"] + np.deg2rad(np.arange(-30, 31, 5.0))
+        poses = np.column_stack([np.full(yaws.size, h["x"]), np.full(yaws.size, h["y"]), yaws])
+        scores = pf.score_poses(poses, scan.ranges, scan.angles(), scan.range_min, scan.range_max)
+        k = int(np.argmax(scores))
+        out.append({**h, "yaw": float(angle_diff(yaws[k], 0.0)), "scan_score": float(scores[k])})
+    best = max(o["scan_score"] for o in out)
+    for o in out:
+        o["kept"] = bool(o["scan_score"] >= 0.5 * best)
+    return out
+
+
+# --- one bag ----------------------------------------------------------------------------------
+def relocalize_bag(
+    job: BagJob,
+    grid: OccupancyGrid,
+    mode: str,
+    cfg: Config,
+    vpr: VprContext | None,
+    run_dir: Path,
+    plots: bool = True,
+) -> RelocResult:
+    """Relocalize one bag and write its folder under ``run_dir`` (atomically)."""
+    timings: dict[str, float] = {}
+    t_start = time.perf_counter()
+    rng = np.random.default_rng(cfg.seed)
+    with open_bag(job.bag) as bag:
+        bag_start = int(bag.start_ns)
+        scan_topic = bag.resolve_topic(None, (SCAN,), "laser scan")
+        odom_topic = bag.resolve_topic(None, (ODOM,), "odometry")
+        odom = _read_odom(bag, odom_topic)
+        first_scan = next(iter(bag.messages([scan_topic])), None)
+        if first_scan is None:
+            raise BagError(f"{job.bag}: scan topic {scan_topic} is empty")
+        laser = _laser_offset(bag, "base_link", first_scan[2].frame_id, first_scan[1])
+        timings["read_s"] = time.perf_counter() - t_start
+
+        q = cfg.query
+        win_start = bag_start + int(q.start_s * 1e9) if q.start_s is not None else None
+        win_end = bag_start + int(q.end_s * 1e9) if q.end_s is not None else None
+        spin_info: dict[str, float] | None = None
+        if win_start is None or win_end is None:
+            spins = find_spins(
+                odom.t_ns,
+                odom.poses[:, 0],
+                odom.poses[:, 1],
+                odom.poses[:, 2],
+                q.spin_min_rate,
+                q.spin_max_speed,
+            )
+            if win_start is not None:
+                spins = [s for s in spins if s.end_ns >= win_start]
+            if spins:
+                s0 = spins[0]
+                win_start = win_start if win_start is not None else s0.start_ns
+                if win_end is None:
+                    win_end = s0.turn_ns if s0.turn_ns is not None else s0.end_ns
+                spin_info = {
+                    "start_s": (s0.start_ns - bag_start) * 1e-9,
+                    "end_s": (s0.end_ns - bag_start) * 1e-9,
+                    "rotation_rad": s0.total_rotation,
+                }
+            elif mode == "vpr":
+                raise RunError(
+                    f"{job.bag}: found no in-place spin in the odometry; give the query window with --start/--end (s)"
+                )
+            else:
+                win_start = win_start if win_start is not None else int(odom.t_ns[0])
+                win_end = win_end if win_end is not None else win_start
+        assert win_start is not None and win_end is not None
+        if win_end < win_start:
+            raise ConfigError(f"--end ({q.end_s}) is before --start ({q.start_s})")
+
+        pf = _make_filter(grid, cfg, laser)
+        clusters: list[dict[str, Any]] = []
+        hyps: list[dict[str, Any]] = []
+        vinfo: dict[str, Any] = {}
+        initial: dict[str, float] | None = None
+        f = cfg.filter
+        t1 = time.perf_counter()
+        if mode == "vpr":
+            assert vpr is not None
+            image_topic = bag.resolve_topic(cfg.query.image_topic, IMAGE_TYPES, "image")
+            clusters, hyps, vinfo = _vpr_hypotheses(vpr, bag, image_topic, win_start, win_end, odom, cfg)
+            timings["vpr_s"] = time.perf_counter() - t1
+            t_ref = win_end
+            if cfg.cluster.scan_check and hyps:
+                hyps = _scan_check(pf, hyps, bag, scan_topic, t_ref)
+            seeds = [h for h in hyps if h.get("kept", True)] or hyps
+            # the reported VPR estimate: the best-scoring hypothesis against the scan, else the most voted
+            best = max(seeds, key=lambda h: (h.get("scan_score", 0.0), h.get("weight", 1.0)))
+            initial = _pose_dict(np.array([best["x"], best["y"], best["yaw"]]), (t_ref - bag_start) * 1e-9)
+            pf.init_gaussian(
+                [(h["x"], h["y"], h["yaw"], h.get("weight", 1.0)) for h in seeds],
+                f.init_sigma_xy,
+                f.init_sigma_yaw,
+                f.particles,
+                rng,
+            )
+        else:
+            t_ref = win_start
+            pf.init_uniform(f.particles, rng)
+        init_particles = pf.particles.copy()
+        t2 = time.perf_counter()
+        trace, final, converged, t_final, scan_xy = _run_filter(
+            pf, bag, scan_topic, odom, t_ref, bag_start, cfg, rng
+        )
+        timings["filter_s"] = time.perf_counter() - t2
+
+    trigger = win_start if mode == "vpr" else t_ref
+    ttc = (t_final - trigger) * 1e-9 if converged else None
+    reason = (
+        ""
+        if converged
+        else (
+            f"no convergence within {f.time_limit_s:g} s of bag time"
+            if trace
+            else "no scans after the query window"
+        )
+    )
+    result = RelocResult(
+        name=job.name,
+        bag=str(job.bag),
+        mode=mode,
+        bag_start_ns=bag_start,
+        initial_pose=initial,
+        final_pose=_pose_dict(final, (t_final - bag_start) * 1e-9),
+        converged=converged,
+        time_to_converge_s=ttc,
+        trigger_t_s=(trigger - bag_start) * 1e-9,
+        converged_t_s=(t_final - bag_start) * 1e-9 if converged else None,
+        spin=spin_info,
+        clusters=clusters,
+        hypotheses=hyps,
+        queries=len(vinfo.get("query_t_ns", [])),
+        matches=len(vinfo["matches"]) if "matches" in vinfo else 0,
+        timings=timings,
+        reason=reason,
+    )
+    t3 = time.perf_counter()
+    target = run_dir / job.name
+    with atomic_dir(target, overwrite=True) as tmp:
+        _write_trace(tmp / "trace.csv", trace)
+        if plots:
+            _plots(tmp, grid, vinfo, init_particles, pf.particles, scan_xy, final, mode)
+        result.timings["write_s"] = time.perf_counter() - t3
+        result.timings["total_s"] = time.perf_counter() - t_start
+        atomic_write_json(tmp / "result.json", result.to_json())
+    result.run_dir = str(target)
+    return result
+
+
+def _write_trace(path: Path, rows: list[tuple[float, ...]]) -> None:
+    lines = ["t_s,x,y,yaw,score,spread,particles"]
+    lines += [f"{r[0]:.6f},{r[1]:.6f},{r[2]:.6f},{r[3]:.6f},{r[4]:.6f},{r[5]:.6f},{int(r[6])}" for r in rows]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def _plots(
+    folder: Path,
+    grid: OccupancyGrid,
+    vinfo: dict[str, Any],
+    init_particles: np.ndarray,
+    particles: np.ndarray,
+    scan_xy: np.ndarray | None,
+    final: np.ndarray,
+    mode: str,
+) -> None:
+    from vprtool.report import plots
+
+    if mode == "vpr" and "matched" in vinfo:
+        xy = vinfo["matched"][:, :2]
+        plots.plot_matches_on_map(grid, xy, np.zeros(len(xy), dtype=np.int64), folder / "matches.png")
+        plots.plot_matches_on_map(grid, xy, vinfo["labels"], folder / "clusters.png")
+    plots.plot_particles(grid, init_particles, out_png=folder / "particles_init.png")
+    plots.plot_particles(grid, particles, scan_xy=scan_xy, out_png=folder / "particles_final.png")
+
+
+# --- many bags --------------------------------------------------------------------------------
+def relocalize(
+    bags: list[Path],
+    map_yaml: Path,
+    out_dir: Path,
+    db_dir: Path | None,
+    mode: str,
+    cfg: Config,
+    progress: Progress | None = None,
+    plots: bool = True,
+) -> list[RelocResult]:
+    """Relocalize every bag (or manifest trial); one result folder per bag under ``out_dir``."""
+    if mode not in MODES:
+        raise ConfigError(f"--mode {mode!r} is not one of {', '.join(MODES)}")
+    if mode == "vpr" and db_dir is None:
+        raise ConfigError("--mode vpr needs --db DB (an image database from build-db); or use --mode global")
+    jobs = expand_jobs(bags)
+    for j in jobs:
+        if not j.bag.exists():
+            raise BagError(f"bag {j.bag} does not exist")
+    grid = load_map(map_yaml)
+    vpr = load_vpr(Path(db_dir), cfg) if mode == "vpr" and db_dir is not None else None
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_effective_config(cfg, out_dir)
+    results = []
+    for i, job in enumerate(jobs):
+        if progress:
+            progress(f"relocalize ({mode})", i, len(jobs))
+        results.append(relocalize_bag(job, grid, mode, cfg, vpr, out_dir, plots=plots))
+    if progress:
+        progress(f"relocalize ({mode})", len(jobs), len(jobs))
+    return results
+
+
+def summary_table_rows(results: list[RelocResult]) -> tuple[list[str], list[list[str]]]:
+    header = [
+        "run",
+        "mode",
+        "initial (x, y, yaw°)",
+        "final (x, y, yaw°)",
+        "converged",
+        "time (s)",
+        "wall (s)",
+    ]
+    rows = []
+    for r in results:
+        ip = r.initial_pose
+        ini = f"{ip['x']:.2f}, {ip['y']:.2f}, {math.degrees(ip['yaw']):.0f}" if ip else "—"
+        fp = r.final_pose
+        fin = f"{fp['x']:.2f}, {fp['y']:.2f}, {math.degrees(fp['yaw']):.0f}"
+        ttc = f"{r.time_to_converge_s:.1f}" if r.time_to_converge_s is not None else "—"
+        rows.append(
+            [
+                r.name,
+                r.mode,
+                ini,
+                fin,
+                "yes" if r.converged else "no",
+                ttc,
+                f"{r.timings.get('total_s', 0):.2f}",
+            ]
+        )
+    return header, rows
+
+
+__all__ = ["relocalize", "relocalize_bag", "RelocResult", "BagJob", "expand_jobs", "summary_table_rows"]
