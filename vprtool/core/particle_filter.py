@@ -1,0 +1,493 @@
+"""AMCL-like particle filter on an occupancy grid (thesis section 3.5).
+
+State: ``particles`` (n, 3) poses of ``base_link`` in ``map`` (metres, radians) and their
+normalised ``log_weights`` (n,). One cycle is
+
+1. :meth:`ParticleFilter.predict` — odometry motion model (:mod:`vprtool.core.motion`);
+2. :meth:`ParticleFilter.update` — likelihood-field weights (:mod:`vprtool.core.sensor`),
+   gated like AMCL by ``update_min_d`` / ``update_min_a`` (only after the robot moved that
+   much since the last update; the first update always runs);
+3. low-variance (systematic) resampling when the effective sample size falls below
+   ``resample_ess * n``, optionally with Fox's KLD-adaptive particle count.
+
+:meth:`ParticleFilter.step` runs the three AMCL-style from one odometry pose and one scan.
+:meth:`ParticleFilter.estimate` gives the pose of the heaviest particle cluster, the spread
+of all particles and the convergence score (:meth:`LikelihoodField.score` of the best
+particle), and :meth:`ParticleFilter.converged` applies the thesis rule (score >= 0.85)
+plus a bound on the spread.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from vprtool.core.geometry import circular_mean, wrap_angle
+from vprtool.core.motion import sample_motion_odometry, wrap_scalar
+from vprtool.core.sensor import Beams, LikelihoodField
+
+
+@dataclass
+class UpdateStats:
+    """What one sensor update saw (before resampling). Inputs of the kidnap detectors.
+
+    ``max_log_likelihood``: best particle's scan log-likelihood (nats, sum over beams);
+    ``log_evidence``: log of the weighted mean likelihood ``sum_i w_i p(z | x_i)`` (AMCL's
+    ``w_avg``); ``entropy``: weight entropy normalised by ``log n`` (Eq. 3.9); ``max_weight``:
+    largest normalised weight (Eq. 3.11); ``score``: convergence score of the best particle.
+    """
+
+    n_particles: int
+    n_beams: int
+    ess: float
+    max_log_likelihood: float
+    log_evidence: float
+    entropy: float
+    max_weight: float
+    score: float
+    resampled: bool
+
+
+@dataclass
+class Estimate:
+    """Filter estimate: ``pose`` (x, y, yaw) in ``map``; ``spread`` = sqrt(var x + var y) of
+    all particles (m, weighted); ``yaw_std`` their circular std (rad); ``score`` in [0, 1]."""
+
+    pose: NDArray[np.float64]
+    spread: float
+    yaw_std: float
+    score: float
+    n_particles: int
+    ess: float
+
+
+def _logsumexp(a: NDArray[np.float64]) -> float:
+    m = float(np.max(a))
+    if not math.isfinite(m):
+        return m
+    return m + math.log(float(np.sum(np.exp(a - m))))
+
+
+def systematic_resample(weights: ArrayLike, m: int, rng: np.random.Generator) -> NDArray[np.int64]:
+    """Low-variance resampling (Thrun et al., table 4.4): ``m`` parent indices drawn with
+    one uniform offset; ``weights`` need not be normalised."""
+    w = np.asarray(weights, dtype=np.float64).ravel()
+    c = np.cumsum(w)
+    c /= c[-1]
+    u = (rng.random() + np.arange(m)) / m
+    idx = np.searchsorted(c, u, side="right")
+    return np.minimum(idx, w.size - 1).astype(np.int64)
+
+
+def kld_bound(k: ArrayLike, pf_err: float, pf_z: float) -> NDArray[np.float64]:
+    """Fox's KLD sample bound for ``k`` occupied bins (vectorised).
+
+    ``n = (k-1)/(2 err) * (1 - 2/(9(k-1)) + sqrt(2/(9(k-1))) z)^3``. Like Nav2 AMCL,
+    ``pf_z`` is used as the normal quantile ``z`` as given (default 0.99). k <= 1 gives 0.
+    """
+    kk = np.asarray(k, dtype=np.float64)
+    km1 = np.maximum(kk - 1.0, 1e-12)
+    b = 2.0 / (9.0 * km1)
+    x = 1.0 - b + np.sqrt(b) * pf_z
+    n = km1 / (2.0 * pf_err) * x**3
+    return np.asarray(np.where(kk <= 1.0, 0.0, np.ceil(n)), dtype=np.float64)
+
+
+class ParticleFilter:
+    """Monte Carlo localisation with explicit parameters (no config object).
+
+    Args:
+        sensor: the likelihood-field model (map, z_hit, z_rand, sigma_hit, beams, laser pose).
+        alphas: odometry noise alpha1..alpha4 (Nav2 default 0.2 each).
+        update_min_d: metres of travel between sensor updates (thesis 0.05).
+        update_min_a: radians of rotation between sensor updates (thesis 0.05).
+        resample_ess: resample when ESS < this fraction of the particle count.
+        kld: adapt the particle count when resampling (Fox's KLD sampling).
+        min_particles, max_particles, pf_err, pf_z: KLD settings (Nav2: 500, 2000, 0.05, 0.99).
+        kld_bin_xy, kld_bin_yaw: KLD histogram bins, metres and radians (0.5 m, 10 deg).
+        likelihood_scale: exponent on the scan likelihood (1 = the plain product over beams;
+            smaller values temper it for correlated beams, so fewer particles collapse).
+    """
+
+    def __init__(
+        self,
+        sensor: LikelihoodField,
+        alphas: Sequence[float] = (0.2, 0.2, 0.2, 0.2),
+        update_min_d: float = 0.05,
+        update_min_a: float = 0.05,
+        resample_ess: float = 0.5,
+        kld: bool = False,
+        min_particles: int = 500,
+        max_particles: int = 2000,
+        pf_err: float = 0.05,
+        pf_z: float = 0.99,
+        kld_bin_xy: float = 0.5,
+        kld_bin_yaw: float = math.radians(10.0),
+        likelihood_scale: float = 1.0,
+    ) -> None:
+        if len(alphas) != 4:
+            raise ValueError("alphas must hold four values (alpha1..alpha4)")
+        if kld and not 1 <= min_particles <= max_particles:
+            raise ValueError("need 1 <= min_particles <= max_particles for KLD sampling")
+        self.sensor = sensor
+        self.alphas = tuple(float(a) for a in alphas)
+        self.update_min_d = float(update_min_d)
+        self.update_min_a = float(update_min_a)
+        self.resample_ess = float(resample_ess)
+        self.kld = bool(kld)
+        self.min_particles = int(min_particles)
+        self.max_particles = int(max_particles)
+        self.pf_err = float(pf_err)
+        self.pf_z = float(pf_z)
+        self.kld_bin_xy = float(kld_bin_xy)
+        self.kld_bin_yaw = float(kld_bin_yaw)
+        self.likelihood_scale = float(likelihood_scale)
+        self.particles: NDArray[np.float64] = np.zeros((0, 3))
+        self.log_weights: NDArray[np.float64] = np.zeros(0)
+        self.updates = 0
+        self.last_stats: UpdateStats | None = None
+        self._moved_d = 0.0
+        self._moved_a = 0.0
+        self._last_odom: NDArray[np.float64] | None = None
+        self._best = 0
+        self._score = 0.0
+        self._free_xy: NDArray[np.float64] | None = None
+
+    # --- state --------------------------------------------------------------------------
+    @property
+    def n(self) -> int:
+        """Current number of particles."""
+        return int(self.particles.shape[0])
+
+    @property
+    def weights(self) -> NDArray[np.float64]:
+        """Normalised weights (n,)."""
+        return np.asarray(np.exp(self.log_weights), dtype=np.float64)
+
+    def ess(self) -> float:
+        """Effective sample size 1 / sum w² (n when uniform, 1 when degenerate)."""
+        w = self.weights
+        return float(1.0 / np.sum(w * w)) if w.size else 0.0
+
+    def set_particles(self, particles: ArrayLike, log_weights: ArrayLike | None = None) -> None:
+        """Replace the particle set (n, 3) (and its log-weights; uniform if None)."""
+        p = np.asarray(particles, dtype=np.float64).reshape(-1, 3).copy()
+        if p.shape[0] == 0:
+            raise ValueError("the particle set must not be empty")
+        p[:, 2] = wrap_angle(p[:, 2])
+        if log_weights is None:
+            lw = np.full(p.shape[0], -math.log(p.shape[0]))
+        else:
+            lw = np.asarray(log_weights, dtype=np.float64).ravel().copy()
+            lw -= _logsumexp(lw)
+        self.particles = p
+        self.log_weights = lw
+        self.updates = 0
+        self._moved_d = 0.0
+        self._moved_a = 0.0
+        self._last_odom = None
+        self._best = int(np.argmax(lw))
+        self._score = 0.0
+        self.last_stats = None
+
+    # --- initialisation -----------------------------------------------------------------
+    def _free_cells(self) -> NDArray[np.float64]:
+        if self._free_xy is None:
+            self._free_xy = self.sensor.grid.free_cells_world()
+        return self._free_xy
+
+    def init_gaussian(
+        self,
+        hypotheses: Sequence[Any],
+        sigma_xy: float,
+        sigma_yaw: float,
+        n: int,
+        rng: np.random.Generator,
+        free_only: bool = True,
+    ) -> None:
+        """Draw ``n`` particles around weighted pose hypotheses.
+
+        ``hypotheses``: (x, y, yaw, weight) tuples (``map``, metres, radians) or objects with
+        ``as_tuple()`` (``clustering.Hypothesis``); each gets particles in proportion to its
+        weight. Positions ~ N(hypothesis, sigma_xy²) per axis; yaw ~ N(yaw, sigma_yaw²), or
+        uniform when ``sigma_yaw >= pi`` (the thesis could not estimate yaw). With
+        ``free_only`` particles that land outside free space are drawn again (a few tries).
+        """
+        rows = [h.as_tuple() if hasattr(h, "as_tuple") else tuple(h) for h in hypotheses]
+        if not rows or n < 1:
+            raise ValueError("need at least one hypothesis and n >= 1")
+        hyp = np.asarray(rows, dtype=np.float64).reshape(-1, 4)
+        w = np.clip(hyp[:, 3], 0.0, None)
+        w = w / w.sum() if w.sum() > 0 else np.full(w.size, 1.0 / w.size)
+        which = rng.choice(hyp.shape[0], size=int(n), p=w)
+        centre = hyp[which]
+
+        def draw(m: NDArray[np.int64]) -> NDArray[np.float64]:
+            k = m.size
+            out = np.empty((k, 3))
+            out[:, :2] = centre[m, :2] + sigma_xy * rng.standard_normal((k, 2))
+            if sigma_yaw >= math.pi:
+                out[:, 2] = rng.uniform(-math.pi, math.pi, k)
+            else:
+                out[:, 2] = wrap_angle(centre[m, 2] + sigma_yaw * rng.standard_normal(k))
+            return out
+
+        allidx = np.arange(int(n))
+        p = draw(allidx)
+        if free_only:
+            for _ in range(10):
+                bad = np.nonzero(~self.sensor.grid.is_free(p[:, :2]))[0]
+                if bad.size == 0:
+                    break
+                p[bad] = draw(bad)
+        self.set_particles(p)
+
+    def init_uniform(self, n: int, rng: np.random.Generator) -> None:
+        """``n`` particles uniform over the free cells of the map, yaw uniform (global mode)."""
+        free = self._free_cells()
+        if free.shape[0] == 0:
+            raise ValueError("the map has no free cell to spread particles over")
+        res = self.sensor.grid.resolution
+        cells = free[rng.integers(0, free.shape[0], int(n))]
+        p = np.empty((int(n), 3))
+        # Jitter inside the cell (origin yaw ignored for the jitter: at most half a cell).
+        p[:, :2] = cells + rng.uniform(-0.5 * res, 0.5 * res, (int(n), 2))
+        p[:, 2] = rng.uniform(-math.pi, math.pi, int(n))
+        self.set_particles(p)
+
+    # --- the filter ---------------------------------------------------------------------
+    def _require(self) -> None:
+        if self.n == 0:
+            raise ValueError("initialise the filter first (init_gaussian, init_uniform or set_particles)")
+
+    def predict(self, odom_prev: ArrayLike, odom_now: ArrayLike, rng: np.random.Generator) -> None:
+        """Move the particles by the odometry step ``odom_prev -> odom_now`` (``odom`` poses)."""
+        self._require()
+        a = np.asarray(odom_prev, dtype=np.float64).reshape(3)
+        b = np.asarray(odom_now, dtype=np.float64).reshape(3)
+        self.particles = sample_motion_odometry(self.particles, a, b, self.alphas, rng)
+        self._moved_d += math.hypot(float(b[0] - a[0]), float(b[1] - a[1]))
+        self._moved_a += abs(wrap_scalar(float(b[2] - a[2])))
+
+    def update(
+        self,
+        ranges: ArrayLike,
+        angles: ArrayLike,
+        rng: np.random.Generator,
+        range_min: float = 0.0,
+        range_max: float | None = None,
+        force: bool = False,
+    ) -> bool:
+        """Weight the particles by a scan (``ranges`` m, ``angles`` rad in the laser frame).
+
+        Runs only the first time, with ``force``, or when the motion since the last update
+        exceeds ``update_min_d`` or ``update_min_a``; returns whether it ran. Resamples when
+        ESS < ``resample_ess * n``.
+        """
+        self._require()
+        moved = self._moved_d > self.update_min_d or self._moved_a > self.update_min_a
+        if not (force or moved or self.updates == 0):
+            return False
+        beams = self.sensor.select_beams(ranges, angles, range_min, range_max)
+        self.weigh(beams, rng)
+        return True
+
+    def weigh(self, beams: Beams, rng: np.random.Generator) -> UpdateStats:
+        """The ungated sensor update with already-selected beams, then maybe resampling."""
+        self._require()
+        ll = self.sensor.log_likelihood(self.particles, beams)
+        lw = self.log_weights + self.likelihood_scale * ll
+        log_ev = _logsumexp(lw)
+        lw -= log_ev
+        w = np.exp(lw)
+        n = self.n
+        # Log-likelihoods are bounded below (log p_min per beam), so lw is finite and the
+        # dot products need no masking (w * lw is -0.0 where w underflows).
+        ess = float(1.0 / np.dot(w, w))
+        ent = float(-np.dot(w, lw))
+        best = int(np.argmax(ll))
+        score = float(self.sensor.score(self.particles[best], beams)[0])
+        self.log_weights = lw
+        self._best = best
+        self._score = score
+        resampled = ess < self.resample_ess * n
+        stats = UpdateStats(
+            n_particles=n,
+            n_beams=len(beams),
+            ess=ess,
+            max_log_likelihood=float(ll[best]),
+            log_evidence=log_ev,
+            entropy=ent / math.log(n) if n > 1 else 0.0,
+            max_weight=float(w[int(np.argmax(lw))]),
+            score=score,
+            resampled=resampled,
+        )
+        if resampled:
+            self.resample(rng)
+        self.updates += 1
+        self._moved_d = 0.0
+        self._moved_a = 0.0
+        self.last_stats = stats
+        return stats
+
+    def resample(self, rng: np.random.Generator) -> None:
+        """Low-variance resampling to uniform weights (KLD-adaptive count if enabled)."""
+        self._require()
+        w = self.weights
+        if not self.kld:
+            idx = systematic_resample(w, self.n, rng)
+        else:
+            cand = systematic_resample(w, self.max_particles, rng)
+            cand = cand[rng.permutation(cand.size)]
+            m = self._kld_count(self.particles[cand])
+            idx = cand[:m]
+        # Keep pointing at a copy of the best particle for the score / estimate.
+        copies = np.nonzero(idx == self._best)[0]
+        if copies.size:
+            new_best = int(copies[0])
+        else:
+            d = np.abs(self.particles[idx] - self.particles[self._best]).sum(axis=1)
+            new_best = int(np.argmin(d))
+        self.particles = self.particles[idx]
+        self.log_weights = np.full(idx.size, -math.log(idx.size))
+        self._best = new_best
+
+    def _kld_count(self, cand: NDArray[np.float64]) -> int:
+        """Smallest prefix of ``cand`` whose size meets the KLD bound of its occupied bins."""
+        bx = np.floor(cand[:, 0] / self.kld_bin_xy).astype(np.int64)
+        by = np.floor(cand[:, 1] / self.kld_bin_xy).astype(np.int64)
+        bt = np.floor((cand[:, 2] + math.pi) / self.kld_bin_yaw).astype(np.int64)
+        key = (bx + (1 << 20)) * (1 << 42) + (by + (1 << 20)) * (1 << 21) + bt
+        _, first = np.unique(key, return_index=True)
+        new = np.zeros(cand.shape[0], dtype=np.int64)
+        new[first] = 1
+        k = np.cumsum(new)
+        m = np.arange(1, cand.shape[0] + 1)
+        need = np.maximum(kld_bound(k, self.pf_err, self.pf_z), self.min_particles)
+        ok = np.nonzero(m >= need)[0]
+        return int(ok[0] + 1) if ok.size else int(cand.shape[0])
+
+    def step(
+        self,
+        odom_pose: ArrayLike,
+        ranges: ArrayLike,
+        angles: ArrayLike,
+        rng: np.random.Generator,
+        range_min: float = 0.0,
+        range_max: float | None = None,
+    ) -> bool:
+        """AMCL's cycle for one scan and the odometry pose at its time (``odom`` frame).
+
+        The first call only weighs. Later calls do nothing until the odometry moved more
+        than ``update_min_d`` / ``update_min_a`` since the last update; then the whole motion
+        since then is applied in one motion-model step (so its noise does not depend on the
+        odometry rate), and the scan is weighed. Returns whether the filter was updated.
+        """
+        self._require()
+        now = np.asarray(odom_pose, dtype=np.float64).reshape(3)
+        if self._last_odom is None:
+            self._last_odom = now.copy()
+            self.update(ranges, angles, rng, range_min, range_max, force=True)
+            return True
+        last = self._last_odom
+        d = math.hypot(float(now[0] - last[0]), float(now[1] - last[1]))
+        a = abs(wrap_scalar(float(now[2] - last[2])))
+        if d <= self.update_min_d and a <= self.update_min_a:
+            return False
+        self.predict(last, now, rng)
+        self._last_odom = now.copy()
+        self.update(ranges, angles, rng, range_min, range_max, force=True)
+        return True
+
+    def score_poses(
+        self,
+        poses: ArrayLike,
+        ranges: ArrayLike,
+        angles: ArrayLike,
+        range_min: float = 0.0,
+        range_max: float | None = None,
+    ) -> NDArray[np.float64]:
+        """Convergence score in [0, 1] of a scan at given poses (n, 3) in ``map`` (e.g. to
+        check VPR hypotheses against the scan before seeding)."""
+        beams = self.sensor.select_beams(ranges, angles, range_min, range_max)
+        return self.sensor.score(poses, beams)
+
+    def scan_points(
+        self,
+        pose: ArrayLike,
+        ranges: ArrayLike,
+        angles: ArrayLike,
+        range_min: float = 0.0,
+        range_max: float | None = None,
+    ) -> NDArray[np.float64]:
+        """Map-frame (x, y) of every valid scan endpoint seen from ``pose`` (for plots)."""
+        beams = self.sensor.select_beams(ranges, angles, range_min, range_max, count=np.asarray(ranges).size)
+        q = np.asarray(pose, dtype=np.float64).reshape(3)
+        c, s = math.cos(q[2]), math.sin(q[2])
+        pts = beams.points
+        return np.stack([q[0] + c * pts[:, 0] - s * pts[:, 1], q[1] + s * pts[:, 0] + c * pts[:, 1]], axis=-1)
+
+    # --- output -------------------------------------------------------------------------
+    def estimate(self) -> Estimate:
+        """Pose of the heaviest particle cluster (weighted mean x, y; circular mean yaw),
+        spread of all particles, and the convergence score of the best particle.
+
+        Clusters: particles binned on a 0.5 m grid, 8-connected bins form a cluster (like
+        AMCL's kd-tree clusters, without yaw).
+        """
+        self._require()
+        p = self.particles
+        w = self.weights
+        mx = float(np.sum(w * p[:, 0]))
+        my = float(np.sum(w * p[:, 1]))
+        var = float(np.sum(w * ((p[:, 0] - mx) ** 2 + (p[:, 1] - my) ** 2)))
+        spread = math.sqrt(max(var, 0.0))
+        c = float(np.sum(w * np.cos(p[:, 2])))
+        s = float(np.sum(w * np.sin(p[:, 2])))
+        r = min(max(math.hypot(c, s), 1e-12), 1.0)
+        yaw_std = math.sqrt(-2.0 * math.log(r))
+        members = self._best_cluster(p, w)
+        wm = w[members]
+        tot = float(wm.sum())
+        pose = np.array(
+            [
+                float(np.sum(wm * p[members, 0]) / tot),
+                float(np.sum(wm * p[members, 1]) / tot),
+                circular_mean(p[members, 2], wm),
+            ]
+        )
+        return Estimate(pose, spread, yaw_std, self._score, self.n, self.ess())
+
+    def _best_cluster(self, p: NDArray[np.float64], w: NDArray[np.float64]) -> NDArray[np.int64]:
+        from scipy import ndimage
+
+        b = 0.5
+        ix = np.floor(p[:, 0] / b).astype(np.int64)
+        iy = np.floor(p[:, 1] / b).astype(np.int64)
+        ix -= ix.min()
+        iy -= iy.min()
+        if ix.max() > 4000 or iy.max() > 4000:
+            return np.arange(p.shape[0], dtype=np.int64)
+        occ = np.zeros((int(iy.max()) + 1, int(ix.max()) + 1), dtype=bool)
+        occ[iy, ix] = True
+        lab, nlab = ndimage.label(occ, structure=np.ones((3, 3), dtype=bool))
+        pl = np.asarray(lab, dtype=np.int64)[iy, ix]
+        mass = np.bincount(pl, weights=w, minlength=int(nlab) + 1)
+        return np.nonzero(pl == int(np.argmax(mass)))[0].astype(np.int64)
+
+    @property
+    def score(self) -> float:
+        """Convergence score of the best particle at the last update (0 before any)."""
+        return self._score
+
+    def converged(self, score_threshold: float = 0.85, spread_max: float = 0.3) -> bool:
+        """Thesis rule plus a spread bound: score >= threshold and spread <= spread_max (m)."""
+        if self.n == 0 or self.updates == 0:
+            return False
+        e = self.estimate()
+        return e.score >= score_threshold and e.spread <= spread_max
