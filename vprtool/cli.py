@@ -535,7 +535,7 @@ def import_carmen_cmd(
                 raise ValueError
         except ValueError:
             raise ConfigError(f"--odom-noise {odom_noise!r} must be four numbers a1,a2,a3,a4") from None
-        noise = vals  # type: ignore[assignment]
+        noise = vals
     with RichProgress() as progress:
         r = import_carmen(
             log,

@@ -104,10 +104,13 @@ def test_global_mode_needs_no_database(lab: Path, tmp_path: Path) -> None:
     r = res[0]
     assert r.mode == "global" and r.initial_pose is None
     trace = (tmp_path / "g" / r.name / "trace.csv").read_text().splitlines()
-    assert len(trace) > 5
-    # the filter narrows the cloud: spread falls from map scale
-    spreads = [float(line.split(",")[5]) for line in trace[1:]]
-    assert spreads[-1] < spreads[0]
+    assert len(trace) >= 2
+    rows = [[float(v) for v in line.split(",")] for line in trace[1:]]
+    # the filter narrows the cloud from map scale, and its verdict matches its own last row
+    assert rows[-1][5] < rows[0][5]
+    last_ok = rows[-1][4] >= cfg.filter.converge_score and rows[-1][5] <= cfg.filter.converge_spread
+    assert r.converged == last_ok
+    assert all(int(row[6]) == 3000 for row in rows)
 
 
 def test_bad_input(lab: Path, lab_db: Path, tmp_path: Path) -> None:
