@@ -136,6 +136,9 @@ class SimConfig:
     camera_rate_hz: float = 2.5  # trial camera rate (mapping runs use 5 Hz)
     gt_format: str = "timestamped"  # timestamped | vicon-tracker
     odom_alphas: list[float] = field(default_factory=lambda: [0.02, 0.02, 0.02, 0.02])
+    raw_images: bool = False  # also write raw sensor_msgs/Image next to the JPEGs
+    mapping_spacing: float | None = None  # m between mapping-tour waypoints (None: the world's own)
+    mapping_spin_every: int | None = None  # a 360-degree turn at every k-th waypoint (0: never)
 
 
 @dataclass

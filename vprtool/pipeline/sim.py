@@ -1,0 +1,443 @@
+"""``vprtool sim``: write a complete simulated data set — map, mapping bag, trial bags, ground truth.
+
+Output folder layout (paths in ``manifest.json`` are relative to it)::
+
+    manifest.json            world, seed, map, mapping {name, bag, gt}, trials [...]
+    map.yaml, map.pgm        the saved map (from the mapping run's scans, SLAM-like)
+    bags/mapping[.bag]       mapping run: camera 5 Hz, scans, odom, TF incl. map→odom
+    bags/trial_01_static ... trial runs: kidnapped, spin; TF without map→odom. The bag starts
+                             right after the kidnap (``kidnap_time_s`` = 0: the robot stands at
+                             ``kidnap_pose`` from the first message), stands 1 s, then spins
+                             (``spin_start_s`` .. ``spin_end_s``, seconds from the first message)
+    gt/<run>.csv             Vicon-like ground truth (Vicon frame ≠ map) [+ .start.json]
+    truth/                   hidden truth for tests only: vicon_to_map.json, true map-frame
+                             trajectories, the world layout; evaluation must not read it
+
+Everything is drawn from seeded generators; the same seed and config give byte-identical files.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import shutil
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vprtool.config import SimConfig
+from vprtool.core.trajectory import Trajectory
+from vprtool.errors import SimError
+from vprtool.io.files import atomic_dir, atomic_write_json
+from vprtool.io.groundtruth import write_timestamped_csv
+from vprtool.io.maps import save_map
+from vprtool.sim.camera import CameraModel, Light
+from vprtool.sim.dynamic import make_walkers, rearrange_furniture, trial_positions
+from vprtool.sim.lidar import LidarModel
+from vprtool.sim.mapbuild import OccupancyMapper
+from vprtool.sim.odometry import SlamError
+from vprtool.sim.record import (
+    Rig,
+    RunContent,
+    RunStreams,
+    ViconSetup,
+    ground_truth,
+    record_run,
+    write_ground_truth,
+)
+from vprtool.sim.robot import (
+    MotionLimits,
+    PlanningGrid,
+    lattice_waypoints,
+    mapping_motion,
+    plan_tour,
+    trial_motion,
+)
+from vprtool.sim.world import RouteParams
+from vprtool.sim.worlds import make_world
+
+Progress = Callable[[str, int, "int | None"], None]
+
+EPOCH_NS = 1_700_000_000_000_000_000  # bag clock of the first mapping message (2023-11-14)
+MAPPING_CAMERA_HZ = 5.0
+TRIAL_GAP_S = 30.0
+ENVS = ("static", "dynamic", "both")
+FORMATS = ("mcap", "sqlite3", "ros1")
+GT_FORMATS = ("timestamped", "vicon-tracker")
+
+
+@dataclass
+class SimRun:
+    """One written run."""
+
+    name: str
+    env: str  # "mapping" | "static" | "dynamic"
+    bag: Path
+    gt: Path
+    duration_s: float
+    scans: int
+    images: int
+    kidnap_pose: tuple[float, float, float] | None = None
+
+
+@dataclass
+class SimResult:
+    """What ``simulate`` wrote: the manifest, the map, every run, and timings (s)."""
+
+    out_dir: Path
+    manifest: Path
+    map_yaml: Path
+    world: str
+    seed: int
+    runs: list[SimRun] = field(default_factory=list)
+    timings: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def trials(self) -> list[SimRun]:
+        return [r for r in self.runs if r.env != "mapping"]
+
+    def summary(self) -> str:
+        """One line: world, runs, images, scans, bag time and wall-clock time."""
+        images = sum(r.images for r in self.runs)
+        scans = sum(r.scans for r in self.runs)
+        bag_s = sum(r.duration_s for r in self.runs)
+        return (
+            f"world {self.world}, seed {self.seed}: mapping + {len(self.trials)} trials, "
+            f"{images} images, {scans} scans, {bag_s:.0f} s of bags in {self.timings.get('total_s', 0.0):.1f} s"
+        )
+
+
+def _check(cfg: SimConfig) -> None:
+    if cfg.env not in ENVS:
+        raise SimError(f"sim.env must be static, dynamic or both, got {cfg.env!r}")
+    if cfg.format not in FORMATS:
+        raise SimError(f"sim.format must be one of {', '.join(FORMATS)}, got {cfg.format!r}")
+    if cfg.gt_format not in GT_FORMATS:
+        raise SimError(f"sim.gt_format must be timestamped or vicon-tracker, got {cfg.gt_format!r}")
+    if cfg.trials < 0 or cfg.trials > 200:
+        raise SimError(f"sim.trials must be between 0 and 200, got {cfg.trials}")
+    if not (16 <= cfg.image_width <= 1920 and 12 <= cfg.image_height <= 1080):
+        raise SimError(f"image size {cfg.image_width}x{cfg.image_height} is outside 16x12 .. 1920x1080")
+    if not 0.1 <= cfg.camera_rate_hz <= 30.0:
+        raise SimError(f"sim.camera_rate_hz must be within 0.1 .. 30 Hz, got {cfg.camera_rate_hz}")
+    if len(cfg.odom_alphas) != 4 or any(not (0.0 <= a <= 1.0) for a in cfg.odom_alphas):
+        raise SimError(f"sim.odom_alphas must be four numbers in [0, 1], got {cfg.odom_alphas}")
+
+
+def _bag_name(name: str, fmt: str) -> str:
+    return f"{name}.bag" if fmt == "ros1" else name
+
+
+def simulate(
+    out_dir: Path,
+    cfg: SimConfig,
+    seed: int,
+    progress: Progress | None = None,
+    *,
+    overwrite: bool = False,
+    raw_images: bool | None = None,
+    route: RouteParams | None = None,
+) -> SimResult:
+    """Simulate the world of ``cfg`` and write map, bags, ground truth and manifest to ``out_dir``.
+
+    ``progress(stage, done, total)`` is called as work advances (stages: "world", "mapping"
+    (messages written), "map", "trials" (runs written), "done"). ``out_dir`` must not exist
+    or be empty unless ``overwrite``; the folder appears whole or not at all.
+    ``raw_images`` also writes raw ``Image`` messages (default: ``cfg.raw_images`` if the
+    config has it, else off); ``route`` replaces the world's mapping-route parameters (e.g. a
+    short tour for tests or a small sample set). Raises SimError for impossible settings.
+    """
+    _check(cfg)
+    out_dir = Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise SimError(f"{out_dir} exists and is not a folder; choose another output folder")
+    if out_dir.exists() and any(out_dir.iterdir()) and not overwrite:
+        raise SimError(f"{out_dir} already exists and is not empty; remove it or use --overwrite")
+    if out_dir.exists() and not any(out_dir.iterdir()):
+        out_dir.rmdir()
+    raw = cfg.raw_images if raw_images is None else raw_images
+    timings: dict[str, float] = {}
+    t_all = time.perf_counter()
+
+    def report(stage: str, done: int, total: int | None) -> None:
+        if progress is not None:
+            progress(stage, done, total)
+
+    # --- seeds: one independent stream per purpose, all from the user's seed
+    root = np.random.SeedSequence(int(seed))
+    ss_world, ss_layout, ss_vicon, ss_mapping, ss_trials, ss_dynamic = root.spawn(6)
+    ss_map_streams, ss_slam = ss_mapping.spawn(2)
+    ss_rearrange, ss_people = ss_dynamic.spawn(2)
+    report("world", 0, None)
+    t = time.perf_counter()
+    world = make_world(cfg.world, np.random.default_rng(ss_world))
+    truth = world.truth_grid()
+    pg = PlanningGrid.from_grid(truth, 0.1)
+    layout = np.random.default_rng(ss_layout)
+    n_trials = int(cfg.trials)
+    if n_trials:
+        try:
+            positions = trial_positions(pg, n_trials, layout, clearance=0.5)
+        except ValueError:
+            raise SimError(
+                f"world {cfg.world!r} has no free space 0.5 m from obstacles for trial positions"
+            ) from None
+        yaws = layout.uniform(-np.pi, np.pi, size=n_trials)
+    else:
+        positions, yaws = np.zeros((0, 2)), np.zeros(0)
+    rp = route or world.route
+    if route is None and (cfg.mapping_spacing is not None or cfg.mapping_spin_every is not None):
+        rp = dataclasses.replace(
+            world.route,
+            spacing=world.route.spacing if cfg.mapping_spacing is None else cfg.mapping_spacing,
+            spin_every=world.route.spin_every if cfg.mapping_spin_every is None else cfg.mapping_spin_every,
+        )
+    waypoints = lattice_waypoints(pg, rp.spacing, rp.clearance, layout)
+    start = np.asarray(world.start_pose[:2], dtype=np.float64)
+    paths = plan_tour(pg, start, waypoints, path_clear=0.3)
+    if rp.max_waypoints is not None:
+        paths = paths[: max(1, rp.max_waypoints)]
+    if not paths:
+        raise SimError(f"world {cfg.world!r}: no route through the free space could be planned")
+    vrng = np.random.default_rng(ss_vicon)
+    vicon = ViconSetup(
+        (float(vrng.uniform(-3.0, 3.0)), float(vrng.uniform(-3.0, 3.0)), float(vrng.uniform(-np.pi, np.pi)))
+    )
+    envs = ["static", "dynamic"] if cfg.env == "both" else [cfg.env]
+    rearr = None
+    if "dynamic" in envs:
+        rearr = rearrange_furniture(world, positions, np.random.default_rng(ss_rearrange), n_added=1)
+    timings["world_s"] = time.perf_counter() - t
+    report("world", 1, 1)
+
+    rig = Rig()
+    lidar = LidarModel(z=rig.laser[3])
+    camera = CameraModel(cfg.image_width, cfg.image_height, z=rig.camera[3])
+    alphas = [float(a) for a in cfg.odom_alphas]
+    fmt = cfg.format
+    runs: list[SimRun] = []
+    manifest_trials: list[dict[str, Any]] = []
+    people_truth: dict[str, Any] = {}
+
+    with atomic_dir(out_dir, overwrite=overwrite) as tmp:
+        (tmp / "bags").mkdir()
+        (tmp / "gt").mkdir()
+        (tmp / "truth" / "trajectories").mkdir(parents=True)
+        gt_ext = ".csv"
+
+        def gt_write(name: str, motion: Any, rec: Any, rng: np.random.Generator) -> Path:
+            measured, true_map, z, tilt = ground_truth(motion, rec.start_ns, rec.end_ns, vicon, rng)
+            gt_path = tmp / "gt" / f"{name}{gt_ext}"
+            write_ground_truth(gt_path, cfg.gt_format, measured, z, tilt, vicon)
+            # The hidden truth is noise-free and smooth: 20 Hz (every 5th Vicon frame) is plenty.
+            sub = Trajectory(true_map.t_ns[::5], true_map.poses[::5], frame_id="map")
+            write_timestamped_csv(tmp / "truth" / "trajectories" / f"{name}.csv", sub)
+            return gt_path
+
+        # --- mapping run
+        t = time.perf_counter()
+        mstreams = RunStreams.from_seed(ss_map_streams)
+        motion = mapping_motion(EPOCH_NS, world.start_pose, paths, MotionLimits(), rp.spin_every)
+        slam = SlamError.draw(EPOCH_NS, motion.duration_s + 1.0, np.random.default_rng(ss_slam))
+        mapper = OccupancyMapper(0.05)
+        bag = tmp / "bags" / _bag_name("mapping", fmt)
+        rec = record_run(
+            bag, fmt, "mapping", world, motion, RunContent(list(world.furniture)), rig, lidar, camera, MAPPING_CAMERA_HZ,
+            alphas, mstreams, (0.0, 0.0, 0.0), slam=slam, mapper=mapper, raw_images=raw, progress=progress,
+        )  # fmt: skip
+        gt_path = gt_write("mapping", motion, rec, mstreams.vicon)
+        runs.append(
+            SimRun(
+                "mapping",
+                "mapping",
+                out_dir / bag.relative_to(tmp),
+                out_dir / gt_path.relative_to(tmp),
+                motion.duration_s,
+                rec.scans,
+                rec.images,
+            )
+        )
+        timings["mapping_s"] = time.perf_counter() - t
+        mapping_entry = {
+            "name": "mapping",
+            "bag": str(bag.relative_to(tmp)),
+            "gt": str(gt_path.relative_to(tmp)),
+            "duration_s": round(motion.duration_s, 6),
+            "camera_rate_hz": MAPPING_CAMERA_HZ,
+        }
+
+        # --- the saved map
+        report("map", 0, 1)
+        t = time.perf_counter()
+        grid = mapper.to_grid()
+        save_map(grid, tmp / "map.yaml")
+        timings["map_s"] = time.perf_counter() - t
+        report("map", 1, 1)
+
+        # --- trials
+        t = time.perf_counter()
+        t_cursor = rec.end_ns + int(TRIAL_GAP_S * 1e9)
+        trial_seeds = ss_trials.spawn(max(n_trials, 1))
+        people_seeds = ss_people.spawn(max(n_trials, 1))
+        planning_dyn = (
+            PlanningGrid.from_grid(world.truth_grid(furniture=rearr.furniture), 0.1)
+            if rearr is not None
+            else None
+        )
+        for k in range(n_trials):
+            pose = (float(positions[k, 0]), float(positions[k, 1]), float(yaws[k]))
+            pos_ss = trial_seeds[k]
+            ss_streams, ss_misc = pos_ss.spawn(2)
+            misc = np.random.default_rng(ss_misc)
+            odom_start = (
+                float(misc.uniform(-5, 5)),
+                float(misc.uniform(-5, 5)),
+                float(misc.uniform(-np.pi, np.pi)),
+            )
+            prng = np.random.default_rng(people_seeds[k])
+            for env in envs:
+                name = f"trial_{k + 1:02d}_{env}"
+                motion = trial_motion(t_cursor, pose)
+                if env == "static":
+                    content = RunContent(list(world.furniture), [], Light(float(misc.uniform(0.97, 1.03))))
+                else:
+                    assert rearr is not None and planning_dyn is not None
+                    n_people = int(prng.integers(2, 4))
+                    walkers = make_walkers(
+                        planning_dyn, positions[k], motion.duration_s, prng, world.person_tex, n_people
+                    )
+                    gain = (
+                        float(prng.uniform(0.62, 0.78))
+                        if prng.random() < 0.5
+                        else float(prng.uniform(1.2, 1.35))
+                    )
+                    tint = tuple(float(v) for v in prng.uniform(0.92, 1.08, size=3))
+                    content = RunContent(list(rearr.furniture), walkers, Light(gain, tint))  # type: ignore[arg-type]
+                    people_truth[name] = [
+                        {
+                            "t_s": wk.t_s.round(6).tolist(),
+                            "xy": wk.xy.round(6).tolist(),
+                            "radius": wk.radius,
+                            "height": wk.height,
+                        }
+                        for wk in walkers
+                    ]
+                # Same seed for static and dynamic at one position: identical sensor noise.
+                streams = RunStreams.from_seed(
+                    np.random.SeedSequence(ss_streams.entropy, spawn_key=ss_streams.spawn_key)
+                )
+                bag = tmp / "bags" / _bag_name(name, fmt)
+                rec = record_run(
+                    bag, fmt, name, world, motion, content, rig, lidar, camera, cfg.camera_rate_hz, alphas, streams,
+                    odom_start, raw_images=raw,
+                )  # fmt: skip
+                gt_path = gt_write(name, motion, rec, streams.vicon)
+                spin0, spin1 = motion.spins[0]
+                runs.append(
+                    SimRun(
+                        name,
+                        env,
+                        out_dir / bag.relative_to(tmp),
+                        out_dir / gt_path.relative_to(tmp),
+                        motion.duration_s,
+                        rec.scans,
+                        rec.images,
+                        pose,
+                    )
+                )
+                manifest_trials.append(
+                    {
+                        "name": name,
+                        "env": env,
+                        "bag": str(bag.relative_to(tmp)),
+                        "gt": str(gt_path.relative_to(tmp)),
+                        "kidnap_pose": {
+                            "x": round(pose[0], 6),
+                            "y": round(pose[1], 6),
+                            "yaw": round(pose[2], 6),
+                        },
+                        "kidnap_time_s": 0.0,
+                        "position": k + 1,
+                        "spin_start_s": round(spin0, 6),
+                        "spin_end_s": round(spin1, 6),
+                        "duration_s": round(motion.duration_s, 6),
+                        "people": len(content.walkers),
+                        "light_gain": round(content.light.gain, 6),
+                    }
+                )
+                t_cursor = rec.end_ns + int(TRIAL_GAP_S * 1e9)
+                report("trials", len(manifest_trials), n_trials * len(envs))
+        timings["trials_s"] = time.perf_counter() - t
+
+        # --- manifest and hidden truth
+        manifest = {
+            "format_version": 1,
+            "world": cfg.world,
+            "seed": int(seed),
+            "map": "map.yaml",
+            "mapping": mapping_entry,
+            "trials": manifest_trials,
+            "bag_format": fmt,
+            "gt_format": cfg.gt_format,
+            "gt_frame": "vicon",
+            "start_time_ns": EPOCH_NS,
+            "topics": rig.topics(),
+            "frames": rig.frames(),
+            "sim": dataclasses.asdict(cfg),
+        }
+        atomic_write_json(tmp / "manifest.json", manifest)
+        atomic_write_json(
+            tmp / "truth" / "vicon_to_map.json",
+            {
+                "x": vicon.vicon_to_map[0],
+                "y": vicon.vicon_to_map[1],
+                "yaw": vicon.vicon_to_map[2],
+                "convention": "pose of the vicon frame in map: p_map = se2_compose((x, y, yaw), p_vicon)",
+            },
+        )
+        world_info: dict[str, Any] = {
+            "world": world.name,
+            "start_pose": list(world.start_pose),
+            "furniture_static": [
+                {
+                    "name": p.name,
+                    "polygon": p.polygon.round(6).tolist(),
+                    "height": p.height,
+                    "movable": p.movable,
+                }
+                for p in world.furniture
+            ],
+            "rig": {"laser": list(rig.laser), "camera": list(rig.camera), "odom_rate_hz": rig.odom_rate_hz},
+            "lidar": dataclasses.asdict(lidar),
+            "camera": {
+                "width": camera.width,
+                "height": camera.height,
+                "hfov_deg": camera.hfov_deg,
+                "vfov_deg": camera.vfov_deg,
+                "z": camera.z,
+            },
+        }
+        if rearr is not None:
+            world_info["furniture_dynamic"] = [
+                {"name": p.name, "polygon": p.polygon.round(6).tolist(), "height": p.height}
+                for p in rearr.furniture
+            ]
+            world_info["moved"] = {k: list(v) for k, v in rearr.moved.items()}
+            world_info["added"] = rearr.added
+            world_info["people"] = people_truth
+        atomic_write_json(tmp / "truth" / "world.json", world_info)
+        save_map(truth, tmp / "truth" / "world_static.yaml")
+    if progress is not None:
+        progress("done", 1, 1)
+    timings["total_s"] = time.perf_counter() - t_all
+    return SimResult(
+        out_dir, out_dir / "manifest.json", out_dir / "map.yaml", cfg.world, int(seed), runs, timings
+    )
+
+
+def remove_output(out_dir: Path) -> None:
+    """Delete a simulator output folder (used by tests and the CLI's --overwrite)."""
+    shutil.rmtree(out_dir, ignore_errors=True)
