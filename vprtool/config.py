@@ -96,6 +96,7 @@ class FilterConfig:
     laser_max_range: float = 12.0
     likelihood_max_dist: float = 2.0
     beams: int = 60
+    deskew: bool = False  # undo the scan's rotation during its 0.18 s sweep with odometry
     likelihood_scale: float = 1.0  # exponent on the scan likelihood; < 1 tempers correlated beams
     update_min_d: float = 0.05  # thesis: 0.05 m
     update_min_a: float = 0.05  # thesis: 0.05 rad
@@ -103,6 +104,10 @@ class FilterConfig:
     init_sigma_xy: float = 0.5  # m, Gaussian around each VPR hypothesis
     init_sigma_yaw: float = math.pi  # rad; the thesis could not estimate yaw
     converge_score: float = 0.85  # thesis threshold on the convergence score
+    converge_updates: int = 1  # consecutive updates the rule must hold (thesis: the first one)
+    init_uniform_fraction: float = 0.0  # share of particles spread uniformly beside the VPR seeds
+    recovery_after_s: float = 0.0  # not converged this long after (re)seeding: respread a share (0 = off)
+    recovery_fraction: float = 0.5  # share of the lightest particles respread uniformly on recovery
     converge_spread: float = 0.3  # m, particle spread (std of positions) bound
     time_limit_s: float = 30.0  # give up after this much bag time
 

@@ -21,7 +21,7 @@ import numpy as np
 
 from vprtool.config import Config, write_effective_config
 from vprtool.core.clustering import cluster_matches, hypotheses_default, initial_pose_thesis
-from vprtool.core.geometry import angle_diff
+from vprtool.core.geometry import angle_diff, se2_between
 from vprtool.core.grid import OccupancyGrid
 from vprtool.core.particle_filter import ParticleFilter
 from vprtool.core.retrieval import Index
@@ -123,9 +123,48 @@ class _Odom:
     t_ns: np.ndarray
     poses: np.ndarray  # (n, 3) odom frame, yaw wrapped
 
+    def __post_init__(self) -> None:
+        self.traj = Trajectory(self.t_ns, self.poses, "odom")
+
     def at(self, t_ns: np.ndarray | int) -> np.ndarray:
-        traj = Trajectory(self.t_ns, self.poses, "odom")
-        return traj.interpolate(np.atleast_1d(t_ns), tolerance_ns=int(0.2e9))
+        return self.traj.interpolate(np.atleast_1d(t_ns), tolerance_ns=int(0.2e9))
+
+
+def deskew(scan: Any, odom: _Odom, laser_pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Ranges and angles of a scan as if every beam had been taken at the scan's stamp.
+
+    A spinning lidar takes its beams over ``scan_time`` (0.18 s for an RPLidar at 5.5 Hz):
+    at 1 rad/s the last beam is 10 degrees late. Each endpoint is moved with the odometry
+    between its own time (stamp + i * time_increment) and the stamp.
+    """
+    ranges = np.asarray(scan.ranges, dtype=np.float64)
+    angles = scan.angles()
+    if not scan.time_increment or scan.time_increment <= 0 or ranges.size == 0:
+        return ranges, angles
+    t_beam = scan.t_ns + np.rint(np.arange(ranges.size) * scan.time_increment * 1e9).astype(np.int64)
+    try:
+        poses = odom.at(np.concatenate([[scan.t_ns], t_beam]))
+    except ValueError:
+        return ranges, angles
+    rel = se2_between(poses[0], poses[1:])  # base at beam time, seen from base at the stamp
+    ok = np.isfinite(ranges)
+    r = np.where(ok, ranges, 0.0)
+    local = np.column_stack([r * np.cos(angles), r * np.sin(angles)])
+    lp = np.asarray(laser_pose, dtype=np.float64)
+    c, s_ = np.cos(lp[2]), np.sin(lp[2])
+    base = np.column_stack(
+        [lp[0] + c * local[:, 0] - s_ * local[:, 1], lp[1] + s_ * local[:, 0] + c * local[:, 1]]
+    )
+    cr, sr = np.cos(rel[:, 2]), np.sin(rel[:, 2])
+    moved = np.column_stack(
+        [rel[:, 0] + cr * base[:, 0] - sr * base[:, 1], rel[:, 1] + sr * base[:, 0] + cr * base[:, 1]]
+    )
+    back = moved - lp[:2]
+    lx = c * back[:, 0] + s_ * back[:, 1]
+    ly = -s_ * back[:, 0] + c * back[:, 1]
+    new_r = np.where(ok, np.hypot(lx, ly), ranges)
+    new_a = np.where(ok, np.arctan2(ly, lx), angles)
+    return new_r, new_a
 
 
 def _read_odom(bag: Any, topic: str) -> _Odom:
@@ -192,6 +231,17 @@ def _make_filter(grid: OccupancyGrid, cfg: Config, laser_pose: np.ndarray) -> Pa
     )
 
 
+def _respread(pf: ParticleFilter, fraction: float, rng: np.random.Generator) -> None:
+    """AMCL-style recovery: replace the lightest ``fraction`` of the particles by uniform ones."""
+    n = pf.n
+    k = int(round(min(max(fraction, 0.0), 1.0) * n))
+    if k == 0:
+        return
+    keep = pf.particles[np.argsort(pf.log_weights)[k:]]
+    pf.init_uniform(k, rng)
+    pf.set_particles(np.vstack([keep, pf.particles]))
+
+
 def _run_filter(
     pf: ParticleFilter,
     bag: Any,
@@ -201,6 +251,7 @@ def _run_filter(
     bag_start_ns: int,
     cfg: Config,
     rng: np.random.Generator,
+    laser_pose: np.ndarray,
 ) -> tuple[list[tuple[float, ...]], np.ndarray, bool, int, np.ndarray | None]:
     """Feed scans after ``t0_ns`` with odometry until convergence or the time limit.
 
@@ -215,6 +266,9 @@ def _run_filter(
     t_final = t0_ns
     converged = False
     last_scan = None
+    streak = 0
+    seeded_ns = t0_ns
+    recoveries = 0
     # The particles describe the robot at t0, so the odometry is anchored there; like AMCL the
     # whole motion since the last update goes into one motion-model step once it exceeds
     # update_min_d / update_min_a (the first scan is always weighed).
@@ -227,7 +281,8 @@ def _run_filter(
             continue
         pf.predict(last, cur, rng)
         last = cur
-        pf.update(scan.ranges, scan.angles(), rng, scan.range_min, scan.range_max, force=True)
+        ranges, angles = deskew(scan, odom, laser_pose) if f.deskew else (scan.ranges, scan.angles())
+        pf.update(ranges, angles, rng, scan.range_min, scan.range_max, force=True)
         est = pf.estimate()
         trace.append(
             (
@@ -243,9 +298,14 @@ def _run_filter(
         final = est.pose
         t_final = t
         last_scan = scan
-        if est.score >= f.converge_score and est.spread <= f.converge_spread:
+        streak = streak + 1 if (est.score >= f.converge_score and est.spread <= f.converge_spread) else 0
+        if streak >= max(1, f.converge_updates):
             converged = True
             break
+        if f.recovery_after_s > 0 and streak == 0 and t - seeded_ns >= f.recovery_after_s * 1e9:
+            _respread(pf, f.recovery_fraction, rng)
+            seeded_ns = t
+            recoveries += 1
     scan_xy = None
     if last_scan is not None:
         scan_xy = pf.scan_points(
@@ -346,7 +406,9 @@ def _vpr_hypotheses(
 def _scan_check(
     pf: ParticleFilter, hyps: list[dict[str, Any]], bag: Any, scan_topic: str, t_ref: int
 ) -> list[dict[str, Any]]:
-    """Score each hypothesis against the scan nearest t_ref; refine its yaw by a coarse sweep."""
+    """Score each hypothesis against the scan nearest ``t_ref`` and refine it: every yaw in
+    5-degree steps and positions within 0.3 m (the VPR cluster centre is only as good as the
+    database spacing). Hypotheses scoring under 60 % of the best are marked not kept."""
     scan = None
     for _, t, s in bag.messages([scan_topic], start_ns=t_ref - int(0.5e9), end_ns=t_ref + int(0.5e9)):
         scan = s
@@ -354,16 +416,31 @@ def _scan_check(
             break
     if scan is None:
         return hyps
+    yaws = np.deg2rad(np.arange(-180.0, 180.0, 5.0))
+    offs = np.array(
+        [(dx, dy) for dx in (-0.3, -0.15, 0.0, 0.15, 0.3) for dy in (-0.3, -0.15, 0.0, 0.15, 0.3)]
+    )
     out = []
     for h in hyps:
-        yaws = h["yaw"] + np.deg2rad(np.arange(-30, 31, 5.0))
-        poses = np.column_stack([np.full(yaws.size, h["x"]), np.full(yaws.size, h["y"]), yaws])
-        scores = pf.score_poses(poses, scan.ranges, scan.angles(), scan.range_min, scan.range_max)
+        xy = np.array([h["x"], h["y"]]) + offs
+        cand = np.column_stack([np.repeat(xy, yaws.size, axis=0), np.tile(yaws, xy.shape[0])])
+        scores = pf.score_poses(cand, scan.ranges, scan.angles(), scan.range_min, scan.range_max)
         k = int(np.argmax(scores))
-        out.append({**h, "yaw": float(angle_diff(yaws[k], 0.0)), "scan_score": float(scores[k])})
+        out.append(
+            {
+                **h,
+                "vpr_x": h["x"],
+                "vpr_y": h["y"],
+                "vpr_yaw": h["yaw"],
+                "x": float(cand[k, 0]),
+                "y": float(cand[k, 1]),
+                "yaw": float(angle_diff(cand[k, 2], 0.0)),
+                "scan_score": float(scores[k]),
+            }
+        )
     best = max(o["scan_score"] for o in out)
     for o in out:
-        o["kept"] = bool(o["scan_score"] >= 0.5 * best)
+        o["kept"] = bool(o["scan_score"] >= 0.6 * best)
     return out
 
 
@@ -447,20 +524,29 @@ def relocalize_bag(
             # the reported VPR estimate: the best-scoring hypothesis against the scan, else the most voted
             best = max(seeds, key=lambda h: (h.get("scan_score", 0.0), h.get("weight", 1.0)))
             initial = _pose_dict(np.array([best["x"], best["y"], best["yaw"]]), (t_ref - bag_start) * 1e-9)
+            n_uniform = int(round(min(max(f.init_uniform_fraction, 0.0), 0.9) * f.particles))
+            uniform = None
+            if n_uniform > 0:
+                # VPR is a prior, not a certainty: a share of the cloud covers the whole map so
+                # a look-alike place cannot trap the filter when retrieval picked the wrong one
+                pf.init_uniform(n_uniform, rng)
+                uniform = pf.particles.copy()
             pf.init_gaussian(
                 [(h["x"], h["y"], h["yaw"], h.get("weight", 1.0)) for h in seeds],
                 f.init_sigma_xy,
                 f.init_sigma_yaw,
-                f.particles,
+                f.particles - n_uniform,
                 rng,
             )
+            if uniform is not None:
+                pf.set_particles(np.vstack([pf.particles, uniform]))
         else:
             t_ref = win_start
             pf.init_uniform(f.particles, rng)
         init_particles = pf.particles.copy()
         t2 = time.perf_counter()
         trace, final, converged, t_final, scan_xy = _run_filter(
-            pf, bag, scan_topic, odom, t_ref, bag_start, cfg, rng
+            pf, bag, scan_topic, odom, t_ref, bag_start, cfg, rng, laser
         )
         timings["filter_s"] = time.perf_counter() - t2
 

@@ -1,0 +1,42 @@
+"""The demo end to end on a reduced setting: its Table 5.1 has the thesis' shape."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from tests.pipeline.conftest import small_cfg
+from vprtool.cli import main
+from vprtool.pipeline.demo import run_demo
+
+
+def test_demo_runs_the_whole_chain(lab: Path, tmp_path: Path) -> None:
+    res = run_demo(tmp_path / "demo", small_cfg(), samples=lab)
+    table = (res.report_dir / "table51.md").read_text()
+    for label in (
+        "Error Initial Pose",
+        "Error Final Pose",
+        "Static",
+        "Dynamic",
+        "Success (%)",
+        "Mean (m)",
+        "Min (m)",
+        "Max (m)",
+    ):
+        assert label in table, label
+    assert (res.report_dir / "comparison.md").exists() and (res.report_dir / "comparison.png").exists()
+    assert (res.report_dir / "report.md").exists()
+    for mode in ("vpr", "global"):
+        runs = sorted(p.name for p in res.run_dirs[mode].iterdir() if p.is_dir())
+        assert runs == ["trial_01_dynamic", "trial_01_static", "trial_02_dynamic", "trial_02_static"]
+    assert (res.db_dir / "descriptors.npy").exists()
+
+
+def test_demo_cli_reports_bad_samples(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bad = tmp_path / "samples"
+    bad.mkdir()
+    (bad / "manifest.json").write_text("{not json")
+    code = main(["demo", "--samples", str(bad), "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert code == 1 and err.startswith("error: ") and "manifest" in err
