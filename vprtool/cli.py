@@ -184,6 +184,7 @@ def map_info_cmd(map_yaml: Annotated[Path, typer.Argument(help="map_server YAML 
 # --- sim ----------------------------------------------------------------------------------
 @app.command(
     "sim",
+    short_help="Simulate bags, a saved map and Vicon ground truth.",
     help="Write realistic bags, a saved map and Vicon ground truth (static + dynamic trials). "
     "Example: vprtool sim out/lab --world lab --trials 10 --seed 1",
 )
@@ -234,6 +235,7 @@ def sim_cmd(
 # --- build-db -------------------------------------------------------------------------------
 @app.command(
     "build-db",
+    short_help="Build the image database from a mapping bag.",
     help="Build an image/pose database from a mapping bag (extract, sparsify 15 cm / 10 deg, embed). "
     "Example: vprtool build-db out/lab/mapping --out db",
 )
@@ -296,6 +298,7 @@ def build_db_cmd(
 # --- relocalize -----------------------------------------------------------------------------
 @app.command(
     "relocalize",
+    short_help="Relocalize kidnapped robots (VPR + DBSCAN + particle filter).",
     help="Relocalize kidnapped robots: query spin, top-N retrieval, DBSCAN, particle filter on the map. "
     "Example: vprtool relocalize out/lab/manifest.json --db db --map out/lab/map.yaml --out runs/vpr",
 )
@@ -338,6 +341,7 @@ def relocalize_cmd(
 # --- evaluate -------------------------------------------------------------------------------
 @app.command(
     "evaluate",
+    short_help="Score runs against ground truth: Table 5.1 and plots.",
     help="Score relocalization runs against (Vicon) ground truth: Table 5.1, error plots, vpr vs global. "
     "Example: vprtool evaluate runs/vpr runs/global --gt out/lab/manifest.json --out report",
 )
@@ -396,6 +400,7 @@ def evaluate_cmd(
 # --- demo -----------------------------------------------------------------------------------
 @app.command(
     "demo",
+    short_help="Run the whole chain on the bundled samples.",
     help="Run the whole chain on the bundled samples (build-db, relocalize vpr + global, evaluate). "
     "Example: vprtool demo --out demo-out",
 )
@@ -437,6 +442,7 @@ def _parse_pose(text: str) -> tuple[float, float, float]:
 
 @app.command(
     "detect",
+    short_help="Find kidnap events in a recorded run.",
     help="Find kidnap events in a recorded run with a tracking particle filter (max-weight, entropy, w_fast/w_slow). "
     "Example: vprtool detect run.bag --map map.yaml --out detect",
 )

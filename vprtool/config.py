@@ -104,6 +104,7 @@ class FilterConfig:
     init_sigma_xy: float = 0.5  # m, Gaussian around each VPR hypothesis
     init_sigma_yaw: float = math.pi  # rad; the thesis could not estimate yaw
     converge_score: float = 0.85  # thesis threshold on the convergence score
+    score_trim: float = 0.0  # share of worst-fitting beams left out of the score (people, moved furniture)
     converge_updates: int = 1  # consecutive updates the rule must hold (thesis: the first one)
     init_uniform_fraction: float = 0.0  # share of particles spread uniformly beside the VPR seeds
     recovery_after_s: float = 0.0  # not converged this long after (re)seeding: respread a share (0 = off)

@@ -135,3 +135,56 @@ def test_bad_input(lab: Path, lab_db: Path, tmp_path: Path) -> None:
             small_cfg(**{"query.start_s": 1000.0, "query.end_s": 1001.0}),
         )
     assert not (tmp_path / "y" / "trial_01_static").exists()
+
+
+def test_deskew_undoes_the_rotation_during_a_sweep() -> None:
+    from vprtool.core.grid import OccupancyGrid
+    from vprtool.core.raycast import raycast
+    from vprtool.core.types import LaserScan
+    from vprtool.pipeline.relocalize import _Odom, deskew
+
+    d = np.zeros((100, 100), dtype=np.int16)
+    d[0, :] = d[-1, :] = d[:, 0] = d[:, -1] = 100
+    d[30:40, 20:35] = 100
+    grid = OccupancyGrid(d, 0.05)
+    w, t0, ti = 1.0, 1_000_000_000, 0.0005  # rad/s, stamp (ns), s per beam
+    odom_t = np.arange(0, 2_000_000_000, 10_000_000, dtype=np.int64) + 500_000_000
+    odom = _Odom(
+        odom_t, np.column_stack([np.zeros(odom_t.size), np.zeros(odom_t.size), (odom_t - t0) * 1e-9 * w])
+    )
+    centre, laser = np.array([2.5, 2.5]), np.array([0.1, 0.0, 0.0])
+    angles = -np.pi + np.arange(360) * np.pi / 180
+    ranges = np.empty(360)
+    for i, a in enumerate(angles):  # each beam cast from the pose at its own time
+        yaw = w * i * ti
+        lp = np.array([centre[0] + 0.1 * np.cos(yaw), centre[1] + 0.1 * np.sin(yaw), yaw])
+        ranges[i] = raycast(grid, lp, np.array([a]), 12.0)[0]
+    scan = LaserScan(
+        t0, "laser", -np.pi, np.pi / 180, 0.1, 12.0, ranges.astype(np.float32), time_increment=ti
+    )
+    r, a = deskew(scan, odom, laser)
+    truth = raycast(grid, np.array([centre[0] + 0.1, centre[1], 0.0]), a, 12.0)
+    ok = np.isfinite(truth) & np.isfinite(r)
+    assert np.median(np.abs(r[ok] - truth[ok])) < 0.01
+    # without deskewing the late beams are off by the 10 degrees turned during the sweep
+    assert abs(a[-1] - angles[-1]) > np.radians(9.0)
+
+
+def test_respread_keeps_the_heaviest_and_covers_the_map() -> None:
+    from vprtool.core.grid import OccupancyGrid
+    from vprtool.core.particle_filter import ParticleFilter
+    from vprtool.core.sensor import LikelihoodField
+    from vprtool.pipeline.relocalize import _respread
+
+    grid = OccupancyGrid(np.zeros((200, 200), dtype=np.int16), 0.05)
+    pf = ParticleFilter(LikelihoodField(grid))
+    rng = np.random.default_rng(0)
+    parts = np.column_stack([np.full(100, 5.0), np.full(100, 5.0), np.zeros(100)])
+    lw = np.linspace(-10, 0, 100)
+    pf.set_particles(parts + np.column_stack([np.arange(100) * 1e-3, np.zeros(100), np.zeros(100)]), lw)
+    heaviest = pf.particles[np.argsort(pf.log_weights)[50:]].copy()
+    _respread(pf, 0.5, rng)
+    assert pf.n == 100
+    assert np.allclose(pf.particles[:50], heaviest)
+    spread = pf.particles[50:, :2]
+    assert spread.std(axis=0).min() > 2.0  # uniform over a 10 m square

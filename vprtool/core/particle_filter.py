@@ -110,6 +110,7 @@ class ParticleFilter:
         kld: adapt the particle count when resampling (Fox's KLD sampling).
         min_particles, max_particles, pf_err, pf_z: KLD settings (Nav2: 500, 2000, 0.05, 0.99).
         kld_bin_xy, kld_bin_yaw: KLD histogram bins, metres and radians (0.5 m, 10 deg).
+        score_trim: share of the worst-fitting beams left out of the convergence score.
         likelihood_scale: exponent on the scan likelihood (1 = the plain product over beams;
             smaller values temper it for correlated beams, so fewer particles collapse).
     """
@@ -129,6 +130,7 @@ class ParticleFilter:
         kld_bin_xy: float = 0.5,
         kld_bin_yaw: float = math.radians(10.0),
         likelihood_scale: float = 1.0,
+        score_trim: float = 0.0,
     ) -> None:
         if len(alphas) != 4:
             raise ValueError("alphas must hold four values (alpha1..alpha4)")
@@ -147,6 +149,7 @@ class ParticleFilter:
         self.kld_bin_xy = float(kld_bin_xy)
         self.kld_bin_yaw = float(kld_bin_yaw)
         self.likelihood_scale = float(likelihood_scale)
+        self.score_trim = float(score_trim)
         self.particles: NDArray[np.float64] = np.zeros((0, 3))
         self.log_weights: NDArray[np.float64] = np.zeros(0)
         self.updates = 0
@@ -311,7 +314,7 @@ class ParticleFilter:
         ess = float(1.0 / np.dot(w, w))
         ent = float(-np.dot(w, lw))
         best = int(np.argmax(ll))
-        score = float(self.sensor.score(self.particles[best], beams)[0])
+        score = float(self.sensor.score(self.particles[best], beams, self.score_trim)[0])
         self.log_weights = lw
         self._best = best
         self._score = score
@@ -415,7 +418,7 @@ class ParticleFilter:
         """Convergence score in [0, 1] of a scan at given poses (n, 3) in ``map`` (e.g. to
         check VPR hypotheses against the scan before seeding)."""
         beams = self.sensor.select_beams(ranges, angles, range_min, range_max)
-        return self.sensor.score(poses, beams)
+        return self.sensor.score(poses, beams, self.score_trim)
 
     def scan_points(
         self,

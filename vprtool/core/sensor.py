@@ -249,15 +249,39 @@ class LikelihoodField:
         bb = beams if isinstance(beams, Beams) else np.asarray(beams, dtype=np.float64).reshape(-1, 2)
         return self._lookup(self._logp, p, bb)
 
-    def score(self, poses: ArrayLike, beams: Beams | ArrayLike) -> NDArray[np.float64]:
+    def score(self, poses: ArrayLike, beams: Beams | ArrayLike, trim: float = 0.0) -> NDArray[np.float64]:
         """Convergence score in [0, 1] at each pose (n, 3): mean over beams of
-        ``exp(-d² / (2 sigma_hit²))`` (see the module docstring). 0 with no beam."""
+        ``exp(-d² / (2 sigma_hit²))`` (see the module docstring). 0 with no beam.
+
+        ``trim`` in [0, 1): average only the best ``1 - trim`` of the beams, so people and
+        moved furniture (beams the map cannot explain) do not hold a localised robot below the
+        threshold; a lost robot still scores low because most of its beams miss.
+        """
         p = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
         bb = beams if isinstance(beams, Beams) else np.asarray(beams, dtype=np.float64).reshape(-1, 2)
         nb = len(bb) if isinstance(bb, Beams) else int(bb.shape[0])
         if nb == 0:
             return np.zeros(p.shape[0], dtype=np.float64)
-        return np.asarray(self._lookup(self._hit, p, bb) / nb, dtype=np.float64)
+        if trim <= 0.0:
+            return np.asarray(self._lookup(self._hit, p, bb) / nb, dtype=np.float64)
+        pts = bb.points if isinstance(bb, Beams) else bb
+        keep = max(1, int(math.ceil((1.0 - min(trim, 0.99)) * nb)))
+        out = np.empty(p.shape[0], dtype=np.float64)
+        for s in range(0, p.shape[0], 512):
+            q = p[s : s + 512]
+            c, sn = np.cos(q[:, 2])[:, None], np.sin(q[:, 2])[:, None]
+            xy = np.stack(
+                [
+                    q[:, 0:1] + c * pts[None, :, 0] - sn * pts[None, :, 1],
+                    q[:, 1:2] + sn * pts[None, :, 0] + c * pts[None, :, 1],
+                ],
+                axis=-1,
+            )
+            d = self.grid.distance_at(xy, self.max_dist).astype(np.float64)
+            hit = np.exp(-(d**2) / (2.0 * self.sigma_hit**2))
+            top = -np.partition(-hit, keep - 1, axis=1)[:, :keep]
+            out[s : s + 512] = top.mean(axis=1)
+        return out
 
     def endpoint_distance(self, pose: ArrayLike, beams: Beams | ArrayLike) -> NDArray[np.float64]:
         """Distance (m, capped at ``max_dist``) from each endpoint at one pose to the map."""

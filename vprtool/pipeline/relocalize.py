@@ -228,6 +228,7 @@ def _make_filter(grid: OccupancyGrid, cfg: Config, laser_pose: np.ndarray) -> Pa
         pf_err=f.pf_err,
         pf_z=f.pf_z,
         likelihood_scale=f.likelihood_scale,
+        score_trim=f.score_trim,
     )
 
 
@@ -655,32 +656,17 @@ def relocalize(
 
 
 def summary_table_rows(results: list[RelocResult]) -> tuple[list[str], list[list[str]]]:
-    header = [
-        "run",
-        "mode",
-        "initial (x, y, yaw°)",
-        "final (x, y, yaw°)",
-        "converged",
-        "time (s)",
-        "wall (s)",
-    ]
+    """Header and rows of the per-bag summary: poses as ``x y yaw°`` (map frame)."""
+    header = ["run", "initial (x y yaw°)", "final (x y yaw°)", "conv.", "t (s)", "wall (s)"]
     rows = []
     for r in results:
         ip = r.initial_pose
-        ini = f"{ip['x']:.2f}, {ip['y']:.2f}, {math.degrees(ip['yaw']):.0f}" if ip else "—"
+        ini = f"{ip['x']:.2f} {ip['y']:.2f} {math.degrees(ip['yaw']):.0f}" if ip else "—"
         fp = r.final_pose
-        fin = f"{fp['x']:.2f}, {fp['y']:.2f}, {math.degrees(fp['yaw']):.0f}"
+        fin = f"{fp['x']:.2f} {fp['y']:.2f} {math.degrees(fp['yaw']):.0f}"
         ttc = f"{r.time_to_converge_s:.1f}" if r.time_to_converge_s is not None else "—"
         rows.append(
-            [
-                r.name,
-                r.mode,
-                ini,
-                fin,
-                "yes" if r.converged else "no",
-                ttc,
-                f"{r.timings.get('total_s', 0):.2f}",
-            ]
+            [r.name, ini, fin, "yes" if r.converged else "no", ttc, f"{r.timings.get('total_s', 0):.1f}"]
         )
     return header, rows
 
