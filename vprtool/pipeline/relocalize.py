@@ -266,7 +266,7 @@ def _run_filter(
     final = pf.estimate().pose
     t_final = t0_ns
     converged = False
-    last_scan = None
+    last_scan: tuple[Any, Any, float, float] | None = None  # as weighed (deskewed), for the plot
     streak = 0
     seeded_ns = t0_ns
     recoveries = 0
@@ -298,7 +298,7 @@ def _run_filter(
         )
         final = est.pose
         t_final = t
-        last_scan = scan
+        last_scan = (ranges, angles, scan.range_min, scan.range_max)
         streak = streak + 1 if (est.score >= f.converge_score and est.spread <= f.converge_spread) else 0
         if streak >= max(1, f.converge_updates):
             converged = True
@@ -309,9 +309,7 @@ def _run_filter(
             recoveries += 1
     scan_xy = None
     if last_scan is not None:
-        scan_xy = pf.scan_points(
-            final, last_scan.ranges, last_scan.angles(), last_scan.range_min, last_scan.range_max
-        )
+        scan_xy = pf.scan_points(final, *last_scan)
     return trace, np.asarray(final), converged, t_final, scan_xy
 
 
