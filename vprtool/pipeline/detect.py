@@ -45,8 +45,6 @@ from vprtool.core.detectors import (
     wfast_wslow,
 )
 from vprtool.core.geometry import interpolate_pose
-from vprtool.core.particle_filter import ParticleFilter
-from vprtool.core.sensor import LikelihoodField
 from vprtool.core.tf import TfBuffer
 from vprtool.core.types import LaserScan
 from vprtool.errors import ConfigError, RunError, TfError
@@ -54,6 +52,7 @@ from vprtool.io.bag_types import ODOM_TYPES, SCAN_TYPES
 from vprtool.io.bags import BagReader, open_bag
 from vprtool.io.files import atomic_dir, atomic_write_json, atomic_write_text
 from vprtool.io.maps import load_map
+from vprtool.pipeline.filtering import make_filter
 
 Progress = Callable[[str, int, "int | None"], None]
 
@@ -291,28 +290,8 @@ def track(
         except TfError:
             laser_pose = (0.0, 0.0, 0.0)
             notes.append(f"no TF {base_frame}→{scan0.frame_id}: laser assumed at the robot centre")
-        sensor = LikelihoodField(
-            grid,
-            z_hit=f.z_hit,
-            z_rand=f.z_rand,
-            sigma_hit=f.sigma_hit,
-            max_range=f.laser_max_range,
-            max_dist=f.likelihood_max_dist,
-            beams=f.beams,
-            laser_pose=laser_pose,
-        )
-        pf = ParticleFilter(
-            sensor,
-            alphas=f.alphas,
-            update_min_d=f.update_min_d,
-            update_min_a=f.update_min_a,
-            resample_ess=f.resample_ess,
-            kld=f.kld,
-            min_particles=f.min_particles,
-            max_particles=f.max_particles,
-            pf_err=f.pf_err,
-            pf_z=f.pf_z,
-        )
+        pf = make_filter(grid, f, laser_pose)
+        sensor = pf.sensor
         pf.init_gaussian([(pose0[0], pose0[1], pose0[2], 1.0)], sx, sy, f.particles, rng)
         t_list: list[float] = []
         mw_ll: list[float] = []

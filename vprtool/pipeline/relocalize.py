@@ -25,7 +25,6 @@ from vprtool.core.geometry import angle_diff, se2_between
 from vprtool.core.grid import OccupancyGrid
 from vprtool.core.particle_filter import ParticleFilter
 from vprtool.core.retrieval import Index
-from vprtool.core.sensor import LikelihoodField
 from vprtool.core.spin import find_spins
 from vprtool.core.trajectory import Trajectory
 from vprtool.errors import BagError, ConfigError, RunError, TfError
@@ -33,6 +32,7 @@ from vprtool.io.bag_types import IMAGE_TYPES, ODOM, SCAN
 from vprtool.io.bags import open_bag
 from vprtool.io.files import atomic_dir, atomic_write_json
 from vprtool.io.maps import load_map
+from vprtool.pipeline.filtering import make_filter
 
 Progress = Callable[[str, int, "int | None"], None]
 MODES = ("vpr", "global")
@@ -202,34 +202,6 @@ def _scan_stream(bag: Any, topic: str, start_ns: int, end_ns: int) -> Any:
 
 def _pose_dict(p: np.ndarray, t_s: float) -> dict[str, float]:
     return {"x": float(p[0]), "y": float(p[1]), "yaw": float(p[2]), "t_s": float(t_s)}
-
-
-def _make_filter(grid: OccupancyGrid, cfg: Config, laser_pose: np.ndarray) -> ParticleFilter:
-    f = cfg.filter
-    sensor = LikelihoodField(
-        grid,
-        z_hit=f.z_hit,
-        z_rand=f.z_rand,
-        sigma_hit=f.sigma_hit,
-        max_range=f.laser_max_range,
-        max_dist=f.likelihood_max_dist,
-        beams=f.beams,
-        laser_pose=tuple(float(v) for v in laser_pose),
-    )
-    return ParticleFilter(
-        sensor,
-        alphas=tuple(f.alphas),
-        update_min_d=f.update_min_d,
-        update_min_a=f.update_min_a,
-        resample_ess=f.resample_ess,
-        kld=f.kld,
-        min_particles=f.min_particles,
-        max_particles=f.max_particles,
-        pf_err=f.pf_err,
-        pf_z=f.pf_z,
-        likelihood_scale=f.likelihood_scale,
-        score_trim=f.score_trim,
-    )
 
 
 def _respread(pf: ParticleFilter, fraction: float, rng: np.random.Generator) -> None:
@@ -504,7 +476,7 @@ def relocalize_bag(
         if win_end < win_start:
             raise ConfigError(f"--end ({q.end_s}) is before --start ({q.start_s})")
 
-        pf = _make_filter(grid, cfg, laser)
+        pf = make_filter(grid, cfg.filter, laser)
         clusters: list[dict[str, Any]] = []
         hyps: list[dict[str, Any]] = []
         vinfo: dict[str, Any] = {}
