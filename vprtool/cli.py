@@ -22,14 +22,15 @@ from vprtool import __version__
 from vprtool.config import write_effective_config
 from vprtool.errors import ConfigError, VprError
 
-out = Console(highlight=False)
+# Piped output gets 120 columns rather than rich's 80, so tables and topic names stay whole.
+out = Console(highlight=False, width=None if sys.stdout.isatty() else 120)
 err = Console(stderr=True, highlight=False)
 
 EPILOG = """\b
 Examples:
   vprtool demo                                  whole chain on the bundled samples
   vprtool sim out/lab --world lab --trials 10   simulated bags, map, Vicon ground truth
-  vprtool build-db out/lab/mapping --out db     image database from a mapping bag
+  vprtool build-db out/lab/bags/mapping --out db     image database from a mapping bag
   vprtool relocalize out/lab/manifest.json --db db --map out/lab/map.yaml --out runs/vpr
   vprtool evaluate runs/vpr --gt out/lab/manifest.json --out report
   vprtool detect run.bag --map map.yaml         kidnap events in a recorded run
@@ -237,7 +238,7 @@ def sim_cmd(
     "build-db",
     short_help="Build the image database from a mapping bag.",
     help="Build an image/pose database from a mapping bag (extract, sparsify 15 cm / 10 deg, embed). "
-    "Example: vprtool build-db out/lab/mapping --out db",
+    "Example: vprtool build-db out/lab/bags/mapping --out db",
 )
 def build_db_cmd(
     bag: Annotated[Path, typer.Argument(help="Mapping bag (ROS 1 .bag, ROS 2 folder, or .mcap).")],
