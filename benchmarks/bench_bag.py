@@ -7,6 +7,7 @@ grows over time as a second check.
 
     python benchmarks/bench_bag.py            # ~1 GB MCAP bag
     python benchmarks/bench_bag.py --quick    # ~50 MB
+    VPRTOOL_BENCH_SMOKE=1 python benchmarks/bench_bag.py --quick   # ~4 MB (smoke test)
 
 RESULT lines (first = headline):
     bag_read_peak_rss   ours = peak RSS of messages() over the whole bag, baseline = bag size
@@ -36,6 +37,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from _common import smoke  # noqa: E402
 
 from vprtool.core.types import Image, LaserScan  # noqa: E402
 from vprtool.io.bags import BagWriter, open_bag  # noqa: E402
@@ -196,7 +199,8 @@ def main() -> None:
         read_child(args.read_child, args.mode)
         return
 
-    size_mb = args.size_mb or (50.0 if args.quick else 1100.0)
+    # VPRTOOL_BENCH_SMOKE (tests/test_benchmarks.py): a few MB, just to run every code path.
+    size_mb = args.size_mb or (4.0 if smoke() else 50.0 if args.quick else 1100.0)
     per_image = H * W * 3 + SCANS_PER_IMAGE * BEAMS * 4 + 500
     n_images = max(1, int(size_mb * 2**20 / per_image))
     work = Path(tempfile.mkdtemp(prefix="vprtool-bench-bag-", dir=args.dir))
