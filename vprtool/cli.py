@@ -317,20 +317,34 @@ def relocalize_cmd(
     end: Annotated[
         float | None, typer.Option(help="Query window end, seconds from the bag's first message.")
     ] = None,
+    after_event: Annotated[
+        Path | None,
+        typer.Option(help="events.json from vprtool detect: relocalize at the spin after its first kidnap."),
+    ] = None,
+    plots: Annotated[bool, typer.Option("--plots/--no-plots", help="Write the per-run PNGs.")] = True,
     seed: SeedOpt = None,
     config: ConfigOpt = None,
     sets: SetOpt = None,
 ) -> None:
-    from vprtool.pipeline.relocalize import relocalize, summary_table_rows
+    from vprtool.pipeline.relocalize import event_start_s, relocalize, summary_table_rows
 
     cfg = _config(config or "default", sets, seed)
     if start is not None:
         cfg.query.start_s = start
     if end is not None:
         cfg.query.end_s = end
+    if after_event is not None:
+        cfg.query.start_s = event_start_s(after_event)
     with RichProgress() as progress:
         results = relocalize(
-            bags, map_yaml=map_yaml, out_dir=out_dir, db_dir=db, mode=mode, cfg=cfg, progress=progress
+            bags,
+            map_yaml=map_yaml,
+            out_dir=out_dir,
+            db_dir=db,
+            mode=mode,
+            cfg=cfg,
+            progress=progress,
+            plots=plots,
         )
     header, rows = summary_table_rows(results)
     table = Table(*header, title=f"relocalization ({mode}) → {out_dir}")

@@ -188,3 +188,56 @@ def test_respread_keeps_the_heaviest_and_covers_the_map() -> None:
     assert np.allclose(pf.particles[:50], heaviest)
     spread = pf.particles[50:, :2]
     assert spread.std(axis=0).min() > 2.0  # uniform over a 10 m square
+
+
+def test_relocalize_after_a_detected_kidnap(
+    lab: Path, lab_db: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The thesis chain detect → spin → VPR → PF: the start comes from detect's events.json."""
+    from tests.test_cli import run
+    from vprtool.pipeline.relocalize import event_start_s
+
+    events = tmp_path / "events.json"
+    events.write_text(json.dumps({"events": [{"t_s": 0.4, "score": 0.1}]}))
+    assert event_start_s(events) == 0.4
+    bag = lab / "bags" / "trial_02_static"
+    code, out, err = run(
+        [
+            "relocalize",
+            str(bag),
+            "--db",
+            str(lab_db),
+            "--map",
+            str(lab / "map.yaml"),
+            "--out",
+            str(tmp_path / "r"),
+            "--after-event",
+            str(events),
+            "--no-plots",
+            "--set",
+            "filter.time_limit_s=12",
+        ],
+        capsys,
+    )
+    assert code == 0, err
+    r = json.loads((tmp_path / "r" / "trial_02_static" / "result.json").read_text())
+    # the query window is the spin after the event (the robot stands still for 1 s first)
+    assert r["trigger_t_s"] >= 0.9 and r["spin"]["start_s"] == pytest.approx(r["trigger_t_s"])
+    assert not list((tmp_path / "r" / "trial_02_static").glob("*.png"))
+    events.write_text(json.dumps({"events": []}))
+    code, _, err = run(
+        [
+            "relocalize",
+            str(bag),
+            "--db",
+            str(lab_db),
+            "--map",
+            str(lab / "map.yaml"),
+            "--out",
+            str(tmp_path / "r2"),
+            "--after-event",
+            str(events),
+        ],
+        capsys,
+    )
+    assert code == 1 and "no kidnap event" in err

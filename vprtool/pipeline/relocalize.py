@@ -415,6 +415,23 @@ def _scan_check(
     return out
 
 
+def event_start_s(events_json: Path, index: int = 0) -> float:
+    """Bag time (s from the first message) of a kidnap detected by ``vprtool detect``.
+
+    This is the thesis chain: detect → spin → VPR → filter. ``index`` picks the event.
+    """
+    try:
+        data = json.loads(Path(events_json).read_text())
+        events = data["events"]
+    except (OSError, json.JSONDecodeError, KeyError, TypeError) as e:
+        raise RunError(f"{events_json} is not an events.json written by vprtool detect: {e}") from None
+    if not events:
+        raise RunError(f"{events_json} holds no kidnap event: nothing to relocalize after")
+    if not 0 <= index < len(events):
+        raise RunError(f"{events_json} has {len(events)} event(s); there is no event {index + 1}")
+    return float(events[index]["t_s"])
+
+
 # --- one bag ----------------------------------------------------------------------------------
 def relocalize_bag(
     job: BagJob,
@@ -457,7 +474,9 @@ def relocalize_bag(
                 spins = [s for s in spins if s.end_ns >= win_start]
             if spins:
                 s0 = spins[0]
-                win_start = win_start if win_start is not None else s0.start_ns
+                # a given start (e.g. a detected kidnap) is only a lower bound: the query
+                # images are those of the spin that follows it
+                win_start = s0.start_ns if win_start is None else max(win_start, s0.start_ns)
                 if win_end is None:
                     win_end = s0.turn_ns if s0.turn_ns is not None else s0.end_ns
                 spin_info = {
