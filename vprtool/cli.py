@@ -89,7 +89,9 @@ def _root(
 # --- shared options -------------------------------------------------------------------------
 ConfigOpt = Annotated[
     str | None,
-    typer.Option("--config", "-c", help="YAML config file, or a name in configs/ (default, thesis)."),
+    typer.Option(
+        "--config", "-c", help="YAML config file, or a name in configs/: default (used when omitted), thesis."
+    ),
 ]
 SetOpt = Annotated[
     list[str] | None, typer.Option("--set", help="Override a config value: section.key=value (repeatable).")
@@ -100,7 +102,8 @@ SeedOpt = Annotated[int | None, typer.Option("--seed", help="Random seed (same s
 def _config(config: str | None, sets: list[str] | None, seed: int | None = None) -> Any:
     from vprtool.config import load_config
 
-    cfg = load_config(config, sets)
+    # configs/default.yaml (the best settings) unless --config names another file
+    cfg = load_config(config or "default", sets)
     if seed is not None:
         cfg.seed = seed
     return cfg
@@ -328,7 +331,7 @@ def relocalize_cmd(
 ) -> None:
     from vprtool.pipeline.relocalize import event_start_s, relocalize, summary_table_rows
 
-    cfg = _config(config or "default", sets, seed)
+    cfg = _config(config, sets, seed)
     if start is not None:
         cfg.query.start_s = start
     if end is not None:
@@ -435,7 +438,7 @@ def demo_cmd(
 ) -> None:
     from vprtool.pipeline.demo import run_demo
 
-    cfg = _config(config or "default", sets, seed)
+    cfg = _config(config, sets, seed)
     with RichProgress() as progress:
         result = run_demo(out_dir, cfg, samples=samples, simulate_trials=simulate, progress=progress)
     write_effective_config(cfg, out_dir)
@@ -485,7 +488,7 @@ def detect_cmd(
 ) -> None:
     from vprtool.pipeline.detect import detect
 
-    cfg = _config(config or "default", sets, seed)
+    cfg = _config(config, sets, seed)
     if detector is not None:
         cfg.detect.detector = detector
     if threshold is not None:
