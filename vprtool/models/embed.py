@@ -21,11 +21,11 @@ module (see ``benchmarks/bench_embed.py``). ``optimize=False`` keeps the plain m
 from __future__ import annotations
 
 import hashlib
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import cv2
 import numpy as np
@@ -62,6 +62,16 @@ class Preprocessing:
         d["mean"] = list(self.mean)
         d["std"] = list(self.std)
         return d
+
+
+_Net = TypeVar("_Net", bound=nn.Module)
+
+
+def seeded_random_net(build: Callable[[], _Net]) -> _Net:
+    """``build()`` under a fixed torch seed (``weights="random"``), leaving the global RNG alone."""
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(RANDOM_SEED)
+        return build()
 
 
 def resolve_device(device: str) -> torch.device:

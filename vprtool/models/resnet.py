@@ -34,6 +34,7 @@ from vprtool.models.embed import (
     TorchBackbone,
     fold_conv_bn,
     resolve_device,
+    seeded_random_net,
     sha256_file,
 )
 
@@ -259,6 +260,17 @@ def merge_state_dict(
     return full
 
 
+def load_checked_weights(net: nn.Module, path: Path, what: str, classifier_prefix: str) -> None:
+    """Load a checkpoint file into ``net`` after checking its keys and shapes (strict).
+
+    The classifier (keys under ``classifier_prefix``) may be missing from the file.
+    """
+    sd = load_state_dict_file(path, what)
+    expected: Any = net.state_dict()
+    check_state_dict(sd, expected, path, what, optional_prefixes=(classifier_prefix,))
+    net.load_state_dict(merge_state_dict(expected, sd, (classifier_prefix,)), strict=True)
+
+
 def optimize_resnet(net: ResNet50Net) -> ResNet50Net:
     """Fold every BatchNorm into its convolution (inference only; keys no longer torchvision's)."""
     net.eval()
@@ -289,9 +301,7 @@ class ResNet50(TorchBackbone):
     ) -> None:
         dev = resolve_device(device)
         if weights is not None and str(weights) == RANDOM_WEIGHTS:
-            with torch.random.fork_rng(devices=[]):
-                torch.manual_seed(RANDOM_SEED)
-                net = ResNet50Net()
+            net = seeded_random_net(ResNet50Net)
             self.weights_sha256 = f"random-seed{RANDOM_SEED}"
             self.weights_source = RANDOM_WEIGHTS
         else:
@@ -303,9 +313,7 @@ class ResNet50(TorchBackbone):
                     f"cached weights {path} are corrupt (SHA-256 does not start with {prefix}); delete the file and retry"
                 )
             net = ResNet50Net()
-            sd = load_state_dict_file(path, "torchvision ResNet-50")
-            check_state_dict(sd, net.state_dict(), path, "torchvision ResNet-50", optional_prefixes=("fc.",))
-            net.load_state_dict(merge_state_dict(net.state_dict(), sd, ("fc.",)), strict=True)
+            load_checked_weights(net, path, "torchvision ResNet-50", "fc.")
             self.weights_sha256 = sha
             self.weights_source = f"{source}:{path}"
         net.fc = nn.Identity()  # classifier removed: forward gives the pooled 2048-D vector
