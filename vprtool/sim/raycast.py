@@ -21,6 +21,22 @@ _EPS = 1e-12
 _BLOCK_ELEMS = 50_000  # rays × segments per block in cast_segments (cache-sized temporaries)
 
 
+def _grid_rays(
+    ox: np.ndarray,
+    oy: np.ndarray,
+    dx: np.ndarray,
+    dy: np.ndarray,
+    origin: tuple[float, float, float],
+    resolution: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Ray origins (cell units) and unit directions in the grid frame of a map with ``origin``."""
+    gx0, gy0, gyaw = origin
+    c, s = np.cos(gyaw), np.sin(gyaw)
+    px = (c * (ox - gx0) + s * (oy - gy0)) / resolution
+    py = (-s * (ox - gx0) + c * (oy - gy0)) / resolution
+    return px, py, c * dx + s * dy, -s * dx + c * dy
+
+
 def _rays(origins: np.ndarray, dirs: np.ndarray) -> tuple[F64, F64, F64, F64]:
     d = np.asarray(dirs, dtype=np.float64).reshape(-1, 2)
     o = np.asarray(origins, dtype=np.float64)
@@ -200,13 +216,7 @@ def cast_grid(
     ox, oy, dx, dy = _rays(origins, dirs)
     n = ox.size
     h, w = occupied.shape
-    gx0, gy0, gyaw = origin
-    c, s = np.cos(gyaw), np.sin(gyaw)
-    # Grid frame, cell units.
-    px = (c * (ox - gx0) + s * (oy - gy0)) / resolution
-    py = (-s * (ox - gx0) + c * (oy - gy0)) / resolution
-    vx = c * dx + s * dy
-    vy = -s * dx + c * dy
+    px, py, vx, vy = _grid_rays(ox, oy, dx, dy, origin, resolution)
 
     t_out = np.full(n, np.inf)
     row_out = np.full(n, -1, dtype=np.int64)
@@ -378,12 +388,7 @@ def cast_grid_fast(
     ox, oy, dx, dy = _rays(origins, dirs)
     n = ox.size
     h, w = occupied.shape
-    gx0, gy0, gyaw = origin
-    c, s = np.cos(gyaw), np.sin(gyaw)
-    px = (c * (ox - gx0) + s * (oy - gy0)) / resolution
-    py = (-s * (ox - gx0) + c * (oy - gy0)) / resolution
-    vx = c * dx + s * dy
-    vy = -s * dx + c * dy
+    px, py, vx, vy = _grid_rays(ox, oy, dx, dy, origin, resolution)
     ci = np.floor(px).astype(np.int64)
     ri = np.floor(py).astype(np.int64)
     inside = (ci >= 0) & (ci < w) & (ri >= 0) & (ri < h)
