@@ -76,7 +76,11 @@ class ClusterConfig:
     lower_min_samples: bool = True  # thesis fallback: lower min_samples until a cluster exists
     mode: str = "thesis"  # thesis | default (votes, yaw from rotation, top-K hypotheses, scan check)
     top_k: int = 1  # clusters used to seed the filter
-    scan_check: bool = False
+    scan_check: bool = False  # default mode: search each cluster's area with the scan, then refine
+    scan_margin: float = 1.0  # m around a cluster's matched positions searched by the scan check
+    scan_keep: float = 0.8  # hypotheses scoring under this share of the best seed no particles
+    scan_accept: float = 0.9  # best cluster scores less: also search around every match (fallback)
+    scan_fallback: bool = False
 
 
 @dataclass
@@ -104,6 +108,13 @@ class FilterConfig:
     init_sigma_xy: float = 0.5  # m, Gaussian around each VPR hypothesis
     init_sigma_yaw: float = math.pi  # rad; the thesis could not estimate yaw
     converge_score: float = 0.85  # thesis threshold on the convergence score
+    score_model: str = "field"  # field | occlusion (beams stopped short by people are excused)
+    score_max_occluded: float = 0.35  # occlusion: at most this share of the beams is excused
+    score_short_margin: float = 0.3  # occlusion: m a beam must end short of the map to be excused
+    beam_skip: bool = False  # Nav2 AMCL do_beamskip: beams most particles cannot explain are skipped
+    beam_skip_distance: float = 0.5  # m
+    beam_skip_threshold: float = 0.3
+    beam_skip_error_threshold: float = 0.9
     score_trim: float = 0.0  # share of worst-fitting beams left out of the score (people, moved furniture)
     converge_updates: int = 1  # consecutive updates the rule must hold (thesis: the first one)
     init_uniform_fraction: float = 0.0  # share of particles spread uniformly beside the VPR seeds
@@ -271,7 +282,31 @@ def load_config(
         for k in reversed(keys):
             nested = {k: nested}
         _apply(cfg, nested, "")
+    check_choices(cfg)
     return cfg
+
+
+# Keys whose value is one of a few names; checked once the config is complete, so a typo is
+# an error up front rather than a fallback or a failure half-way through a run. (The
+# backbone and the simulated world are checked where they are looked up: their lists grow.)
+CHOICES: dict[tuple[str, str], tuple[str, ...]] = {
+    ("model", "dtype"): ("float32", "float16"),
+    ("retrieval", "metric"): ("euclidean", "cosine"),
+    ("cluster", "mode"): ("thesis", "default"),
+    ("filter", "score_model"): ("field", "occlusion"),
+    ("detect", "detector"): ("max-weight", "scan-fit", "entropy", "wfast-wslow"),
+    ("sim", "env"): ("static", "dynamic", "both"),
+    ("sim", "format"): ("mcap", "sqlite3", "ros1"),
+    ("sim", "gt_format"): ("timestamped", "vicon-tracker"),
+}
+
+
+def check_choices(cfg: Config) -> None:
+    """Raise ConfigError when a named-choice key holds something else (see ``CHOICES``)."""
+    for (section, key), allowed in CHOICES.items():
+        value = getattr(getattr(cfg, section), key)
+        if value not in allowed:
+            raise ConfigError(f"{section}.{key} must be one of {', '.join(allowed)}, not {value!r}")
 
 
 def config_to_yaml(cfg: Config) -> str:

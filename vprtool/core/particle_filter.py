@@ -31,6 +31,8 @@ from vprtool.core.geometry import circular_mean, wrap_angle
 from vprtool.core.motion import sample_motion_odometry, wrap_scalar
 from vprtool.core.sensor import Beams, LikelihoodField
 
+SCORE_MODELS = ("field", "occlusion")
+
 
 @dataclass
 class UpdateStats:
@@ -111,6 +113,16 @@ class ParticleFilter:
         min_particles, max_particles, pf_err, pf_z: KLD settings (Nav2: 500, 2000, 0.05, 0.99).
         kld_bin_xy, kld_bin_yaw: KLD histogram bins, metres and radians (0.5 m, 10 deg).
         score_trim: share of the worst-fitting beams left out of the convergence score.
+        score_model: ``field`` (:meth:`LikelihoodField.score`) or ``occlusion``
+            (:meth:`LikelihoodField.score_occluded`: beams stopped short by people or moved
+            furniture are excused) for the convergence score of the best particle.
+        score_max_occluded: with ``occlusion``, the largest share of the beams excused.
+        score_short_margin: with ``occlusion``, metres a beam must end short of the map to be
+            excused (None: 1.5 sigma_hit).
+        beam_skip, beam_skip_distance, beam_skip_threshold, beam_skip_error_threshold: Nav2
+            AMCL's beam skipping (:meth:`LikelihoodField.log_likelihood_beamskip`; Nav2
+            defaults 0.5 m, 0.3, 0.9): beams most particles cannot explain are left out of
+            the weights. ``UpdateStats.n_beams`` counts the beams used.
         likelihood_scale: exponent on the scan likelihood (1 = the plain product over beams;
             smaller values temper it for correlated beams, so fewer particles collapse).
     """
@@ -131,6 +143,13 @@ class ParticleFilter:
         kld_bin_yaw: float = math.radians(10.0),
         likelihood_scale: float = 1.0,
         score_trim: float = 0.0,
+        score_model: str = "field",
+        score_max_occluded: float = 0.35,
+        score_short_margin: float | None = None,
+        beam_skip: bool = False,
+        beam_skip_distance: float = 0.5,
+        beam_skip_threshold: float = 0.3,
+        beam_skip_error_threshold: float = 0.9,
     ) -> None:
         if len(alphas) != 4:
             raise ValueError("alphas must hold four values (alpha1..alpha4)")
@@ -150,6 +169,15 @@ class ParticleFilter:
         self.kld_bin_yaw = float(kld_bin_yaw)
         self.likelihood_scale = float(likelihood_scale)
         self.score_trim = float(score_trim)
+        if score_model not in SCORE_MODELS:
+            raise ValueError(f"score_model must be one of {', '.join(SCORE_MODELS)}, not {score_model!r}")
+        self.score_model = score_model
+        self.score_max_occluded = float(score_max_occluded)
+        self.score_short_margin = score_short_margin
+        self.beam_skip = bool(beam_skip)
+        self.beam_skip_distance = float(beam_skip_distance)
+        self.beam_skip_threshold = float(beam_skip_threshold)
+        self.beam_skip_error_threshold = float(beam_skip_error_threshold)
         self.particles: NDArray[np.float64] = np.zeros((0, 3))
         self.log_weights: NDArray[np.float64] = np.zeros(0)
         self.updates = 0
@@ -303,7 +331,18 @@ class ParticleFilter:
     def weigh(self, beams: Beams, rng: np.random.Generator) -> UpdateStats:
         """The ungated sensor update with already-selected beams, then maybe resampling."""
         self._require()
-        ll = self.sensor.log_likelihood(self.particles, beams)
+        used = len(beams)
+        if self.beam_skip:
+            ll, skipped = self.sensor.log_likelihood_beamskip(
+                self.particles,
+                beams,
+                self.beam_skip_distance,
+                self.beam_skip_threshold,
+                self.beam_skip_error_threshold,
+            )
+            used -= int(skipped.sum())
+        else:
+            ll = self.sensor.log_likelihood(self.particles, beams)
         lw = self.log_weights + self.likelihood_scale * ll
         log_ev = _logsumexp(lw)
         lw -= log_ev
@@ -314,14 +353,14 @@ class ParticleFilter:
         ess = float(1.0 / np.dot(w, w))
         ent = float(-np.dot(w, lw))
         best = int(np.argmax(ll))
-        score = float(self.sensor.score(self.particles[best], beams, self.score_trim)[0])
+        score = self.pose_score(self.particles[best], beams)
         self.log_weights = lw
         self._best = best
         self._score = score
         resampled = ess < self.resample_ess * n
         stats = UpdateStats(
             n_particles=n,
-            n_beams=len(beams),
+            n_beams=used,
             ess=ess,
             max_log_likelihood=float(ll[best]),
             log_evidence=log_ev,
@@ -406,6 +445,12 @@ class ParticleFilter:
         self._last_odom = now.copy()
         self.update(ranges, angles, rng, range_min, range_max, force=True)
         return True
+
+    def pose_score(self, pose: ArrayLike, beams: Beams) -> float:
+        """Convergence score of one pose with the filter's ``score_model``."""
+        if self.score_model == "occlusion":
+            return self.sensor.score_occluded(pose, beams, self.score_max_occluded, self.score_short_margin)
+        return float(self.sensor.score(pose, beams, self.score_trim)[0])
 
     def score_poses(
         self,

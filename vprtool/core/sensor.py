@@ -23,6 +23,18 @@ Convergence score (:meth:`LikelihoodField.score`): the mean over the selected be
 softly. It lies in [0, 1] whatever the number of particles or beams: ≈ 1 when every
 endpoint lies on an obstacle (localised), ≈ 0 when the endpoints fall in free space
 (lost/kidnapped).
+
+Occlusion-aware score (:meth:`LikelihoodField.score_occluded`, ``filter.score_model:
+occlusion``): people and moved furniture stand in mapped free space, so the beams they stop
+come back *short* of where the map says the beam should end. Such a beam says nothing
+against the pose and is left out; a beam that ends *beyond* the map's obstacle (through a
+wall) still counts against it: a beam is short when the map has no occupied cell on its ray
+up to ``margin`` beyond its endpoint (the ray-cast range exceeds the reading by more than
+the margin). Score = sum of
+``exp(-d² / (2 sigma_hit²))`` over the beams not left out, divided by
+``max(kept, (1 - max_occluded) * beams)``: at most ``max_occluded`` of the scan may be
+excused, so a pose cannot score high by excusing most of its scan. Still in [0, 1] and
+independent of the number of beams; equal to :meth:`score` when nothing is short.
 """
 
 from __future__ import annotations
@@ -99,6 +111,7 @@ class LikelihoodField:
         self._stride = int(padded.shape[1])
         self._logp = np.log(self.z_hit * hit + self.z_rand / self.max_range).astype(np.float32).ravel()
         self._hit = hit.astype(np.float32).ravel()
+        self._occupied = grid.occupied_mask()
         ox, oy, oyaw = (float(v) for v in grid.origin)
         self._origin = (ox, oy, oyaw)
         self._picks: dict[tuple[int, int], NDArray[np.int64]] = {}
@@ -146,17 +159,24 @@ class LikelihoodField:
 
     # --- evaluation ---------------------------------------------------------------------
     def _lookup(
-        self, table: NDArray[np.float32], poses: NDArray[np.float64], beams: Beams | NDArray[np.float64]
+        self,
+        table: NDArray[np.float32],
+        poses: NDArray[np.float64],
+        beams: Beams | NDArray[np.float64],
+        per_beam: bool = False,
     ) -> NDArray[np.float64]:
-        """Sum over beams of ``table`` at each pose's endpoints, (n,) float64.
+        """Sum over beams of ``table`` at each pose's endpoints, (n,) float64; with
+        ``per_beam`` the values themselves, (n, b) float32.
 
-        Poses off the grid get ``b * table[0]`` (every endpoint a miss).
+        Poses off the grid get ``table[0]`` at every endpoint (every endpoint a miss).
         """
         pts = beams.points if isinstance(beams, Beams) else np.asarray(beams, dtype=np.float64)
         n, b = poses.shape[0], pts.shape[0]
+        if per_beam:
+            vals = np.empty((n, b), dtype=np.float32)
         if b == 0 or n == 0:
-            return np.zeros(n, dtype=np.float64)
-        if n <= 4:
+            return vals if per_beam else np.zeros(n, dtype=np.float64)
+        if n <= 4 and not per_beam:
             return self._lookup_few(table, poses, pts)
         ox, oy, oyaw = self._origin
         inv = 1.0 / self._res
@@ -207,8 +227,15 @@ class LikelihoodField:
             flat = iv[m:]
             flat *= stride
             flat += iv[:m]
-            # A product with ones sums the rows several times faster than .sum(axis=1).
-            out[s0:s1] = table.take(flat) @ ones
+            if per_beam:
+                table.take(flat, out=vals[s0:s1])
+            else:
+                # A product with ones sums the rows several times faster than .sum(axis=1).
+                out[s0:s1] = table.take(flat) @ ones
+        if per_beam:
+            if np.any(off):
+                vals[off] = table[0]
+            return vals
         if np.any(off):
             out[off] = b * float(table[0])
         return out
@@ -249,6 +276,42 @@ class LikelihoodField:
         bb = beams if isinstance(beams, Beams) else np.asarray(beams, dtype=np.float64).reshape(-1, 2)
         return self._lookup(self._logp, p, bb)
 
+    def log_likelihood_beamskip(
+        self,
+        poses: ArrayLike,
+        beams: Beams | ArrayLike,
+        skip_distance: float = 0.5,
+        skip_threshold: float = 0.3,
+        error_threshold: float = 0.9,
+    ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+        """:meth:`log_likelihood` with Nav2 AMCL's beam skipping (``do_beamskip``).
+
+        A beam whose endpoint lies within ``skip_distance`` m of an obstacle for fewer than
+        ``skip_threshold`` of the particles is one the cloud as a whole cannot explain — a
+        person or a moved chair in front of a localised robot — and is left out for every
+        particle (so it moves no weight between them). When more than ``error_threshold`` of
+        the beams would be skipped (a lost cloud agrees on nothing), none is. Returns the
+        log-likelihoods (n,) and the skipped-beam mask (b,).
+        """
+        p = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+        bb = beams if isinstance(beams, Beams) else np.asarray(beams, dtype=np.float64).reshape(-1, 2)
+        vals = self._lookup(self._logp, p, bb, per_beam=True)
+        nb = vals.shape[1]
+        if nb == 0 or p.shape[0] == 0:
+            return np.zeros(p.shape[0], dtype=np.float64), np.zeros(nb, dtype=bool)
+        near = np.float32(
+            math.log(
+                self.z_hit * math.exp(-(skip_distance**2) / (2.0 * self.sigma_hit**2))
+                + self.z_rand / self.max_range
+            )
+        )
+        frac = np.count_nonzero(vals >= near, axis=0) / p.shape[0]
+        skip = frac < skip_threshold
+        if skip.mean() > error_threshold:
+            skip[:] = False
+        keep = (~skip).astype(np.float32)
+        return np.asarray(vals @ keep, dtype=np.float64), skip
+
     def score(self, poses: ArrayLike, beams: Beams | ArrayLike, trim: float = 0.0) -> NDArray[np.float64]:
         """Convergence score in [0, 1] at each pose (n, 3): mean over beams of
         ``exp(-d² / (2 sigma_hit²))`` (see the module docstring). 0 with no beam.
@@ -282,6 +345,66 @@ class LikelihoodField:
             top = -np.partition(-hit, keep - 1, axis=1)[:, :keep]
             out[s : s + 512] = top.mean(axis=1)
         return out
+
+    def score_occluded(
+        self,
+        pose: ArrayLike,
+        beams: Beams | ArrayLike,
+        max_occluded: float = 0.35,
+        margin: float | None = None,
+    ) -> float:
+        """Occlusion-aware convergence score in [0, 1] at one pose (see the module docstring).
+
+        A beam is *short* (excused) when its measured range is more than ``margin`` m
+        (default ``1.5 * sigma_hit``) below the range ray-cast on the map along the same
+        direction from the laser; at most ``max_occluded`` of the beams are excused.
+        """
+        pts = beams.points if isinstance(beams, Beams) else np.asarray(beams, dtype=np.float64).reshape(-1, 2)
+        nb = int(pts.shape[0])
+        if nb == 0:
+            return 0.0
+        q = np.asarray(pose, dtype=np.float64).reshape(3)
+        hit = np.exp(-(self.endpoint_distance(q, pts) ** 2) / (2.0 * self.sigma_hit**2))
+        m = 1.5 * self.sigma_hit if margin is None else float(margin)
+        short = self._free_beyond(q, pts, m)
+        floor = (1.0 - min(max(max_occluded, 0.0), 1.0)) * nb
+        kept = float(nb - int(short.sum()))
+        return float(hit[~short].sum() / max(kept, floor, 1e-12))
+
+    def _free_beyond(
+        self, pose: NDArray[np.float64], pts: NDArray[np.float64], margin: float
+    ) -> NDArray[np.bool_]:
+        """Per beam: True when the map has no occupied cell on the ray from the laser to
+        ``margin`` m beyond the endpoint — the beam stopped short of anything mapped.
+
+        Equivalent to "measured < ray-cast range - margin", without casting to the wall:
+        the ray is sampled every half cell up to its own end + margin (cells off the map are
+        free, like a ray that leaves the map).
+        """
+        lx, ly, _ = (float(v) for v in self.laser_pose)
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        o = np.array([pose[0] + c * lx - s * ly, pose[1] + s * lx + c * ly])
+        end = np.column_stack(
+            [pose[0] + c * pts[:, 0] - s * pts[:, 1], pose[1] + s * pts[:, 0] + c * pts[:, 1]]
+        )
+        d = end - o
+        r = np.hypot(d[:, 0], d[:, 1])
+        unit = d / np.maximum(r, 1e-12)[:, None]
+        reach = np.minimum(r + margin, self.max_range)
+        step = 0.5 * self._res
+        t = np.arange(int(math.ceil(float(reach.max(initial=0.0)) / step)) + 1) * step
+        along = t[None, :] <= reach[:, None]
+        xy = o[None, None, :] + t[None, :, None] * unit[:, None, :]
+        cr = self.grid.world_to_cell(xy)
+        inside = (
+            (cr[..., 0] >= 0)
+            & (cr[..., 0] < self.grid.width)
+            & (cr[..., 1] >= 0)
+            & (cr[..., 1] < self.grid.height)
+        )
+        occ = np.zeros(inside.shape, dtype=bool)
+        occ[inside] = self._occupied[cr[..., 1][inside], cr[..., 0][inside]]
+        return np.asarray(~np.any(occ & along, axis=1))
 
     def endpoint_distance(self, pose: ArrayLike, beams: Beams | ArrayLike) -> NDArray[np.float64]:
         """Distance (m, capped at ``max_dist``) from each endpoint at one pose to the map."""

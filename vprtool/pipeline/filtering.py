@@ -42,4 +42,11 @@ def make_filter(
         pf_z=f.pf_z,
         likelihood_scale=f.likelihood_scale,
         score_trim=f.score_trim,
+        score_model=f.score_model,
+        score_max_occluded=f.score_max_occluded,
+        score_short_margin=f.score_short_margin,
+        beam_skip=f.beam_skip,
+        beam_skip_distance=f.beam_skip_distance,
+        beam_skip_threshold=f.beam_skip_threshold,
+        beam_skip_error_threshold=f.beam_skip_error_threshold,
     )
