@@ -9,8 +9,11 @@ cluster:
   eps: 0.9
   min_samples: 15
   lower_min_samples: true
-  top_k: 3
-  scan_check: true
+  top_k: 5
+  scan_check: true   # search each cluster's area (+ scan_margin) with the scan, refine, rank
+  scan_margin: 2.0   # m: matched images are often a metre or two off along the line of sight
+  scan_fallback: true  # no cluster fits the scan (< scan_accept): search around every match too
+  scan_accept: 0.95
 filter:
   particles: 1000
   init_sigma_xy: 0.4
@@ -18,6 +21,8 @@ filter:
   init_uniform_fraction: 0.2   # VPR is a prior, not a certainty: 20 % of the cloud covers the map
   deskew: true                 # a spinning RPLidar smears each scan by 10 degrees: undo it
   likelihood_scale: 0.5        # temper 60 correlated beams so the cloud does not collapse at once
+  beam_skip: true              # AMCL's beam skipping: beams the cloud cannot explain (people) move no weight
+  score_model: occlusion       # beams stopped short by people / moved furniture are excused
   converge_score: 0.85         # the thesis threshold ...
   converge_updates: 3          # ... held for 3 updates, not just touched once
   recovery_after_s: 1.5        # not converged 1.5 s after seeding: respread half the cloud (AMCL-like)

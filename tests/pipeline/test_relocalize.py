@@ -47,7 +47,7 @@ def test_vpr_mode_converges_close_to_the_truth(lab: Path, vpr_runs: tuple[Path, 
             err = math.hypot(r.final_pose["x"] - t[0], r.final_pose["y"] - t[1])
             yaw = abs(math.remainder(r.final_pose["yaw"] - t[2], 2 * math.pi))
             good += err < 0.3 and yaw < math.radians(15)
-    assert good >= 3, [(r.name, r.converged, r.final_pose) for r in results]
+    assert good == 4, [(r.name, r.converged, r.final_pose) for r in results]
 
 
 def test_result_json_has_the_contract_keys(vpr_runs: tuple[Path, list]) -> None:
@@ -77,13 +77,21 @@ def test_result_json_has_the_contract_keys(vpr_runs: tuple[Path, list]) -> None:
         assert (out / results[0].name / png).stat().st_size > 1000
 
 
-def test_initial_yaw_from_rotation_is_close(lab: Path, vpr_runs: tuple[Path, list]) -> None:
+def test_initial_pose_from_vpr_and_the_scan_check_is_close(lab: Path, vpr_runs: tuple[Path, list]) -> None:
+    """Default mode: yaw from the rotation, then the scan check moves the best cluster onto
+    the scan, so the seed is centimetres, not metres, off (the thesis reported 0.67 m)."""
     _, results = vpr_runs
-    errs = []
+    errs, yaws, centre = [], [], []
     for r in results:
         t = _truth_at(lab, r.name, r.initial_pose["t_s"], r.bag_start_ns)
-        errs.append(abs(math.degrees(math.remainder(r.initial_pose["yaw"] - t[2], 2 * math.pi))))
-    assert float(np.median(errs)) < 20.0, errs
+        errs.append(math.hypot(r.initial_pose["x"] - t[0], r.initial_pose["y"] - t[1]))
+        yaws.append(abs(math.degrees(math.remainder(r.initial_pose["yaw"] - t[2], 2 * math.pi))))
+        best = max(r.hypotheses, key=lambda h: h["scan_score"])
+        assert best["kept"] and "vpr_x" in best
+        centre.append(math.hypot(best["vpr_x"] - t[0], best["vpr_y"] - t[1]))
+    assert float(np.median(errs)) < 0.15, errs
+    assert float(np.median(yaws)) < 5.0, yaws
+    assert float(np.median(errs)) < float(np.median(centre)), (errs, centre)
 
 
 def test_same_seed_same_numbers(lab: Path, lab_db: Path, tmp_path: Path) -> None:

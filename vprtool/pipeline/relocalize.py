@@ -21,7 +21,7 @@ import numpy as np
 
 from vprtool.config import Config, write_effective_config
 from vprtool.core.clustering import cluster_matches, hypotheses_default, initial_pose_thesis
-from vprtool.core.geometry import angle_diff, se2_between
+from vprtool.core.geometry import angle_diff, se2_between, se2_compose
 from vprtool.core.grid import OccupancyGrid
 from vprtool.core.particle_filter import ParticleFilter
 from vprtool.core.retrieval import Index
@@ -360,6 +360,11 @@ def _vpr_hypotheses(
         odom_q = odom.at(q_t_arr[matches.query_idx])[:, 2]
         odom_ref = float(odom.at(t_ref)[0, 2])
         hyps = hypotheses_default(result, matched, odom_q, odom_ref, c.top_k)
+        members = {cl.label: cl.members for cl in result}
+        for h in hyps:
+            pts = matched[members[h["label"]], :2]
+            # where the scan check looks: the box around the cluster's matched positions
+            h["extent"] = [float(v) for v in (*pts.min(axis=0), *pts.max(axis=0))]
     if not hyps:
         raise RunError(
             f"{bag.path}: DBSCAN found no cluster among {len(matches)} matches; check the database"
@@ -374,44 +379,132 @@ def _vpr_hypotheses(
     return [cl.to_dict() for cl in result], hyps, info
 
 
-def _scan_check(
-    pf: ParticleFilter, hyps: list[dict[str, Any]], bag: Any, scan_topic: str, t_ref: int
-) -> list[dict[str, Any]]:
-    """Score each hypothesis against the scan nearest ``t_ref`` and refine it: every yaw in
-    5-degree steps and positions within 0.3 m (the VPR cluster centre is only as good as the
-    database spacing). Hypotheses scoring under 60 % of the best are marked not kept."""
+def _scan_at(bag: Any, scan_topic: str, t_ref: int) -> Any:
+    """The first scan at or after ``t_ref`` (within 0.5 s), else the last one before it."""
     scan = None
     for _, t, s in bag.messages([scan_topic], start_ns=t_ref - int(0.5e9), end_ns=t_ref + int(0.5e9)):
         scan = s
         if t >= t_ref:
             break
+    return scan
+
+
+def _scan_check(
+    pf: ParticleFilter,
+    hyps: list[dict[str, Any]],
+    scan: Any,
+    odom: _Odom,
+    laser_pose: np.ndarray,
+    cfg: Config,
+    t_ref: int,
+    matched_xy: np.ndarray | None = None,
+) -> list[dict[str, Any]]:
+    """Check each hypothesis against the scan at ``t_ref`` and move it to where the scan fits.
+
+    The matched database images were taken *near* the robot — often a metre or two off along
+    the camera's line of sight — so a cluster only says where to look: every free position in
+    the cluster's extent plus ``cluster.scan_margin`` m (0.1 m grid, 30 beams, every yaw in
+    4-degree steps) is scored, and the best few are refined by pattern search with all the
+    filter's beams (:mod:`vprtool.core.scanmatch`); the refined candidates are ranked by the
+    filter's convergence score (``filter.score_model``). The scan is deskewed first when
+    ``filter.deskew`` is on (it was taken while spinning).
+
+    When even the best cluster scores under ``cluster.scan_accept`` (the right place got
+    too few votes to form a cluster), the neighbourhoods of *all* the matches (DBSCAN noise
+    included, ``matched_xy``) not searched yet are searched too, and the best place found
+    there becomes one more hypothesis (``label`` -1). Hypotheses scoring under
+    ``cluster.scan_keep`` of the best are marked not kept (they seed no particles).
+    """
+    from vprtool.core.scanmatch import lattice_near, refine, region_search, search_positions
+
     if scan is None:
         return hyps
-    yaws = np.deg2rad(np.arange(-180.0, 180.0, 5.0))
-    offs = np.array(
-        [(dx, dy) for dx in (-0.3, -0.15, 0.0, 0.15, 0.3) for dy in (-0.3, -0.15, 0.0, 0.15, 0.3)]
-    )
+    c = cfg.cluster
+    if cfg.filter.deskew:
+        ranges, angles = deskew(scan, odom, laser_pose)
+    else:
+        ranges, angles = np.asarray(scan.ranges, dtype=np.float64), scan.angles()
+    sensor = pf.sensor
+    coarse = sensor.select_beams(ranges, angles, scan.range_min, scan.range_max, count=30)
+    fine = sensor.select_beams(ranges, angles, scan.range_min, scan.range_max)
+    if len(fine) == 0:
+        return hyps
+    grid = sensor.grid
+    yaw_step = math.radians(4.0)
+
+    def score_coarse(p: np.ndarray) -> np.ndarray:
+        return sensor.score(p, coarse)
+
+    def score_fine(p: np.ndarray) -> np.ndarray:
+        return sensor.score(p, fine)
+
+    def best_of(cands: np.ndarray) -> tuple[np.ndarray, float]:
+        refined = [refine(score_fine, q, step=0.05, yaw_step=math.radians(2.0))[0] for q in cands]
+        finals = [pf.pose_score(q, fine) for q in refined]
+        k = int(np.argmax(finals))
+        return refined[k], float(finals[k])
+
+    # The search finds the pose at the scan's stamp; hypotheses refer to t_ref (the filter
+    # starts there), so each result is moved back by the odometry in between (at 1 rad/s a
+    # scan 0.1 s late is 6 degrees off).
+    try:
+        o_scan, o_ref = odom.at(np.array([scan.t_ns, t_ref], dtype=np.int64))
+        back = se2_between(o_scan, o_ref)
+    except ValueError:
+        back = np.zeros(3)
+
+    def as_hyp(h: dict[str, Any], at_scan: np.ndarray, sc: float) -> dict[str, Any]:
+        pose = se2_compose(at_scan, back)
+        return {
+            **h,
+            "vpr_x": h["x"],
+            "vpr_y": h["y"],
+            "vpr_yaw": h["yaw"],
+            "x": float(pose[0]),
+            "y": float(pose[1]),
+            "yaw": float(angle_diff(pose[2], 0.0)),
+            "scan_score": sc,
+        }
+
     out = []
+    boxes = []
     for h in hyps:
-        xy = np.array([h["x"], h["y"]]) + offs
-        cand = np.column_stack([np.repeat(xy, yaws.size, axis=0), np.tile(yaws, xy.shape[0])])
-        scores = pf.score_poses(cand, scan.ranges, scan.angles(), scan.range_min, scan.range_max)
-        k = int(np.argmax(scores))
-        out.append(
-            {
-                **h,
-                "vpr_x": h["x"],
-                "vpr_y": h["y"],
-                "vpr_yaw": h["yaw"],
-                "x": float(cand[k, 0]),
-                "y": float(cand[k, 1]),
-                "yaw": float(angle_diff(cand[k, 2], 0.0)),
-                "scan_score": float(scores[k]),
-            }
+        ext = h.get("extent") or [h["x"], h["y"], h["x"], h["y"]]
+        lo = np.array(ext[:2]) - c.scan_margin
+        hi = np.array(ext[2:]) + c.scan_margin
+        boxes.append((lo, hi))
+        cands, _ = region_search(
+            score_coarse, lo, hi, 0.1, yaw_step, free=grid.is_free, keep=5, min_separation=0.3
         )
+        if cands.shape[0] == 0:
+            cands = np.array([[h["x"], h["y"], h["yaw"]]])
+        out.append(as_hyp(h, *best_of(cands)))
     best = max(o["scan_score"] for o in out)
+    if c.scan_fallback and best < c.scan_accept and matched_xy is not None and len(matched_xy):
+        xy = lattice_near(matched_xy, c.scan_margin, 0.1)
+        for lo, hi in boxes:
+            xy = xy[~np.all((xy >= lo) & (xy <= hi), axis=1)]
+        xy = xy[grid.is_free(xy)] if xy.shape[0] else xy
+        cands, _ = search_positions(score_coarse, xy, yaw_step, keep=5, min_separation=0.3)
+        if cands.shape[0]:
+            at_scan, sc = best_of(cands)
+            near = np.hypot(*(np.asarray(matched_xy) - at_scan[:2]).T) <= c.scan_margin
+            votes = int(near.sum())
+            h = {
+                "x": float(at_scan[0]),
+                "y": float(at_scan[1]),
+                "yaw": float(at_scan[2]),
+                "weight": votes / max(1, len(matched_xy)),
+                "label": -1,
+                "votes": votes,
+                "queries": 0,
+                "yaw_std": None,
+                "source": "matches",
+            }
+            out.append({**as_hyp(h, at_scan, sc), "vpr_yaw": None})
+            best = max(best, sc)
     for o in out:
-        o["kept"] = bool(o["scan_score"] >= 0.6 * best)
+        o["kept"] = bool(o["scan_score"] >= c.scan_keep * best)
     return out
 
 
@@ -509,7 +602,10 @@ def relocalize_bag(
             timings["vpr_s"] = time.perf_counter() - t1
             t_ref = win_end
             if cfg.cluster.scan_check and hyps:
-                hyps = _scan_check(pf, hyps, bag, scan_topic, t_ref)
+                t_sc = time.perf_counter()
+                scan = _scan_at(bag, scan_topic, t_ref)
+                hyps = _scan_check(pf, hyps, scan, odom, laser, cfg, t_ref, vinfo["matched"][:, :2])
+                timings["scan_check_s"] = time.perf_counter() - t_sc
             seeds = [h for h in hyps if h.get("kept", True)] or hyps
             # the reported VPR estimate: the best-scoring hypothesis against the scan, else the most voted
             best = max(seeds, key=lambda h: (h.get("scan_score", 0.0), h.get("weight", 1.0)))
