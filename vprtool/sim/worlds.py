@@ -201,7 +201,10 @@ def lab_world(rng: np.random.Generator) -> World:
         b.person,
         b.furn,
         (0.0, 0.0, 0.0),
-        route=RouteParams(spacing=3.0, spin_every=2),
+        # A 2 m lattice covers the whole 12 x 9 m lab (3 m left its right third unvisited, so
+        # kidnap positions there had no database image within 1.8 m): the thesis' lab was mapped
+        # everywhere the robot could be kidnapped to.
+        route=RouteParams(spacing=2.0, spin_every=2),
     )
 
 
