@@ -297,6 +297,22 @@ class Group:
     wall_s: list[float] = field(default_factory=list)  # relocalize_bag wall-clock per run
     errors: list[str] = field(default_factory=list)  # trials that raised (counted as failures)
     particles: int = 0
+    # VPR mode: error (m) of the chosen hypothesis' cluster centre *before* the scan check, per env
+    centre_m: dict[str, list[float]] = field(default_factory=dict)
+
+
+def centre_error(result: dict[str, Any], gt_pose: dict[str, float] | None) -> float | None:
+    """Distance (m) from the ground truth at the initial-pose time to the retrieval-only estimate
+    of the hypothesis that seeded the filter: its DBSCAN cluster centre before the scan check
+    moved it (``vpr_x``/``vpr_y``), or the hypothesis itself without a scan check."""
+    hyps = result.get("hypotheses") or []
+    ip = result.get("initial_pose")
+    if not hyps or not ip or not gt_pose:
+        return None
+    # the hypothesis the initial pose came from (relocalize reports the best-scoring one)
+    h = min(hyps, key=lambda h: math.hypot(h["x"] - ip["x"], h["y"] - ip["y"]))
+    x, y = h.get("vpr_x", h["x"]), h.get("vpr_y", h["y"])
+    return math.hypot(x - gt_pose["x"], y - gt_pose["y"])
 
 
 # Per worker process: loaded maps and VPR contexts (database + index + backbone), reused
@@ -474,6 +490,12 @@ def run_protocol(plan: Plan, out: Path, fresh: bool, jobs: int, log: Log) -> dic
                     # Trial names repeat across seeds: prefix the seed so pooled tables stay unique.
                     rm = dataclasses.replace(rm, name=f"s{seed}/{rm.name}", position=f"s{seed}/{rm.position}")
                     groups[(world, cname, rm.mode)].metrics.append(rm)
+                    if rm.mode == "vpr":
+                        res = json.loads((e.folder / "result.json").read_text())
+                        gt = e.to_dict()["initial_gt_pose"]
+                        ce = centre_error(res, gt)
+                        if ce is not None:
+                            groups[(world, cname, rm.mode)].centre_m.setdefault(str(rm.env), []).append(ce)
                 for what, mode, name in ev.missing:
                     if what == "result":
                         continue  # a trial that failed: already counted in errors
@@ -545,6 +567,9 @@ def summarize_group(g: Group) -> dict[str, Any]:
             "success_pct": 100.0 * sum(bool(r.success) for r in sel) / n if n else math.nan,
             "converged_pct": 100.0 * sum(bool(r.converged) for r in sel) / n if n else math.nan,
             "initial_m": _stats([r.initial_error_m for r in sel]),
+            "centre_m": _stats(
+                [v for k, vals in g.centre_m.items() if env == "all" or k == env for v in vals]
+            ),
             "initial_yaw_deg": _stats([r.initial_yaw_error_deg for r in sel]),
             "final_m": _stats([r.final_error_m for r in sel]),
             "final_yaw_deg": _stats([r.final_yaw_error_deg for r in sel]),
@@ -613,14 +638,14 @@ def _f(v: float, d: int) -> str:
 def summary_markdown(summaries: list[dict[str, Any]], labels: dict[str, str]) -> str:
     """The summary beside the thesis' own Table 5.1 (static / dynamic in each cell)."""
     head = (
-        "| World | Config | Mode | Success % (S / D) | Initial mean m (S / D) | Final mean m (S / D) "
-        "| Initial yaw median ° | Converge mean s | Runs | Wall s/run |\n"
-        "|:--|:--|:--|--:|--:|--:|--:|--:|--:|--:|\n"
+        "| World | Config | Mode | Success % (S / D) | Initial mean m (S / D) | Cluster centre mean m (S / D) "
+        "| Final mean m (S / D) | Initial yaw median ° | Converge mean s | Runs | Wall s/run |\n"
+        "|:--|:--|:--|--:|--:|--:|--:|--:|--:|--:|--:|\n"
     )
     t = THESIS_TABLE
     rows = [
         f"| thesis (real lab, Vicon) | thesis | VPR + PF | {t['success_pct'][0]:.0f} / {t['success_pct'][1]:.0f} "
-        f"| {t['initial_mean_m'][0]:.3f} / {t['initial_mean_m'][1]:.3f} "
+        f"| {t['initial_mean_m'][0]:.3f} / {t['initial_mean_m'][1]:.3f} | – "
         f"| {t['final_mean_m'][0]:.3f} / {t['final_mean_m'][1]:.3f} | – | – | 10 positions | – |"
     ]
     for s in summaries:
@@ -630,10 +655,15 @@ def summary_markdown(summaries: list[dict[str, Any]], labels: dict[str, str]) ->
             if s["mode"] == "vpr"
             else "–"
         )
+        centre = (
+            f"{_f(st['centre_m']['mean'], 3)} / {_f(dy['centre_m']['mean'], 3)}"
+            if s["mode"] == "vpr"
+            else "–"
+        )
         yaw = _f(al["initial_yaw_deg"]["median"], 1) if s["mode"] == "vpr" else "–"
         rows.append(
             f"| {s['world']} | {s['config']} | {s['mode']} "
-            f"| {_f(st['success_pct'], 1)} / {_f(dy['success_pct'], 1)} | {init} "
+            f"| {_f(st['success_pct'], 1)} / {_f(dy['success_pct'], 1)} | {init} | {centre} "
             f"| {_f(st['final_m']['mean'], 3)} / {_f(dy['final_m']['mean'], 3)} | {yaw} "
             f"| {_f(al['ttc_s']['mean'], 2)} | {al['runs']} | {_f(s['wall_s_per_run']['mean'], 2)} |"
         )
@@ -643,6 +673,11 @@ def summary_markdown(summaries: list[dict[str, Any]], labels: dict[str, str]) ->
         "Simulation ground truth is exact; the thesis' was Vicon in a real lab."
     )
     notes.append("- vpr and global modes use the same particle count (filter.particles of the config).")
+    notes.append(
+        "- Initial = the VPR estimate that seeds the filter (default config: cluster + scan check); "
+        "cluster centre = the same hypothesis from retrieval + DBSCAN alone, before the scan check "
+        "(thesis config: the two are the same)."
+    )
     return head + "\n".join(rows) + "\n\n" + "\n".join(notes) + "\n"
 
 
@@ -831,6 +866,7 @@ def result_lines(
         lines.append(value_line(f"{p}_success", al["success_pct"], "%"))
         if s["mode"] == "vpr":
             lines.append(value_line(f"{p}_initial_mean", al["initial_m"]["mean"], "m"))
+            lines.append(value_line(f"{p}_cluster_centre_mean", al["centre_m"]["mean"], "m"))
             lines.append(value_line(f"{p}_initial_yaw_median", al["initial_yaw_deg"]["median"], "deg"))
         lines.append(value_line(f"{p}_final_mean", al["final_m"]["mean"], "m"))
         lines.append(value_line(f"{p}_converge_mean", al["ttc_s"]["mean"], "s"))
