@@ -29,6 +29,11 @@ RESULT lines (first = headline):
                              all particles), against AMCL's whole update
     pf_update_<N>x<B>        the other sizes
     pf_update_pyloop_2000x60 ours vs the per-particle Python loop
+    pf_update_numpy_2000x60  ours with the numba kernels (pip extra ``fast``) vs ours on the
+                             plain numpy path (``VPRTOOL_NUMBA=0``): what the kernels buy
+
+"Ours" is the numba path when numba is installed (the output says which); without it the
+numpy path is the headline and the numpy-vs-numba line is left out.
 """
 
 from __future__ import annotations
@@ -351,6 +356,20 @@ def main() -> None:
             f"(sensor model alone {1e3 * sensor_t:.2f} ms), final error {err:.3f} m"
         )
 
+    from vprtool.core import _accel
+
+    path = "numba kernels" if _accel.ENABLED else "numpy (numba not installed)"
+    print(f"ours: {path}")
+    numpy_ms = None
+    if _accel.ENABLED:
+        _accel.ENABLED = False
+        try:
+            times, err, _ = time_ours(grid, 2000, 60, start, truth, odom, scans, angles, steps)
+        finally:
+            _accel.ENABLED = True
+        numpy_ms = 1e3 * float(np.median(times))
+        print(f"  ours 2000 x  60 on the numpy path: {numpy_ms:7.2f} ms/update, final error {err:.3f} m")
+
     py = None if (args.no_amcl or tiny) else amcl_python()
     base_name = "amcl"
     amcl_res = None
@@ -390,6 +409,8 @@ def main() -> None:
         lines.append(result_line(f"pf_update_{n}x{b}", 1e3 * tt, base[(n, b)], "ms"))
     if base_name == "amcl":
         lines.append(result_line("pf_update_pyloop_2000x60", o, loop_ms, "ms"))
+    if numpy_ms is not None:
+        lines.append(result_line("pf_update_numpy_2000x60", o, numpy_ms, "ms"))
     for line in lines:
         print(line)
 

@@ -21,6 +21,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from vprtool.core import _accel
 from vprtool.core.geometry import wrap_angle
 
 # Below this translation (metres) the heading of the motion is undefined: rot1 = 0 (AMCL).
@@ -77,6 +78,11 @@ def sample_motion_odometry(
     rot1, trans, rot2 = odometry_delta(odom_prev, odom_now)
     s1, st, s2 = noise_std(rot1, trans, rot2, alphas)
     n = p.shape[0]
+    if _accel.ENABLED:
+        raw = rng.standard_normal((3, n), dtype=np.float32)
+        moved = np.empty_like(p)
+        _accel.move(np.ascontiguousarray(p), raw, rot1, trans, rot2, s1, st, s2, moved)
+        return moved
     noise = rng.standard_normal((3, n), dtype=np.float32).astype(np.float64)
     noise[0] *= -s1
     noise[0] += rot1

@@ -41,10 +41,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from vprtool.core import _accel
 from vprtool.core.grid import OccupancyGrid
 
 _CHUNK_ELEMS = 1 << 15  # particles x beams per chunk: stays in L2, and the small product stays below
@@ -164,7 +166,7 @@ class LikelihoodField:
         poses: NDArray[np.float64],
         beams: Beams | NDArray[np.float64],
         per_beam: bool = False,
-    ) -> NDArray[np.float64]:
+    ) -> NDArray[Any]:
         """Sum over beams of ``table`` at each pose's endpoints, (n,) float64; with
         ``per_beam`` the values themselves, (n, b) float32.
 
@@ -176,6 +178,8 @@ class LikelihoodField:
             vals = np.empty((n, b), dtype=np.float32)
         if b == 0 or n == 0:
             return vals if per_beam else np.zeros(n, dtype=np.float64)
+        if _accel.ENABLED and not per_beam:
+            return self._lookup_numba(table, poses, pts)
         if n <= 4 and not per_beam:
             return self._lookup_few(table, poses, pts)
         ox, oy, oyaw = self._origin
@@ -238,6 +242,35 @@ class LikelihoodField:
             return vals
         if np.any(off):
             out[off] = b * float(table[0])
+        return out
+
+    def _lookup_numba(
+        self, table: NDArray[np.float32], poses: NDArray[np.float64], pts: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """:meth:`_lookup` by the compiled loop of :mod:`vprtool.core._accel` (same cells)."""
+        ox, oy, oyaw = self._origin
+        inv = 1.0 / self._res
+        h, w = self.grid.height, self.grid.width
+        out = np.empty(poses.shape[0], dtype=np.float64)
+        _accel.lookup_sum(
+            np.ascontiguousarray(poses, dtype=np.float64),
+            np.ascontiguousarray(pts[:, 0] * inv),
+            np.ascontiguousarray(pts[:, 1] * inv),
+            table,
+            self._stride,
+            float(self._pad),
+            ox,
+            oy,
+            math.cos(oyaw),
+            math.sin(oyaw),
+            oyaw,
+            inv,
+            w,
+            h,
+            float(w + 2 * self._pad - 1),
+            float(h + 2 * self._pad - 1),
+            out,
+        )
         return out
 
     def _lookup_few(

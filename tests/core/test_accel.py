@@ -1,0 +1,68 @@
+"""The optional numba kernels and the numpy code agree, and both meet the brute-force references."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from tests.core import test_motion, test_particle_filter, test_sensor
+from vprtool.core import _accel
+from vprtool.core.grid import OccupancyGrid
+from vprtool.core.motion import sample_motion_odometry
+from vprtool.core.sensor import LikelihoodField
+
+
+@pytest.fixture(params=["numpy", "numba"])
+def path(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
+    if request.param == "numba" and not _accel.ENABLED:
+        pytest.skip("numba is not installed (pip extra 'fast'); the numpy path is tested")
+    monkeypatch.setattr(_accel, "ENABLED", request.param == "numba")
+    return str(request.param)
+
+
+def test_sensor_model_meets_the_brute_force_loop_on_both_paths(path: str) -> None:
+    test_sensor.test_log_likelihood_equals_brute_force_loop()
+    test_sensor.test_map_origin_rotation_is_honoured()
+    test_sensor.test_few_pose_path_and_far_endpoints_agree_with_the_batch_path()
+    test_sensor.test_convergence_score_separates_localised_from_kidnapped()
+
+
+def test_motion_model_statistics_on_both_paths(path: str) -> None:
+    test_motion.test_sample_statistics_match_the_alphas()
+    test_motion.test_backwards_motion_is_not_a_half_turn()
+    test_motion.test_pure_rotation_and_no_motion()
+    test_motion.test_reproducible_with_seed()
+
+
+def test_the_filter_converges_on_both_paths(path: str) -> None:
+    test_particle_filter.test_global_initialisation_converges_on_a_small_map()
+
+
+def test_the_two_paths_give_the_same_numbers(monkeypatch: pytest.MonkeyPatch) -> None:
+    if not _accel.ENABLED:
+        pytest.skip("numba is not installed (pip extra 'fast')")
+    d = np.zeros((90, 140), dtype=np.int16)
+    d[0, :] = d[-1, :] = d[:, 0] = d[:, -1] = 100
+    d[30:50, 60:70] = 100
+    grid = OccupancyGrid(d, 0.05, (-2.0, 1.0, 0.4))  # rotated origin: the general branch
+    lf = LikelihoodField(grid, beams=45, laser_pose=(0.1, 0.0, 0.05))
+    rng = np.random.default_rng(8)
+    angles = np.linspace(-math.pi, math.pi, 360, endpoint=False)
+    beams = lf.select_beams(rng.uniform(0.2, 14.0, 360), angles)  # some endpoints beyond the padding
+    poses = np.column_stack([rng.uniform(-4, 6, 500), rng.uniform(-1, 7, 500), rng.uniform(-4, 4, 500)])
+    fast = lf.log_likelihood(poses, beams)
+    monkeypatch.setattr(_accel, "ENABLED", False)
+    slow = lf.log_likelihood(poses, beams)
+    # float64 vs float32 affine maps: a rare endpoint on a cell edge may pick its neighbour
+    close = np.isclose(fast, slow, rtol=1e-6, atol=1e-4)
+    assert close.mean() > 0.97
+    np.testing.assert_allclose(fast, slow, rtol=0.02)
+    # the motion model: the same draws give the same particles
+    p = np.column_stack([rng.uniform(0, 5, 300), rng.uniform(0, 5, 300), rng.uniform(-3.1, 3.1, 300)])
+    a = sample_motion_odometry(p, (0, 0, 0), (0.3, 0.1, 0.4), (0.2, 0.2, 0.2, 0.2), np.random.default_rng(1))
+    monkeypatch.setattr(_accel, "ENABLED", True)
+    b = sample_motion_odometry(p, (0, 0, 0), (0.3, 0.1, 0.4), (0.2, 0.2, 0.2, 0.2), np.random.default_rng(1))
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)
+    assert np.all(np.abs(b[:, 2]) <= math.pi)
