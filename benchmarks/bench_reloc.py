@@ -17,10 +17,10 @@ exactly 18 images from the spin (``--queries``; the thesis' 18 per turn). The si
 database are cached in ``benchmarks/.cache/{sim,db}`` (shared with ``accuracy.py``), the padded
 database in ``benchmarks/.cache/reloc``; ``--fresh`` rebuilds them. Building them is not timed.
 
-Stage split: ``read``, ``filter`` and ``write`` come from the result's own ``timings``; within
-the VPR stage, ``embed`` (backbone.embed), ``retrieval`` (index.search) and ``clustering``
-(the ``vprtool.core.clustering`` calls and the scan check) are timed by wrapping those calls;
-the remainder (``query_images``: reading and decoding the query images) is what is left.
+Stage split: every stage comes from the result's own ``timings`` (``read``, ``query_images``:
+reading and decoding the query images, ``embed``, ``retrieval``, ``clustering``, ``scan_check``,
+``filter``, ``write``); embed, retrieval, clustering and the scan check are also timed by
+wrapping those calls, which is what counts when a result lacks the finer timings.
 
     python benchmarks/bench_reloc.py           # 3 timed runs
     python benchmarks/bench_reloc.py --quick   # 1 timed run
@@ -60,7 +60,7 @@ from _common import (
 
 GOAL_S = 5.0
 DB_ROWS = 1000
-STAGES = ("read", "query_images", "embed", "retrieval", "clustering", "filter", "write")
+STAGES = ("read", "query_images", "embed", "retrieval", "clustering", "scan_check", "filter", "write")
 
 
 # --------------------------------------------------------------------------- data
@@ -185,21 +185,22 @@ def stage_split(timings: dict[str, float], acc: dict[str, float]) -> dict[str, f
     """Per-stage seconds from the result's timings and the wrapped calls.
 
     ``vpr_s`` (query images + embed + retrieval + clustering) is the pipeline's; the scan check
-    runs after it, before the filter clock starts, and is counted under clustering.
+    (``scan_check_s``) runs after it, before the filter clock starts.
     """
     t = dict(timings)
     # Prefer the pipeline's own finer timings when it reports them.
     embed = t.get("embed_s", acc.get("embed", 0.0))
     retrieval = t.get("retrieval_s", acc.get("retrieval", 0.0))
     cluster_in = t.get("cluster_s", t.get("clustering_s", acc.get("clustering", 0.0)))
-    scan_check = acc.get("scan_check", 0.0)
+    scan_check = t.get("scan_check_s", acc.get("scan_check", 0.0))
     vpr = t.get("vpr_s", embed + retrieval + cluster_in)
     return {
         "read": t.get("read_s", math.nan),
-        "query_images": max(0.0, vpr - embed - retrieval - cluster_in),
+        "query_images": t.get("query_images_s", max(0.0, vpr - embed - retrieval - cluster_in)),
         "embed": embed,
         "retrieval": retrieval,
-        "clustering": cluster_in + scan_check,
+        "clustering": cluster_in,
+        "scan_check": scan_check,
         "filter": t.get("filter_s", math.nan),
         "write": t.get("write_s", math.nan),
     }

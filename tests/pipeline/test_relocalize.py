@@ -70,6 +70,10 @@ def test_result_json_has_the_contract_keys(vpr_runs: tuple[Path, list]) -> None:
         assert key in r
     assert set(r["initial_pose"]) == {"x", "y", "yaw", "t_s"}
     assert r["mode"] == "vpr" and r["clusters"] and r["hypotheses"]
+    stages = ("read_s", "query_images_s", "embed_s", "retrieval_s", "cluster_s", "scan_check_s", "filter_s")
+    for key in (*stages, "vpr_s", "write_s", "total_s"):
+        assert r["timings"][key] >= 0.0, key
+    assert sum(r["timings"][k] for k in stages) <= r["timings"]["total_s"]
     header = (out / results[0].name / "trace.csv").read_text().splitlines()[0]
     assert header == "t_s,x,y,yaw,score,spread,particles"
     assert (out / "config.yaml").exists()

@@ -337,15 +337,35 @@ def _query_images(
 
 
 def _vpr_hypotheses(
-    ctx: VprContext, bag: Any, image_topic: str, spin_start: int, t_ref: int, odom: _Odom, cfg: Config
+    ctx: VprContext,
+    bag: Any,
+    image_topic: str,
+    spin_start: int,
+    t_ref: int,
+    odom: _Odom,
+    cfg: Config,
+    timings: dict[str, float],
 ) -> tuple[list[dict[str, Any]], list[dict[str, Any]], dict[str, Any]]:
+    """Query images of the spin → embeddings → top-N matches → DBSCAN → hypotheses; the
+    seconds of each stage go into ``timings`` (query_images_s, embed_s, retrieval_s, cluster_s)."""
+    clock = time.perf_counter()
+
+    def lap(key: str) -> None:
+        nonlocal clock
+        now = time.perf_counter()
+        timings[key] = now - clock
+        clock = now
+
     q_t, q_imgs = _query_images(bag, image_topic, spin_start, t_ref, cfg.query.rate_hz)
     if not q_imgs:
         raise RunError(
             f"{bag.path}: no decodable image on {image_topic} during the spin; check --image-topic"
         )
+    lap("query_images_s")
     desc = ctx.backbone.embed(q_imgs)
+    lap("embed_s")
     matches = ctx.index.search(np.asarray(desc, dtype=np.float32), cfg.retrieval.top_n)
+    lap("retrieval_s")
     db_poses = np.asarray(ctx.db.poses, dtype=np.float64)
     matched = db_poses[matches.db_idx]
     c = cfg.cluster
@@ -369,6 +389,7 @@ def _vpr_hypotheses(
         raise RunError(
             f"{bag.path}: DBSCAN found no cluster among {len(matches)} matches; check the database"
         )
+    lap("cluster_s")
     info = {
         "query_t_ns": q_t,
         "matches": matches,
@@ -598,7 +619,9 @@ def relocalize_bag(
         if mode == "vpr":
             assert vpr is not None
             image_topic = bag.resolve_topic(cfg.query.image_topic, IMAGE_TYPES, "image")
-            clusters, hyps, vinfo = _vpr_hypotheses(vpr, bag, image_topic, win_start, win_end, odom, cfg)
+            clusters, hyps, vinfo = _vpr_hypotheses(
+                vpr, bag, image_topic, win_start, win_end, odom, cfg, timings
+            )
             timings["vpr_s"] = time.perf_counter() - t1
             t_ref = win_end
             if cfg.cluster.scan_check and hyps:
