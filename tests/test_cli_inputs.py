@@ -88,3 +88,14 @@ def test_evaluate_run_dir_without_results(tmp_path: Path, capsys: pytest.Capture
     )
     assert_one_line_error(code, err, "result")
     assert not (tmp_path / "rep").exists()
+
+
+def test_a_misspelt_choice_is_refused_before_anything_runs(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bag = _mapping_bag(tmp_path / "m")
+    code, _, err = run(
+        ["build-db", str(bag), "--out", str(tmp_path / "db"), "--set", "retrieval.metric=cosin"], capsys
+    )
+    assert_one_line_error(code, err, "retrieval.metric must be one of euclidean, cosine")
+    assert not (tmp_path / "db").exists()

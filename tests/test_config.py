@@ -61,3 +61,26 @@ def test_effective_config_round_trips(tmp_path: Path) -> None:
     c = load_config("default", ["filter.particles=1234"])
     p = write_effective_config(c, tmp_path / "run")
     assert load_config(p).to_dict() == c.to_dict()
+
+
+@pytest.mark.parametrize(
+    ("item", "needle"),
+    [
+        ("cluster.mode=bogus", "cluster.mode must be one of thesis, default"),
+        ("filter.score_model=magic", "filter.score_model must be one of field, occlusion"),
+        ("retrieval.metric=manhattan", "retrieval.metric must be one of euclidean, cosine"),
+        ("detect.detector=guess", "detect.detector must be one of"),
+    ],
+)
+def test_named_choices_are_checked_up_front(item: str, needle: str, tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=needle):
+        load_config("default", [item])
+    bad = tmp_path / "bad.yaml"
+    section, rest = item.split(".", 1)
+    key, value = rest.split("=", 1)
+    bad.write_text(f"{section}:\n  {key}: {value}\n")
+    with pytest.raises(ConfigError, match=needle):
+        load_config(bad)
+    # every shipped config passes
+    for name in ("default", "thesis"):
+        load_config(name)

@@ -92,7 +92,9 @@ def test_scores_separate_tracking_from_lost(kset: KidnapSet, traces: dict[str, T
         before = tr.t_s < 8.0
         after = tr.t_s > 9.0
         assert np.median(tr.fit[before]) > 0.7
-        assert np.median(tr.fit[after]) < 0.45
+        # below the scan-fit threshold (0.5); the occlusion-aware score excuses up to 35 % of a
+        # lost robot's beams as well (those ending short of the map), which lifts it to ~0.46
+        assert np.median(tr.fit[after]) < 0.5
         assert np.median(tr.max_weight[before]) > np.median(tr.max_weight[after]) + 0.3
     # In the static world every detector's default setting works too.
     for det in ("max-weight", "wfast-wslow"):
