@@ -115,6 +115,7 @@ class FilterConfig:
     beam_skip_distance: float = 0.5  # m
     beam_skip_threshold: float = 0.3
     beam_skip_error_threshold: float = 0.9
+    beam_skip_max_spread: float = 1.0  # m: skip only while the cloud is one hypothesis (0: always)
     score_trim: float = 0.0  # share of worst-fitting beams left out of the score (people, moved furniture)
     converge_updates: int = 1  # consecutive updates the rule must hold (thesis: the first one)
     init_uniform_fraction: float = 0.0  # share of particles spread uniformly beside the VPR seeds

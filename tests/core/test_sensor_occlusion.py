@@ -135,3 +135,21 @@ def test_beam_skipping_leaves_out_what_the_cloud_cannot_explain() -> None:
     pf.set_particles(cloud)
     pf.update(people, ANGLES, rng, 0.15, 12.0, force=True)
     assert pf.last_stats is not None and pf.last_stats.n_beams == int((~skipped).sum())
+
+
+def test_beam_skipping_waits_until_the_cloud_is_one_hypothesis() -> None:
+    grid = _room()
+    lf = LikelihoodField(grid, beams=90)
+    pose = np.array([4.0, 2.5, 0.3])
+    people = raycast(grid, pose, ANGLES, 12.0)
+    people[100:140] = 0.7
+    rng = np.random.default_rng(4)
+    free = grid.free_cells_world()
+    wide = np.column_stack([free[rng.integers(len(free), size=500)], rng.uniform(-np.pi, np.pi, 500)])
+    for max_spread, expect_all in ((1.0, True), (0.0, False)):
+        pf = ParticleFilter(lf, beam_skip=True, beam_skip_max_spread=max_spread, beam_skip_error_threshold=1.0)
+        pf.set_particles(wide)
+        pf.update(people, ANGLES, rng, 0.15, 12.0, force=True)
+        assert pf.last_stats is not None
+        used_all = pf.last_stats.n_beams == 90
+        assert used_all == expect_all, (max_spread, pf.last_stats.n_beams)

@@ -123,6 +123,10 @@ class ParticleFilter:
             AMCL's beam skipping (:meth:`LikelihoodField.log_likelihood_beamskip`; Nav2
             defaults 0.5 m, 0.3, 0.9): beams most particles cannot explain are left out of
             the weights. ``UpdateStats.n_beams`` counts the beams used.
+        beam_skip_max_spread: skip beams only while the cloud's spread (m) is at most this
+            (0: always). "Most particles cannot explain it" speaks of people only when the
+            particles are one hypothesis; over a global cloud it throws away the informative
+            beams (lab, 60 global runs: success 90/70 % without skipping, 73/43 % with it).
         likelihood_scale: exponent on the scan likelihood (1 = the plain product over beams;
             smaller values temper it for correlated beams, so fewer particles collapse).
     """
@@ -150,6 +154,7 @@ class ParticleFilter:
         beam_skip_distance: float = 0.5,
         beam_skip_threshold: float = 0.3,
         beam_skip_error_threshold: float = 0.9,
+        beam_skip_max_spread: float = 1.0,
     ) -> None:
         if len(alphas) != 4:
             raise ValueError("alphas must hold four values (alpha1..alpha4)")
@@ -178,6 +183,7 @@ class ParticleFilter:
         self.beam_skip_distance = float(beam_skip_distance)
         self.beam_skip_threshold = float(beam_skip_threshold)
         self.beam_skip_error_threshold = float(beam_skip_error_threshold)
+        self.beam_skip_max_spread = float(beam_skip_max_spread)
         self.particles: NDArray[np.float64] = np.zeros((0, 3))
         self.log_weights: NDArray[np.float64] = np.zeros(0)
         self.updates = 0
@@ -332,7 +338,9 @@ class ParticleFilter:
         """The ungated sensor update with already-selected beams, then maybe resampling."""
         self._require()
         used = len(beams)
-        if self.beam_skip:
+        if self.beam_skip and (
+            self.beam_skip_max_spread <= 0 or self._spread_xy() <= self.beam_skip_max_spread
+        ):
             ll, skipped = self.sensor.log_likelihood_beamskip(
                 self.particles,
                 beams,
@@ -376,6 +384,14 @@ class ParticleFilter:
         self._moved_a = 0.0
         self.last_stats = stats
         return stats
+
+    def _spread_xy(self) -> float:
+        """sqrt(var x + var y) of the weighted particle positions (m)."""
+        w = self.weights
+        p = self.particles
+        mx = float(w @ p[:, 0])
+        my = float(w @ p[:, 1])
+        return math.sqrt(max(float(w @ ((p[:, 0] - mx) ** 2 + (p[:, 1] - my) ** 2)), 0.0))
 
     def resample(self, rng: np.random.Generator) -> None:
         """Low-variance resampling to uniform weights (KLD-adaptive count if enabled)."""

@@ -49,4 +49,5 @@ def make_filter(
         beam_skip_distance=f.beam_skip_distance,
         beam_skip_threshold=f.beam_skip_threshold,
         beam_skip_error_threshold=f.beam_skip_error_threshold,
+        beam_skip_max_spread=f.beam_skip_max_spread,
     )
