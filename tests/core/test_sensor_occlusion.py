@@ -147,7 +147,9 @@ def test_beam_skipping_waits_until_the_cloud_is_one_hypothesis() -> None:
     free = grid.free_cells_world()
     wide = np.column_stack([free[rng.integers(len(free), size=500)], rng.uniform(-np.pi, np.pi, 500)])
     for max_spread, expect_all in ((1.0, True), (0.0, False)):
-        pf = ParticleFilter(lf, beam_skip=True, beam_skip_max_spread=max_spread, beam_skip_error_threshold=1.0)
+        pf = ParticleFilter(
+            lf, beam_skip=True, beam_skip_max_spread=max_spread, beam_skip_error_threshold=1.0
+        )
         pf.set_particles(wide)
         pf.update(people, ANGLES, rng, 0.15, 12.0, force=True)
         assert pf.last_stats is not None
