@@ -5,20 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from vprtool.core.grid import OccupancyGrid
+from tests.core.test_sensor_trim import _room
 from vprtool.core.particle_filter import ParticleFilter
 from vprtool.core.raycast import raycast
 from vprtool.core.sensor import LikelihoodField
 
 ANGLES = np.linspace(-np.pi, np.pi, 360, endpoint=False)
-
-
-def _room() -> OccupancyGrid:
-    d = np.zeros((120, 160), dtype=np.int16)
-    d[0, :] = d[-1, :] = d[:, 0] = d[:, -1] = 100
-    d[40:60, 30:45] = 100
-    d[80:85, 100:140] = 100
-    return OccupancyGrid(d, 0.05)
 
 
 def test_short_beams_are_excused_and_long_ones_are_not() -> None:

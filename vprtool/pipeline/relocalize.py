@@ -167,6 +167,15 @@ def deskew(scan: Any, odom: _Odom, laser_pose: np.ndarray) -> tuple[np.ndarray, 
     return new_r, new_a
 
 
+def _ranges_angles(
+    scan: Any, odom: _Odom, laser_pose: np.ndarray, deskew_on: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """A scan's ranges and angles as the filter weighs them: deskewed when ``deskew_on``."""
+    if deskew_on:
+        return deskew(scan, odom, laser_pose)
+    return np.asarray(scan.ranges, dtype=np.float64), scan.angles()
+
+
 def _read_odom(bag: Any, topic: str) -> _Odom:
     ts, ps = [], []
     last = None
@@ -254,7 +263,7 @@ def _run_filter(
             continue
         pf.predict(last, cur, rng)
         last = cur
-        ranges, angles = deskew(scan, odom, laser_pose) if f.deskew else (scan.ranges, scan.angles())
+        ranges, angles = _ranges_angles(scan, odom, laser_pose, f.deskew)
         pf.update(ranges, angles, rng, scan.range_min, scan.range_max, force=True)
         est = pf.estimate()
         trace.append(
@@ -441,10 +450,7 @@ def _scan_check(
     if scan is None:
         return hyps
     c = cfg.cluster
-    if cfg.filter.deskew:
-        ranges, angles = deskew(scan, odom, laser_pose)
-    else:
-        ranges, angles = np.asarray(scan.ranges, dtype=np.float64), scan.angles()
+    ranges, angles = _ranges_angles(scan, odom, laser_pose, cfg.filter.deskew)
     sensor = pf.sensor
     coarse = sensor.select_beams(ranges, angles, scan.range_min, scan.range_max, count=30)
     fine = sensor.select_beams(ranges, angles, scan.range_min, scan.range_max)
