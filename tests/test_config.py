@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
@@ -84,3 +85,58 @@ def test_named_choices_are_checked_up_front(item: str, needle: str, tmp_path: Pa
     # every shipped config passes
     for name in ("default", "thesis"):
         load_config(name)
+
+
+@pytest.mark.parametrize(
+    ("item", "needle"),
+    [
+        ("filter.particles=0", "filter.particles = 0 is out of range: it must be >= 1"),
+        ("filter.particles=-5", "filter.particles = -5 is out of range"),
+        ("filter.beams=0", "filter.beams = 0 is out of range: it must be >= 1"),
+        ("retrieval.top_n=0", "retrieval.top_n = 0 is out of range"),
+        ("cluster.eps=-0.5", "cluster.eps = -0.5 is out of range: it must be > 0"),
+        ("cluster.eps=0", "cluster.eps = 0.0 is out of range: it must be > 0"),
+        ("filter.converge_score=1.5", "filter.converge_score = 1.5 is out of range: it must be in [0, 1]"),
+        ("filter.sigma_hit=.nan", "filter.sigma_hit = nan is out of range"),
+        ("filter.alphas=[0.2,0.2]", "filter.alphas = [0.2, 0.2]: it must be four numbers"),
+        ("cluster.scan_yaw_step_deg=0", "cluster.scan_yaw_step_deg = 0.0 is out of range"),
+    ],
+)
+def test_ranges_are_checked_at_load_with_key_value_and_range(item: str, needle: str, tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=re.escape(needle)):
+        load_config("default", [item])
+    # the same value from a file is refused the same way
+    section, rest = item.split(".", 1)
+    key, value = rest.split("=", 1)
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(f"{section}:\n  {key}: {value}\n")
+    with pytest.raises(ConfigError, match=re.escape(needle)):
+        load_config(bad)
+
+
+def test_flag_values_go_through_the_same_checks() -> None:
+    c = load_config("default", ["filter.particles=500"], values={"query.start_s": 3.5, "query.end_s": None})
+    assert c.query.start_s == 3.5 and c.query.end_s is None and c.filter.particles == 500
+    with pytest.raises(ConfigError, match="eval.success_dist = -1.0 is out of range"):
+        load_config("default", values={"eval.success_dist": -1.0})
+    with pytest.raises(ConfigError, match="detect.detector must be one of"):
+        load_config("default", values={"detect.detector": "nope"})
+    with pytest.raises(ConfigError, match="unknown config key 'query.strat_s'"):
+        load_config("default", values={"query.strat_s": 1.0})
+
+
+def test_make_filter_takes_every_matching_filter_key() -> None:
+    """Sections map onto constructor arguments by name: a changed key reaches the filter."""
+    import numpy as np
+
+    from vprtool.core.grid import OccupancyGrid
+    from vprtool.pipeline.filtering import make_filter
+
+    c = load_config(
+        "default",
+        ["filter.sigma_hit=0.33", "filter.laser_max_range=7.5", "filter.beam_skip_threshold=0.42", "filter.pf_z=0.9"],
+    )
+    pf = make_filter(OccupancyGrid(np.zeros((20, 20), dtype=np.int16), 0.1), c.filter, (0.1, 0.0, 3.0))
+    assert pf.sensor.sigma_hit == 0.33 and pf.sensor.max_range == 7.5
+    assert pf.beam_skip_threshold == 0.42 and pf.pf_z == 0.9
+    assert pf.score_model == c.filter.score_model and pf.alphas == tuple(c.filter.alphas)

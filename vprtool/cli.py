@@ -99,14 +99,15 @@ SetOpt = Annotated[
 SeedOpt = Annotated[int | None, typer.Option("--seed", help="Random seed (same seed, same numbers).")]
 
 
-def _config(config: str | None, sets: list[str] | None, seed: int | None = None) -> Any:
+def _config(config: str | None, sets: list[str] | None, seed: int | None = None, **flags: Any) -> Any:
+    """The effective config: configs/default.yaml (the best settings) unless --config names
+    another file, then --set, then the command's own flags (``section__key=value``; None =
+    not given), all through the same checked assignment."""
     from vprtool.config import load_config
 
-    # configs/default.yaml (the best settings) unless --config names another file
-    cfg = load_config(config or "default", sets)
-    if seed is not None:
-        cfg.seed = seed
-    return cfg
+    values = {k.replace("__", "."): v for k, v in flags.items()}
+    values["seed"] = seed
+    return load_config(config or "default", sets, values=values)
 
 
 class RichProgress:
@@ -329,15 +330,12 @@ def relocalize_cmd(
     config: ConfigOpt = None,
     sets: SetOpt = None,
 ) -> None:
-    from vprtool.pipeline.relocalize import event_start_s, relocalize, summary_table_rows
+    from vprtool.pipeline.relocalize import event_start_s, relocalize
+    from vprtool.report.tables import relocalization_rows
 
-    cfg = _config(config, sets, seed)
-    if start is not None:
-        cfg.query.start_s = start
-    if end is not None:
-        cfg.query.end_s = end
     if after_event is not None:
-        cfg.query.start_s = event_start_s(after_event)
+        start = event_start_s(after_event)
+    cfg = _config(config, sets, seed, query__start_s=start, query__end_s=end)
     with RichProgress() as progress:
         results = relocalize(
             bags,
@@ -349,7 +347,7 @@ def relocalize_cmd(
             progress=progress,
             plots=plots,
         )
-    header, rows = summary_table_rows(results)
+    header, rows = relocalization_rows(results)
     table = Table(*header, title=f"relocalization ({mode}) → {out_dir}")
     for r in rows:
         table.add_row(*r)
@@ -393,11 +391,7 @@ def evaluate_cmd(
 ) -> None:
     from vprtool.pipeline.evaluate import evaluate
 
-    cfg = _config(config, sets)
-    if success_dist is not None:
-        cfg.eval.success_dist = success_dist
-    if success_yaw_deg is not None:
-        cfg.eval.success_yaw_deg = success_yaw_deg
+    cfg = _config(config, sets, eval__success_dist=success_dist, eval__success_yaw_deg=success_yaw_deg)
     result = evaluate(
         run_dirs,
         gt,
@@ -488,11 +482,7 @@ def detect_cmd(
 ) -> None:
     from vprtool.pipeline.detect import detect
 
-    cfg = _config(config, sets, seed)
-    if detector is not None:
-        cfg.detect.detector = detector
-    if threshold is not None:
-        cfg.detect.threshold = threshold
+    cfg = _config(config, sets, seed, detect__detector=detector, detect__threshold=threshold)
     times = None
     if truth is not None:
         try:

@@ -15,11 +15,27 @@ import types
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import yaml
 
+from vprtool.core.clustering import ClusterMode
+from vprtool.core.detectors import DetectorName
+from vprtool.core.particle_filter import ScoreModel
+from vprtool.core.retrieval import Metric
 from vprtool.errors import ConfigError
+
+DescriptorDtype = Literal["float32", "float16"]
+SimEnv = Literal["static", "dynamic", "both"]
+BagFormat = Literal["mcap", "sqlite3", "ros1"]
+GtFormat = Literal["timestamped", "vicon-tracker"]
+
+
+def num(default: Any, lo: float | None = None, hi: float | None = None, *, open_lo: bool = False) -> Any:
+    """A numeric config field with its allowed range ``[lo, hi]`` (``(lo, hi]`` with
+    ``open_lo``), checked at load (:func:`check_ranges`)."""
+    return field(default=default, metadata={"range": (lo, hi, open_lo)})
+
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
 
@@ -32,10 +48,10 @@ class DatabaseConfig:
     pose_source: str = "tf"  # "tf" or a pose topic (PoseStamped, PoseWithCovarianceStamped, Odometry)
     map_frame: str = "map"
     base_frame: str = "base_link"
-    rate_hz: float = 5.0  # at most this many images per second are considered
-    pose_tolerance_s: float = 0.2  # an image without a pose within this time is skipped
-    min_dist: float = 0.15  # metres (thesis)
-    min_yaw_deg: float = 10.0  # degrees (thesis)
+    rate_hz: float = num(5.0, 0.0, open_lo=True)  # at most this many images per second are considered
+    pose_tolerance_s: float = num(0.2, 0.0)  # an image without a pose within this time is skipped
+    min_dist: float = num(0.15, 0.0)  # metres (thesis)
+    min_yaw_deg: float = num(10.0, 0.0, 360.0)  # degrees (thesis)
 
 
 @dataclass
@@ -47,8 +63,8 @@ class ModelConfig:
     )
     weights: str | None = None  # a weights file; None = the backbone's own offline/cached source
     device: str = "auto"  # auto | cpu | cuda
-    batch_size: int = 16
-    dtype: str = "float32"  # descriptor storage: float32 | float16
+    batch_size: int = num(16, 1)
+    dtype: DescriptorDtype = "float32"  # descriptor storage: float32 | float16
 
 
 @dataclass
@@ -56,103 +72,124 @@ class QueryConfig:
     """relocalize: choice of query images during the in-place spin."""
 
     image_topic: str | None = None
-    rate_hz: float = 2.5  # thesis: 18 images per 2*pi turn at 1 rad/s
-    spin_min_rate: float = 0.3  # rad/s: odometry yaw rate that counts as spinning
-    spin_max_speed: float = 0.1  # m/s: odometry translation allowed while spinning (drift, wheel slip)
+    rate_hz: float = num(2.5, 0.0, open_lo=True)  # thesis: 18 images per 2*pi turn at 1 rad/s
+    spin_min_rate: float = num(0.3, 0.0, open_lo=True)  # rad/s: odometry yaw rate that counts as spinning
+    spin_max_speed: float = num(
+        0.1, 0.0
+    )  # m/s: odometry translation allowed while spinning (drift, wheel slip)
     start_s: float | None = None
     end_s: float | None = None
 
 
 @dataclass
 class RetrievalConfig:
-    metric: str = "euclidean"  # euclidean (thesis) | cosine
-    top_n: int = 5
+    metric: Metric = "euclidean"  # euclidean (thesis) | cosine
+    top_n: int = num(5, 1)
 
 
 @dataclass
 class ClusterConfig:
-    eps: float = 0.9  # metres (thesis code)
-    min_samples: int = 15
+    eps: float = num(0.9, 0.0, open_lo=True)  # metres (thesis code)
+    min_samples: int = num(15, 1)
     lower_min_samples: bool = True  # thesis fallback: lower min_samples until a cluster exists
-    mode: str = "thesis"  # thesis | default (votes, yaw from rotation, top-K hypotheses, scan check)
-    top_k: int = 1  # clusters used to seed the filter
+    mode: ClusterMode = "thesis"  # thesis | default (votes, yaw from rotation, top-K hypotheses, scan check)
+    top_k: int = num(1, 1)  # clusters used to seed the filter
     scan_check: bool = False  # default mode: search each cluster's area with the scan, then refine
-    scan_margin: float = 1.0  # m around a cluster's matched positions searched by the scan check
-    scan_keep: float = 0.8  # hypotheses scoring under this share of the best seed no particles
-    scan_accept: float = 0.9  # best cluster scores less: also search around every match (fallback)
+    scan_margin: float = num(1.0, 0.0)  # m around a cluster's matched positions searched by the scan check
+    scan_keep: float = num(0.8, 0.0, 1.0)  # hypotheses scoring under this share of the best seed no particles
+    scan_accept: float = num(
+        0.9, 0.0, 1.0
+    )  # best cluster scores less: also search around every match (fallback)
     scan_fallback: bool = False
+    scan_step: float = num(0.1, 0.0, open_lo=True)  # m, the scan check's coarse position grid
+    scan_yaw_step_deg: float = num(4.0, 0.1, 90.0)  # deg, its coarse yaw steps
+    scan_beams: int = num(30, 1)  # beams scored on the coarse grid
+    scan_candidates: int = num(5, 1)  # best coarse poses refined per searched region
+    scan_separation: float = num(0.3, 0.0)  # m between those candidates
+    scan_refine_step: float = num(0.05, 0.0, open_lo=True)  # m, finest pattern-search step (all beams)
+    scan_refine_yaw_deg: float = num(2.0, 0.01, 45.0)  # deg, its finest yaw step
 
 
 @dataclass
 class FilterConfig:
     """AMCL-like particle filter (Nav2 defaults unless noted)."""
 
-    particles: int = 1000  # thesis: min_particles = 1000
+    particles: int = num(1000, 1)  # thesis: min_particles = 1000
     kld: bool = False
-    min_particles: int = 500
-    max_particles: int = 2000
-    pf_err: float = 0.05
-    pf_z: float = 0.99
+    min_particles: int = num(500, 1)
+    max_particles: int = num(2000, 1)
+    pf_err: float = num(0.05, 0.0, open_lo=True)
+    pf_z: float = num(0.99, 0.0, 1.0, open_lo=True)
     alphas: list[float] = field(default_factory=lambda: [0.2, 0.2, 0.2, 0.2])
-    z_hit: float = 0.5
-    z_rand: float = 0.5
-    sigma_hit: float = 0.2
-    laser_max_range: float = 12.0
-    likelihood_max_dist: float = 2.0
-    beams: int = 60
+    z_hit: float = num(0.5, 0.0, 1.0)
+    z_rand: float = num(0.5, 0.0, 1.0)
+    sigma_hit: float = num(0.2, 0.0, open_lo=True)
+    laser_max_range: float = num(12.0, 0.0, open_lo=True)
+    likelihood_max_dist: float = num(2.0, 0.0, open_lo=True)
+    beams: int = num(60, 1)
     deskew: bool = False  # undo the scan's rotation during its 0.18 s sweep with odometry
-    likelihood_scale: float = 1.0  # exponent on the scan likelihood; < 1 tempers correlated beams
-    update_min_d: float = 0.05  # thesis: 0.05 m
-    update_min_a: float = 0.05  # thesis: 0.05 rad
-    resample_ess: float = 0.5  # resample when ESS < this fraction of N
-    init_sigma_xy: float = 0.5  # m, Gaussian around each VPR hypothesis
-    init_sigma_yaw: float = math.pi  # rad; the thesis could not estimate yaw
-    converge_score: float = 0.85  # thesis threshold on the convergence score
-    score_model: str = "field"  # field | occlusion (beams stopped short by people are excused)
-    score_max_occluded: float = 0.35  # occlusion: at most this share of the beams is excused
-    score_short_margin: float = 0.3  # occlusion: m a beam must end short of the map to be excused
+    likelihood_scale: float = num(
+        1.0, 0.0, open_lo=True
+    )  # exponent on the scan likelihood; < 1 tempers correlated beams
+    update_min_d: float = num(0.05, 0.0)  # thesis: 0.05 m
+    update_min_a: float = num(0.05, 0.0)  # thesis: 0.05 rad
+    resample_ess: float = num(0.5, 0.0, 1.0)  # resample when ESS < this fraction of N
+    init_sigma_xy: float = num(0.5, 0.0)  # m, Gaussian around each VPR hypothesis
+    init_sigma_yaw: float = num(math.pi, 0.0)  # rad; the thesis could not estimate yaw
+    converge_score: float = num(0.85, 0.0, 1.0)  # thesis threshold on the convergence score
+    score_model: ScoreModel = "field"  # field | occlusion (beams stopped short by people are excused)
+    score_max_occluded: float = num(0.35, 0.0, 1.0)  # occlusion: at most this share of the beams is excused
+    score_short_margin: float = num(0.3, 0.0)  # occlusion: m a beam must end short of the map to be excused
     beam_skip: bool = False  # Nav2 AMCL do_beamskip: beams most particles cannot explain are skipped
-    beam_skip_distance: float = 0.5  # m
-    beam_skip_threshold: float = 0.3
-    beam_skip_error_threshold: float = 0.9
-    beam_skip_max_spread: float = 1.0  # m: skip only while the cloud is one hypothesis (0: always)
-    score_trim: float = 0.0  # share of worst-fitting beams left out of the score (people, moved furniture)
-    converge_updates: int = 1  # consecutive updates the rule must hold (thesis: the first one)
-    init_uniform_fraction: float = 0.0  # share of particles spread uniformly beside the VPR seeds
-    recovery_after_s: float = 0.0  # not converged this long after (re)seeding: respread a share (0 = off)
-    recovery_fraction: float = 0.5  # share of the lightest particles respread uniformly on recovery
-    converge_spread: float = 0.3  # m, particle spread (std of positions) bound
-    time_limit_s: float = 30.0  # give up after this much bag time
+    beam_skip_distance: float = num(0.5, 0.0, open_lo=True)  # m
+    beam_skip_threshold: float = num(0.3, 0.0, 1.0)
+    beam_skip_error_threshold: float = num(0.9, 0.0, 1.0)
+    beam_skip_max_spread: float = num(1.0, 0.0)  # m: skip only while the cloud is one hypothesis (0: always)
+    score_trim: float = num(
+        0.0, 0.0, 0.9
+    )  # share of worst-fitting beams left out of the score (people, moved furniture)
+    converge_updates: int = num(1, 1)  # consecutive updates the rule must hold (thesis: the first one)
+    init_uniform_fraction: float = num(
+        0.0, 0.0, 0.9
+    )  # share of particles spread uniformly beside the VPR seeds
+    recovery_after_s: float = num(
+        0.0, 0.0
+    )  # not converged this long after (re)seeding: respread a share (0 = off)
+    recovery_fraction: float = num(
+        0.5, 0.0, 1.0
+    )  # share of the lightest particles respread uniformly on recovery
+    converge_spread: float = num(0.3, 0.0, open_lo=True)  # m, particle spread (std of positions) bound
+    time_limit_s: float = num(30.0, 0.0, open_lo=True)  # give up after this much bag time
 
 
 @dataclass
 class EvalConfig:
-    success_dist: float = 0.5  # m
-    success_yaw_deg: float = 15.0  # deg
-    gt_tolerance_s: float = 0.05  # refuse to extrapolate ground truth beyond this
+    success_dist: float = num(0.5, 0.0, open_lo=True)  # m
+    success_yaw_deg: float = num(15.0, 0.0, 180.0, open_lo=True)  # deg
+    gt_tolerance_s: float = num(0.05, 0.0)  # refuse to extrapolate ground truth beyond this
 
 
 @dataclass
 class DetectConfig:
-    detector: str = "max-weight"  # max-weight (thesis) | scan-fit | entropy | wfast-wslow
+    detector: DetectorName = "max-weight"  # max-weight (thesis) | scan-fit | entropy | wfast-wslow
     threshold: float | None = None  # None = the detector's own default
-    min_duration_s: float = 0.5
-    init_sigma_xy: float = 0.1  # m, tracking filter seeded around the known initial pose
-    init_sigma_yaw: float = 0.1  # rad
-    alpha_fast: float = 0.1
-    alpha_slow: float = 0.001
+    min_duration_s: float = num(0.5, 0.0)
+    init_sigma_xy: float = num(0.1, 0.0)  # m, tracking filter seeded around the known initial pose
+    init_sigma_yaw: float = num(0.1, 0.0)  # rad
+    alpha_fast: float = num(0.1, 0.0, 1.0)
+    alpha_slow: float = num(0.001, 0.0, 1.0)
 
 
 @dataclass
 class SimConfig:
     world: str = "lab"
-    trials: int = 10
-    env: str = "both"  # static | dynamic | both
-    format: str = "mcap"  # mcap | sqlite3 | ros1
-    image_width: int = 160
-    image_height: int = 120
-    camera_rate_hz: float = 2.5  # trial camera rate (mapping runs use 5 Hz)
-    gt_format: str = "timestamped"  # timestamped | vicon-tracker
+    trials: int = num(10, 1)
+    env: SimEnv = "both"  # static | dynamic | both
+    format: BagFormat = "mcap"  # mcap | sqlite3 | ros1
+    image_width: int = num(160, 8, 4096)
+    image_height: int = num(120, 8, 4096)
+    camera_rate_hz: float = num(2.5, 0.0, open_lo=True)  # trial camera rate (mapping runs use 5 Hz)
+    gt_format: GtFormat = "timestamped"  # timestamped | vicon-tracker
     odom_alphas: list[float] = field(default_factory=lambda: [0.02, 0.02, 0.02, 0.02])
     raw_images: bool = False  # also write raw sensor_msgs/Image next to the JPEGs
     mapping_spacing: float | None = None  # m between mapping-tour waypoints (None: the world's own)
@@ -179,6 +216,11 @@ class Config:
 def _coerce(value: Any, tp: Any, where: str) -> Any:
     """Check/convert ``value`` to the annotated type ``tp``; raise ConfigError otherwise."""
     origin = typing.get_origin(tp)
+    if origin is Literal:
+        allowed = typing.get_args(tp)
+        if value in allowed:
+            return value
+        raise ConfigError(f"{where} must be one of {', '.join(map(str, allowed))}, not {value!r}")
     if origin in (typing.Union, types.UnionType):
         args = typing.get_args(tp)
         if value is None and type(None) in args:
@@ -262,9 +304,14 @@ def parse_override(item: str) -> tuple[list[str], Any]:
 
 
 def load_config(
-    path: str | Path | None = None, overrides: list[str] | None = None, base: Config | None = None
+    path: str | Path | None = None,
+    overrides: list[str] | None = None,
+    base: Config | None = None,
+    values: dict[str, Any] | None = None,
 ) -> Config:
-    """Build the effective config: defaults → YAML file → ``--set`` overrides."""
+    """Build the effective config: defaults → YAML file → ``--set`` overrides → ``values``
+    (typed ``{"section.key": value}``, e.g. from CLI flags; None values are skipped), then
+    check every range. Every layer goes through the same typed, checked assignment."""
     cfg = base if base is not None else Config()
     if path is not None:
         p = resolve_config_path(path)
@@ -277,37 +324,64 @@ def load_config(
         if not isinstance(data, dict):
             raise ConfigError(f"config file {p} must hold a mapping of sections")
         _apply(cfg, data, "")
-    for item in overrides or []:
-        keys, value = parse_override(item)
+    items = [parse_override(item) for item in overrides or []]
+    items += [(k.split("."), v) for k, v in (values or {}).items() if v is not None]
+    for keys, value in items:
         nested: Any = value
         for k in reversed(keys):
             nested = {k: nested}
         _apply(cfg, nested, "")
-    check_choices(cfg)
+    check_ranges(cfg)
     return cfg
 
 
-# Keys whose value is one of a few names; checked once the config is complete, so a typo is
-# an error up front rather than a fallback or a failure half-way through a run. (The
-# backbone and the simulated world are checked where they are looked up: their lists grow.)
-CHOICES: dict[tuple[str, str], tuple[str, ...]] = {
-    ("model", "dtype"): ("float32", "float16"),
-    ("retrieval", "metric"): ("euclidean", "cosine"),
-    ("cluster", "mode"): ("thesis", "default"),
-    ("filter", "score_model"): ("field", "occlusion"),
-    ("detect", "detector"): ("max-weight", "scan-fit", "entropy", "wfast-wslow"),
-    ("sim", "env"): ("static", "dynamic", "both"),
-    ("sim", "format"): ("mcap", "sqlite3", "ros1"),
-    ("sim", "gt_format"): ("timestamped", "vicon-tracker"),
-}
+def _range_text(lo: float | None, hi: float | None, open_lo: bool) -> str:
+    if hi is None:
+        return f"{'>' if open_lo else '>='} {lo:g}"
+    if lo is None:
+        return f"<= {hi:g}"
+    return f"in {'(' if open_lo else '['}{lo:g}, {hi:g}]"
 
 
-def check_choices(cfg: Config) -> None:
-    """Raise ConfigError when a named-choice key holds something else (see ``CHOICES``)."""
-    for (section, key), allowed in CHOICES.items():
-        value = getattr(getattr(cfg, section), key)
-        if value not in allowed:
-            raise ConfigError(f"{section}.{key} must be one of {', '.join(allowed)}, not {value!r}")
+def check_ranges(cfg: Config) -> None:
+    """Raise ConfigError (naming the key, the value and the allowed range) when a numeric
+    key lies outside the range its field declares (:func:`num`), or a pair of keys
+    contradicts itself. Named choices are checked as they are assigned (``Literal`` types)."""
+    for sec in dataclasses.fields(cfg):
+        section = getattr(cfg, sec.name)
+        if not dataclasses.is_dataclass(section):
+            continue
+        for f in dataclasses.fields(section):
+            spec = f.metadata.get("range")
+            value = getattr(section, f.name)
+            if spec is None or value is None:
+                continue
+            lo, hi, open_lo = spec
+            bad = (lo is not None and (value <= lo if open_lo else value < lo)) or (
+                hi is not None and value > hi
+            )
+            if bad or (isinstance(value, float) and not math.isfinite(value)):
+                raise ConfigError(
+                    f"{sec.name}.{f.name} = {value!r} is out of range: it must be {_range_text(lo, hi, open_lo)}"
+                )
+    for key, alphas in (("filter.alphas", cfg.filter.alphas), ("sim.odom_alphas", cfg.sim.odom_alphas)):
+        if len(alphas) != 4 or any(not math.isfinite(a) or a < 0 for a in alphas):
+            raise ConfigError(f"{key} = {alphas!r}: it must be four numbers >= 0 (alpha1..alpha4)")
+    fc = cfg.filter
+    if fc.kld and fc.min_particles > fc.max_particles:
+        raise ConfigError(
+            f"filter.min_particles ({fc.min_particles}) is above filter.max_particles ({fc.max_particles})"
+        )
+    if cfg.sim.mapping_spacing is not None and cfg.sim.mapping_spacing <= 0:
+        raise ConfigError(
+            f"sim.mapping_spacing = {cfg.sim.mapping_spacing!r} is out of range: it must be > 0"
+        )
+    if cfg.sim.mapping_spin_every is not None and cfg.sim.mapping_spin_every < 0:
+        raise ConfigError(
+            f"sim.mapping_spin_every = {cfg.sim.mapping_spin_every!r} is out of range: it must be >= 0"
+        )
+    if cfg.detect.threshold is not None and not math.isfinite(cfg.detect.threshold):
+        raise ConfigError(f"detect.threshold = {cfg.detect.threshold!r} must be a finite number")
 
 
 def config_to_yaml(cfg: Config) -> str:

@@ -190,6 +190,24 @@ def test_dict_helpers_for_the_pipeline():
     assert len(res) == 1 and [c.label for c in res] == [0]
     assert res.clusters[0].to_dict()["votes"] == 18
     (h,) = hypotheses_default(res, matched, wrap_angle(odom_ref + spin), odom_ref, top_k=2)
-    assert h["weight"] == 1.0 and float(angle_diff(h["yaw"], yaw_ref)) == pytest.approx(0.0, abs=1e-9)
+    assert h.weight == 1.0 and float(angle_diff(h.yaw, yaw_ref)) == pytest.approx(0.0, abs=1e-9)
     t = initial_pose_thesis(res, matched)
-    assert (t["x"], t["y"]) == pytest.approx((3.0, 4.0), abs=0.05)
+    assert t is not None and (t.x, t.y) == pytest.approx((3.0, 4.0), abs=0.05)
+
+
+def test_hypothesis_is_frozen_and_round_trips_through_its_dict():
+    import dataclasses as dc
+
+    from vprtool.core.clustering import Hypothesis
+
+    h = Hypothesis(1.0, 2.0, 0.5, 0.7, 3, 12, 9, 0.1, (0.5, 1.5, 1.5, 2.5))
+    assert (h.vpr_x, h.vpr_y, h.vpr_yaw) == (1.0, 2.0, 0.5) and h.kept and h.source == "cluster"
+    with pytest.raises(dc.FrozenInstanceError):
+        h.x = 3.0  # type: ignore[misc]
+    moved = dc.replace(h, x=1.4, scan_score=0.97, kept=False)
+    assert (moved.vpr_x, moved.x) == (1.0, 1.4)
+    d = moved.to_dict()
+    assert d["extent"] == [0.5, 1.5, 1.5, 2.5] and d["scan_score"] == 0.97 and d["kept"] is False
+    assert Hypothesis.from_dict({**d, "unknown": 1}) == moved
+    found = Hypothesis(0.5, 0.5, 1.0, 0.1, -1, 2, 0, source="matches")
+    assert found.vpr_yaw is None and found.vpr_x == 0.5  # retrieval gave no yaw for it

@@ -207,3 +207,85 @@ def test_score_poses_and_scan_points():
     pts = pf.scan_points(truth, r, ANGLES)
     assert pts.shape == (int(np.isfinite(r).sum()), 2)  # every valid beam, not just 30
     assert np.all(lf.endpoint_distance(np.zeros(3), pts) < 0.06)
+
+
+def test_anchor_weighs_the_next_scan_with_the_motion_since_the_anchor():
+    """A seeded cloud describes the robot at t0: the first step applies the whole motion since
+    then, however small, and weighs (step without an anchor would only weigh)."""
+    g = room()
+    lf = LikelihoodField(g, max_range=MAX_RANGE, beams=60)
+    truth = np.array([2.0, 1.0, 0.0])
+    a, b = ParticleFilter(lf), ParticleFilter(lf)
+    for pf in (a, b):
+        pf.init_gaussian([(*truth, 1.0)], 0.01, 0.01, 200, np.random.default_rng(0))
+    a.anchor([0.0, 0.0, 0.0])
+    odom = np.array([0.01, 0.0, 0.0])  # below update_min_d: an unanchored filter would skip it
+    assert a.due(odom)
+    ranges = raycast(g, se2_compose(truth, odom), ANGLES, MAX_RANGE)
+    assert a.step(odom, ranges, ANGLES, np.random.default_rng(1))
+    assert np.hypot(*(a.estimate().pose[:2] - (truth[:2] + [0.01, 0.0]))) < 0.02
+    assert not a.due(odom + [0.01, 0.0, 0.0])  # the gate is back: 1 cm is not enough
+    assert a.due(odom + [0.1, 0.0, 0.0])
+    # without the anchor the first step weighs in place (no motion applied)
+    assert b.step(odom, ranges, ANGLES, np.random.default_rng(1)) and b._last_odom is not None
+
+
+def test_respread_keeps_the_odometry_anchor():
+    g = room()
+    pf = ParticleFilter(LikelihoodField(g, max_range=MAX_RANGE))
+    pf.init_gaussian([(2.0, 1.0, 0.0, 1.0)], 0.1, 0.1, 100, np.random.default_rng(0))
+    pf.anchor([1.0, 2.0, 0.5])
+    pf.respread(0.3, np.random.default_rng(2))
+    assert pf.n == 100 and np.allclose(pf._last_odom, [1.0, 2.0, 0.5])
+    pf.respread(0.0, np.random.default_rng(2))  # nothing to respread: nothing changes
+    assert pf.n == 100
+
+
+def test_convergence_rule_needs_a_streak():
+    from vprtool.core.particle_filter import ConvergenceRule, Estimate
+
+    def est(score, spread):
+        return Estimate(np.zeros(3), spread, 0.1, score, 100, 50.0)
+
+    rule = ConvergenceRule(score=0.85, spread=0.3, updates=3)
+    seq = [est(0.9, 0.1), est(0.9, 0.1), est(0.5, 0.1), est(0.9, 0.1), est(0.9, 0.2), est(0.9, 0.4)]
+    assert [rule.observe(e) for e in seq] == [False, False, False, False, False, False]
+    assert rule.streak == 0
+    assert [rule.observe(est(0.86, 0.3)) for _ in range(3)] == [False, False, True]
+
+
+def test_run_updates_is_steps_gated_like_amcl():
+    """The shared loop gives exactly what calling step() by hand gives, and never prepares
+    the beams of a scan the gate skips."""
+    from vprtool.core.particle_filter import run_updates
+
+    g = room()
+    lf = LikelihoodField(g, max_range=MAX_RANGE, beams=60)
+    truth = np.array([2.0, 1.0, 0.3])
+    odoms = [np.array([0.0, 0.0, 0.02 * k]) for k in range(30)]  # 0.02 rad per scan
+    prepared: list[int] = []
+
+    def sample(k):
+        def beams():
+            prepared.append(k)
+            r = raycast(g, se2_compose(truth, odoms[k]), ANGLES, MAX_RANGE)
+            return r, ANGLES, 0.0, MAX_RANGE
+
+        return k, odoms[k], beams
+
+    a, b = ParticleFilter(lf), ParticleFilter(lf)
+    for pf in (a, b):
+        pf.init_gaussian([(*truth, 1.0)], 0.2, 0.2, 300, np.random.default_rng(0))
+    got = list(run_updates(a, (sample(k) for k in range(30)), np.random.default_rng(5)))
+    rng = np.random.default_rng(5)
+    want = []
+    for k in range(30):
+        r = raycast(g, se2_compose(truth, odoms[k]), ANGLES, MAX_RANGE)
+        if b.step(odoms[k], r, ANGLES, rng, 0.0, MAX_RANGE):
+            want.append((k, b.estimate()))
+    assert [t for t, _ in got] == [k for k, _ in want] == prepared
+    assert len(prepared) < 30  # 0.02 rad steps: only every third scan passes the 0.05 rad gate
+    for (_, e1), (_, e2) in zip(got, want):
+        assert np.allclose(e1.pose, e2.pose) and e1.score == e2.score
+    # a sample without odometry is skipped
+    assert list(run_updates(a, [(0, None, lambda: (_ for _ in ()).throw(AssertionError))], rng)) == []

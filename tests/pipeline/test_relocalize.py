@@ -90,9 +90,9 @@ def test_initial_pose_from_vpr_and_the_scan_check_is_close(lab: Path, vpr_runs: 
         t = _truth_at(lab, r.name, r.initial_pose["t_s"], r.bag_start_ns)
         errs.append(math.hypot(r.initial_pose["x"] - t[0], r.initial_pose["y"] - t[1]))
         yaws.append(abs(math.degrees(math.remainder(r.initial_pose["yaw"] - t[2], 2 * math.pi))))
-        best = max(r.hypotheses, key=lambda h: h["scan_score"])
-        assert best["kept"] and "vpr_x" in best
-        centre.append(math.hypot(best["vpr_x"] - t[0], best["vpr_y"] - t[1]))
+        best = max(r.hypotheses, key=lambda h: h.scan_score)
+        assert best.kept and best.vpr_x is not None
+        centre.append(math.hypot(best.vpr_x - t[0], best.vpr_y - t[1]))
     assert float(np.median(errs)) < 0.15, errs
     assert float(np.median(yaws)) < 5.0, yaws
     assert float(np.median(errs)) < float(np.median(centre)), (errs, centre)
@@ -152,8 +152,9 @@ def test_bad_input(lab: Path, lab_db: Path, tmp_path: Path) -> None:
 def test_deskew_undoes_the_rotation_during_a_sweep() -> None:
     from vprtool.core.grid import OccupancyGrid
     from vprtool.core.raycast import raycast
+    from vprtool.core.scan import deskew
+    from vprtool.core.trajectory import OdomTrack
     from vprtool.core.types import LaserScan
-    from vprtool.pipeline.relocalize import _Odom, deskew
 
     d = np.zeros((100, 100), dtype=np.int16)
     d[0, :] = d[-1, :] = d[:, 0] = d[:, -1] = 100
@@ -161,7 +162,7 @@ def test_deskew_undoes_the_rotation_during_a_sweep() -> None:
     grid = OccupancyGrid(d, 0.05)
     w, t0, ti = 1.0, 1_000_000_000, 0.0005  # rad/s, stamp (ns), s per beam
     odom_t = np.arange(0, 2_000_000_000, 10_000_000, dtype=np.int64) + 500_000_000
-    odom = _Odom(
+    odom = OdomTrack(
         odom_t, np.column_stack([np.zeros(odom_t.size), np.zeros(odom_t.size), (odom_t - t0) * 1e-9 * w])
     )
     centre, laser = np.array([2.5, 2.5]), np.array([0.1, 0.0, 0.0])
@@ -174,7 +175,7 @@ def test_deskew_undoes_the_rotation_during_a_sweep() -> None:
     scan = LaserScan(
         t0, "laser", -np.pi, np.pi / 180, 0.1, 12.0, ranges.astype(np.float32), time_increment=ti
     )
-    r, a = deskew(scan, odom, laser)
+    r, a = deskew(scan, odom.at, laser)
     truth = raycast(grid, np.array([centre[0] + 0.1, centre[1], 0.0]), a, 12.0)
     ok = np.isfinite(truth) & np.isfinite(r)
     assert np.median(np.abs(r[ok] - truth[ok])) < 0.01
@@ -186,7 +187,6 @@ def test_respread_keeps_the_heaviest_and_covers_the_map() -> None:
     from vprtool.core.grid import OccupancyGrid
     from vprtool.core.particle_filter import ParticleFilter
     from vprtool.core.sensor import LikelihoodField
-    from vprtool.pipeline.relocalize import _respread
 
     grid = OccupancyGrid(np.zeros((200, 200), dtype=np.int16), 0.05)
     pf = ParticleFilter(LikelihoodField(grid))
@@ -195,7 +195,7 @@ def test_respread_keeps_the_heaviest_and_covers_the_map() -> None:
     lw = np.linspace(-10, 0, 100)
     pf.set_particles(parts + np.column_stack([np.arange(100) * 1e-3, np.zeros(100), np.zeros(100)]), lw)
     heaviest = pf.particles[np.argsort(pf.log_weights)[50:]].copy()
-    _respread(pf, 0.5, rng)
+    pf.respread(0.5, rng)
     assert pf.n == 100
     assert np.allclose(pf.particles[:50], heaviest)
     spread = pf.particles[50:, :2]

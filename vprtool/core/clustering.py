@@ -27,12 +27,16 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from vprtool.core.geometry import circular_mean, circular_std, wrap_angle
+
+#: How clusters become initial poses: ``thesis`` (centroid of the largest, database yaws) or
+#: ``default`` (votes, yaw from the rotation, top-K hypotheses, optional scan check).
+ClusterMode = Literal["thesis", "default"]
 
 
 @dataclass
@@ -90,9 +94,20 @@ class ClusterResult:
         return min(self.clusters, key=lambda c: (-c.size, c.label))
 
 
-@dataclass
+@dataclass(frozen=True)
 class Hypothesis:
-    """An initial pose hypothesis in ``map``: metres, radians; ``weight`` sums to 1."""
+    """An initial pose hypothesis in ``map`` (metres, radians) at the reference time ``t_ref``.
+
+    The one hypothesis type of the pipeline: clustering makes it (``source`` ``cluster``),
+    the scan check (:func:`vprtool.core.scanmatch.refine_hypotheses`) moves it to where the
+    scan fits and fills ``scan_score``/``kept``, or adds one found around all the matches
+    (``source`` ``matches``, ``label`` -1). ``weight``: share of the votes among the
+    hypotheses (sum 1). ``vpr_x/vpr_y/vpr_yaw``: the pose retrieval gave, before any scan
+    check (``vpr_yaw`` None when retrieval gave no yaw). ``extent``: the box
+    (xmin, ymin, xmax, ymax) of the cluster's matched positions, where a scan check looks.
+    ``kept``: whether it seeds particles (a scan-checked hypothesis far worse than the best
+    does not).
+    """
 
     x: float
     y: float
@@ -101,13 +116,43 @@ class Hypothesis:
     label: int
     votes: int
     queries: int
-    yaw_std: float
+    yaw_std: float | None = None
+    extent: tuple[float, float, float, float] | None = None
+    vpr_x: float | None = None
+    vpr_y: float | None = None
+    vpr_yaw: float | None = None
+    scan_score: float | None = None
+    source: str = "cluster"
+    kept: bool = True
+
+    def __post_init__(self) -> None:
+        # retrieval's own estimate is the pose itself until a scan check moves it
+        if self.vpr_x is None:
+            object.__setattr__(self, "vpr_x", self.x)
+            object.__setattr__(self, "vpr_y", self.y)
+            if self.source == "cluster":
+                object.__setattr__(self, "vpr_yaw", self.yaw)
+
+    @property
+    def pose(self) -> NDArray[np.float64]:
+        return np.array([self.x, self.y, self.yaw], dtype=np.float64)
 
     def as_tuple(self) -> tuple[float, float, float, float]:
         return (self.x, self.y, self.yaw, self.weight)
 
     def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        d = dataclasses.asdict(self)
+        d["extent"] = list(self.extent) if self.extent is not None else None
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> Hypothesis:
+        """Inverse of :meth:`to_dict` (unknown keys are ignored)."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        kw = {k: v for k, v in d.items() if k in names}
+        if kw.get("extent") is not None:
+            kw["extent"] = tuple(float(v) for v in kw["extent"])
+        return cls(**kw)
 
 
 def dbscan_labels(xy: ArrayLike, eps: float, min_samples: int) -> NDArray[np.int64]:
@@ -249,23 +294,17 @@ def hypotheses(result: ClusterResult, match_yaw: ArrayLike, top_k: int = 1) -> l
     return out
 
 
-def initial_pose_thesis(result: ClusterResult, matched_poses: ArrayLike) -> dict[str, Any] | None:
-    """Thesis initial pose as a JSON-ready dict (``x``, ``y``, ``yaw``, ``weight`` = 1,
-    ``label``, ``votes``, ``queries``); ``matched_poses``: (m, 3) database pose of each match."""
+def initial_pose_thesis(result: ClusterResult, matched_poses: ArrayLike) -> Hypothesis | None:
+    """Thesis initial pose (centroid of the largest cluster, weight 1); ``matched_poses``:
+    (m, 3) database pose of each match. None without a cluster."""
     mp = np.asarray(matched_poses, dtype=np.float64).reshape(-1, 3)
     c = result.largest()
     pose = thesis_initial_pose(result, mp[:, 2])
     if c is None or pose is None:
         return None
-    return {
-        "x": pose[0],
-        "y": pose[1],
-        "yaw": pose[2],
-        "weight": 1.0,
-        "label": c.label,
-        "votes": c.votes,
-        "queries": c.queries,
-    }
+    return Hypothesis(
+        x=pose[0], y=pose[1], yaw=pose[2], weight=1.0, label=c.label, votes=c.votes, queries=c.queries
+    )
 
 
 def hypotheses_default(
@@ -274,8 +313,8 @@ def hypotheses_default(
     odom_yaw_at_query: ArrayLike,
     odom_yaw_ref: float,
     top_k: int = 1,
-) -> list[dict[str, Any]]:
-    """Default-mode hypotheses as JSON-ready dicts: yaw from the rotation
+) -> list[Hypothesis]:
+    """Default-mode hypotheses: yaw from the rotation
     (:func:`yaws_from_rotation`), the best ``top_k`` clusters, weights ∝ votes.
 
     ``matched_poses``: (m, 3) database pose of each match; ``odom_yaw_at_query``: (m,)
@@ -284,4 +323,4 @@ def hypotheses_default(
     """
     mp = np.asarray(matched_poses, dtype=np.float64).reshape(-1, 3)
     yaw = yaws_from_rotation(mp[:, 2], odom_yaw_at_query, odom_yaw_ref)
-    return [h.to_dict() for h in hypotheses(result, yaw, top_k)]
+    return hypotheses(result, yaw, top_k)

@@ -20,7 +20,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -41,6 +42,19 @@ DETECTORS: dict[str, DetectorSpec] = {
     "max-weight": DetectorSpec("max-weight", below=True, threshold=0.5, release=0.6),
     "entropy": DetectorSpec("entropy", below=False, threshold=0.9, release=0.8),
     "wfast-wslow": DetectorSpec("wfast-wslow", below=True, threshold=0.8, release=0.9),
+}
+
+
+#: Every detector ``vprtool detect`` offers (config ``detect.detector``).
+DetectorName = Literal["max-weight", "scan-fit", "entropy", "wfast-wslow"]
+
+#: Their firing rules: the core ones plus ``scan-fit``, the filter's own convergence score of
+#: the best particle (mean over beams of exp(-d²/2σ²): the soft fraction of the scan that
+#: lands on the map). Unlike ``max-weight`` (a geometric mean, which a few beams on unmapped
+#: objects drag down) it degrades gracefully in a changed world.
+SPECS: dict[str, DetectorSpec] = {
+    "scan-fit": DetectorSpec("scan-fit", below=True, threshold=0.5, release=0.6),
+    **DETECTORS,
 }
 
 
@@ -210,3 +224,154 @@ def score_series(
             raise ValueError("wfast-wslow needs log_evidence")
         return wfast_wslow(log_evidence, n_beams, alpha_fast, alpha_slow)
     raise ValueError(f"unknown detector '{detector}': use one of {', '.join(DETECTORS)}")
+
+
+@dataclass
+class TrackTrace:
+    """Per-update statistics of a tracking run (arrays of equal length, one per update).
+
+    ``t_s``: seconds from the bag's first message; ``pose`` (n, 3) the filter estimate in
+    ``map``; the score columns are the three detectors' scores and the thesis' raw
+    normalised max weight (rescaled from [1/N, 1] to [0, 1]).
+    """
+
+    t_s: NDArray[np.float64]
+    max_weight: NDArray[np.float64]
+    entropy: NDArray[np.float64]
+    wfast_wslow: NDArray[np.float64]
+    thesis_max_weight: NDArray[np.float64]
+    ess: NDArray[np.float64]
+    particles: NDArray[np.int64]
+    pose: NDArray[np.float64]
+    spread: NDArray[np.float64]
+    fit: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    log_evidence: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    n_beams: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    scans: int = 0
+    skipped_scans: int = 0
+
+    def series(self, detector: str) -> NDArray[np.float64]:
+        """The score series of ``detector`` (a key of :data:`vprtool.core.detectors.DETECTORS`)."""
+        if detector == "max-weight":
+            return self.max_weight
+        if detector == "entropy":
+            return self.entropy
+        if detector == "wfast-wslow":
+            return self.wfast_wslow
+        if detector == "scan-fit":
+            return self.fit
+        raise ValueError(f"unknown detector '{detector}': use one of {', '.join(SPECS)}")
+
+
+def events_from_trace(
+    trace: TrackTrace,
+    detector: str,
+    threshold: float | None = None,
+    release: float | None = None,
+    min_duration_s: float = 0.5,
+) -> tuple[list[Event], float, float, bool, float | None]:
+    """Events of ``detector`` in a trace with hysteresis; returns (events, threshold,
+    release, below, armed_at_s). None threshold/release: the detector's defaults."""
+    if detector not in SPECS:
+        raise ValueError(f"unknown detector '{detector}': use one of {', '.join(SPECS)}")
+    spec = SPECS[detector]
+    thr = spec.threshold if threshold is None else float(threshold)
+    if release is not None:
+        rel = float(release)
+    elif threshold is None:
+        rel = spec.release
+    else:
+        # Keep the default hysteresis gap when only the threshold is given.
+        rel = thr + (spec.release - spec.threshold)
+    s = trace.series(detector)
+    good = s >= rel if spec.below else s <= rel
+    idx = np.nonzero(good)[0]
+    if idx.size == 0:
+        return [], thr, rel, spec.below, None
+    a = int(idx[0])
+    ev = extract_events(
+        trace.t_s[a:], s[a:], thr, below=spec.below, release=rel, min_duration_s=min_duration_s
+    )
+    return ev, thr, rel, spec.below, float(trace.t_s[a])
+
+
+def _event_time(e: Any) -> tuple[float, float]:
+    """(t_detect, t_start) of an Event or a dict from events.json."""
+    if isinstance(e, Event):
+        return e.t_detect, e.t_start
+    if isinstance(e, dict):
+        t = float(e["t_s"])
+        return t, float(e.get("t_start_s", t))
+    t = float(e)
+    return t, t
+
+
+def score_detection(
+    events: Sequence[Any],
+    true_kidnap_times_s: Sequence[float],
+    duration_s: float,
+    tolerance_s: float = 2.0,
+) -> dict[str, Any]:
+    """Score detected events against the true kidnap times (seconds, same time base).
+
+    A kidnap is detected by the first event whose detection time lies in
+    ``[t_kidnap, t_kidnap + tolerance_s]``; its delay is ``t_detect - t_kidnap``. Otherwise it
+    is missed (``late_s`` gives the delay of a later event before the next kidnap, if any; that
+    event is neither a repeat nor a false alarm).
+    Other events after a kidnap and before the next are ``repeats`` (the tracking filter is
+    not re-initialised, so it stays lost); every remaining event is a false alarm, counted
+    per hour of ``duration_s``.
+    """
+    times = sorted(_event_time(e) for e in events)
+    kid = sorted(float(k) for k in true_kidnap_times_s)
+    used = [False] * len(times)
+    delays: list[float | None] = []
+    late: list[float | None] = []
+    for i, k in enumerate(kid):
+        nxt = kid[i + 1] if i + 1 < len(kid) else math.inf
+        match = None
+        later = None
+        for j, (td, _) in enumerate(times):
+            if used[j] or td < k:
+                continue
+            if td <= k + tolerance_s and match is None:
+                match = j
+            elif td > k + tolerance_s and td < nxt and later is None:
+                later = j
+        if match is not None:
+            used[match] = True
+            delays.append(times[match][0] - k)
+            late.append(None)
+        else:
+            delays.append(None)
+            late.append(None if later is None else times[later][0] - k)
+            if later is not None:
+                used[later] = True
+    repeats = 0
+    false_alarms = 0
+    fa_times: list[float] = []
+    for j, (td, _) in enumerate(times):
+        if used[j]:
+            continue
+        if any(k <= td for k in kid):
+            repeats += 1
+        else:
+            false_alarms += 1
+            fa_times.append(td)
+    got = [x for x in delays if x is not None]
+    hours = max(float(duration_s), 1e-9) / 3600.0
+    return {
+        "kidnaps": len(kid),
+        "detected": len(got),
+        "missed": len(kid) - len(got),
+        "delays_s": delays,
+        "late_s": late,
+        "mean_delay_s": float(np.mean(got)) if got else None,
+        "max_delay_s": float(np.max(got)) if got else None,
+        "false_alarms": false_alarms,
+        "false_alarm_times_s": fa_times,
+        "false_alarms_per_hour": false_alarms / hours,
+        "repeats": repeats,
+        "duration_s": float(duration_s),
+        "tolerance_s": float(tolerance_s),
+    }

@@ -20,9 +20,9 @@ plus a bound on the spread.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal, get_args
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -31,7 +31,8 @@ from vprtool.core.geometry import circular_mean, wrap_angle
 from vprtool.core.motion import sample_motion_odometry, wrap_scalar
 from vprtool.core.sensor import Beams, LikelihoodField
 
-SCORE_MODELS = ("field", "occlusion")
+ScoreModel = Literal["field", "occlusion"]
+SCORE_MODELS: tuple[str, ...] = get_args(ScoreModel)
 
 
 @dataclass
@@ -191,6 +192,7 @@ class ParticleFilter:
         self._moved_d = 0.0
         self._moved_a = 0.0
         self._last_odom: NDArray[np.float64] | None = None
+        self._force_next = False
         self._best = 0
         self._score = 0.0
         self._free_xy: NDArray[np.float64] | None = None
@@ -228,6 +230,7 @@ class ParticleFilter:
         self._moved_d = 0.0
         self._moved_a = 0.0
         self._last_odom = None
+        self._force_next = False
         self._best = int(np.argmax(lw))
         self._score = 0.0
         self.last_stats = None
@@ -452,15 +455,50 @@ class ParticleFilter:
             self._last_odom = now.copy()
             self.update(ranges, angles, rng, range_min, range_max, force=True)
             return True
-        last = self._last_odom
-        d = math.hypot(float(now[0] - last[0]), float(now[1] - last[1]))
-        a = abs(wrap_scalar(float(now[2] - last[2])))
-        if d <= self.update_min_d and a <= self.update_min_a:
+        if not self.due(now):
             return False
+        last = self._last_odom
+        self._force_next = False
         self.predict(last, now, rng)
         self._last_odom = now.copy()
         self.update(ranges, angles, rng, range_min, range_max, force=True)
         return True
+
+    def anchor(self, odom_pose: ArrayLike) -> None:
+        """Tie the current particles to the odometry pose ``odom_pose`` (``odom`` frame).
+
+        For a cloud that describes the robot at a known time (a relocalization seed): the
+        next :meth:`step` applies the whole motion since then and weighs its scan, however
+        small the motion. Call it after the particles are initialised.
+        """
+        self._last_odom = np.asarray(odom_pose, dtype=np.float64).reshape(3).copy()
+        self._force_next = True
+
+    def due(self, odom_pose: ArrayLike) -> bool:
+        """Whether :meth:`step` at this odometry pose would update (AMCL's motion gate), so
+        a caller can skip preparing a scan (e.g. deskewing it) that would not be used."""
+        if self._last_odom is None or self._force_next:
+            return True
+        now = np.asarray(odom_pose, dtype=np.float64).reshape(3)
+        last = self._last_odom
+        d = math.hypot(float(now[0] - last[0]), float(now[1] - last[1]))
+        a = abs(wrap_scalar(float(now[2] - last[2])))
+        return not (d <= self.update_min_d and a <= self.update_min_a)
+
+    def respread(self, fraction: float, rng: np.random.Generator) -> None:
+        """AMCL-style recovery: replace the lightest ``fraction`` of the particles by
+        particles uniform over the free space (weights reset to uniform). The odometry
+        anchor of :meth:`step` is kept, so tracking goes on from the same odometry pose."""
+        self._require()
+        n = self.n
+        k = int(round(min(max(fraction, 0.0), 1.0) * n))
+        if k == 0:
+            return
+        anchor = self._last_odom
+        keep = self.particles[np.argsort(self.log_weights)[k:]]
+        self.init_uniform(k, rng)
+        self.set_particles(np.vstack([keep, self.particles]))
+        self._last_odom = anchor
 
     def pose_score(self, pose: ArrayLike, beams: Beams) -> float:
         """Convergence score of one pose with the filter's ``score_model``."""
@@ -553,5 +591,45 @@ class ParticleFilter:
         """Thesis rule plus a spread bound: score >= threshold and spread <= spread_max (m)."""
         if self.n == 0 or self.updates == 0:
             return False
-        e = self.estimate()
-        return e.score >= score_threshold and e.spread <= spread_max
+        return ConvergenceRule(score_threshold, spread_max).holds(self.estimate())
+
+
+@dataclass
+class ConvergenceRule:
+    """When a filter counts as converged: the best particle's convergence score at least
+    ``score`` and the spread at most ``spread`` (m), for ``updates`` consecutive updates
+    (thesis: 0.85, once). :meth:`observe` is fed every estimate and keeps the streak."""
+
+    score: float = 0.85
+    spread: float = 0.3
+    updates: int = 1
+    streak: int = 0
+
+    def holds(self, est: Estimate) -> bool:
+        return est.score >= self.score and est.spread <= self.spread
+
+    def observe(self, est: Estimate) -> bool:
+        """Count this update; True once the rule has held ``updates`` times in a row."""
+        self.streak = self.streak + 1 if self.holds(est) else 0
+        return self.streak >= max(1, self.updates)
+
+
+#: One scan for :func:`run_updates`: ``(t_ns, odom_pose, beams)`` where ``odom_pose`` is the
+#: odometry pose at the scan (``odom`` frame; None: no odometry, the scan is skipped) and
+#: ``beams()`` gives ``(ranges, angles, range_min, range_max)``, called only when the filter
+#: updates (so deskewing is paid only for the scans that are used).
+ScanSample = tuple[int, "NDArray[np.float64] | None", Callable[[], tuple[Any, Any, float, float]]]
+
+
+def run_updates(
+    pf: ParticleFilter, samples: Iterable[ScanSample], rng: np.random.Generator
+) -> Iterator[tuple[int, Estimate]]:
+    """The filter loop every command shares (relocalize, detect): AMCL's gated
+    :meth:`ParticleFilter.step` over a stream of scans; yields ``(t_ns, estimate)`` after each
+    update. The caller decides when to stop (a convergence rule) or what to record."""
+    for t, odom, beams in samples:
+        if odom is None or not pf.due(odom):
+            continue
+        ranges, angles, rmin, rmax = beams()
+        pf.step(odom, ranges, angles, rng, rmin, rmax)
+        yield t, pf.estimate()

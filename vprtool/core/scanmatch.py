@@ -19,13 +19,17 @@ sensor model.
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from vprtool.core.geometry import wrap_angle
+from vprtool.core.clustering import Hypothesis
+from vprtool.core.geometry import angle_diff, se2_compose, wrap_angle
+from vprtool.core.particle_filter import ParticleFilter
 
 ScoreFn = Callable[[NDArray[np.float64]], NDArray[np.float64]]
 FreeFn = Callable[[NDArray[np.float64]], NDArray[np.bool_]]
@@ -154,3 +158,141 @@ def refine(
 
 
 __all__ = ["region_search", "search_positions", "lattice_near", "refine"]
+
+
+# --- checking VPR hypotheses against one scan ------------------------------------------------
+@dataclass(frozen=True)
+class ScanCheckParams:
+    """Settings of :func:`refine_hypotheses` (config section ``cluster``, keys ``scan_*``).
+
+    margin: metres searched around a cluster's matched positions; step, yaw_step: the
+    coarse grid (m, rad) scored with ``coarse_beams`` beams; candidates: best coarse poses
+    kept per region, at least ``separation`` m apart; refine_step, refine_yaw_step: finest
+    pattern-search steps (m, rad) with all the filter's beams; accept: when even the best
+    hypothesis scores less, the neighbourhoods of all the matches are searched too (if
+    ``fallback``); keep: hypotheses scoring under this share of the best seed no particles.
+    """
+
+    margin: float = 1.0
+    step: float = 0.1
+    yaw_step: float = math.radians(4.0)
+    coarse_beams: int = 30
+    candidates: int = 5
+    separation: float = 0.3
+    refine_step: float = 0.05
+    refine_yaw_step: float = math.radians(2.0)
+    accept: float = 0.9
+    keep: float = 0.8
+    fallback: bool = False
+
+
+def refine_hypotheses(
+    pf: ParticleFilter,
+    hyps: Sequence[Hypothesis],
+    ranges: ArrayLike,
+    angles: ArrayLike,
+    range_min: float,
+    range_max: float,
+    back: ArrayLike,
+    params: ScanCheckParams,
+    matched_xy: ArrayLike | None = None,
+) -> list[Hypothesis]:
+    """Check each hypothesis against one scan and move it to where the scan fits.
+
+    The matched database images were taken *near* the robot — often a metre or two off along
+    the camera's line of sight — so a cluster only says where to look: every free position in
+    the cluster's extent plus ``params.margin`` is scored at every yaw, and the best few are
+    refined by pattern search with all the filter's beams and ranked by the filter's
+    convergence score (:meth:`ParticleFilter.pose_score`).
+
+    ``ranges``/``angles``: the scan (laser frame, deskewed if the filter deskews) taken at
+    some time t_scan; ``back``: the odometry motion from t_scan to the reference time the
+    hypotheses refer to (se2 ``odom(t_scan)^-1 ⊕ odom(t_ref)``), so results are moved back
+    there. When even the best scores under ``params.accept`` (the right place got too few
+    votes to form a cluster) and ``params.fallback`` is on, the neighbourhoods of *all*
+    ``matched_xy`` (DBSCAN noise included) not searched yet are searched too, and the best
+    place found there becomes one more hypothesis (``label`` -1, ``source`` ``matches``).
+    Hypotheses scoring under ``params.keep`` of the best come back with ``kept`` False.
+    """
+    sensor = pf.sensor
+    coarse = sensor.select_beams(ranges, angles, range_min, range_max, count=params.coarse_beams)
+    fine = sensor.select_beams(ranges, angles, range_min, range_max)
+    if len(fine) == 0:
+        return list(hyps)
+    grid = sensor.grid
+    back_a = np.asarray(back, dtype=np.float64)
+
+    def score_coarse(p: NDArray[np.float64]) -> NDArray[np.float64]:
+        return sensor.score(p, coarse)
+
+    def score_fine(p: NDArray[np.float64]) -> NDArray[np.float64]:
+        return sensor.score(p, fine)
+
+    def best_of(cands: NDArray[np.float64]) -> tuple[NDArray[np.float64], float]:
+        refined = [
+            refine(score_fine, q, step=params.refine_step, yaw_step=params.refine_yaw_step)[0] for q in cands
+        ]
+        finals = [pf.pose_score(q, fine) for q in refined]
+        k = int(np.argmax(finals))
+        return refined[k], float(finals[k])
+
+    def moved(h: Hypothesis, at_scan: NDArray[np.float64], sc: float) -> Hypothesis:
+        pose = se2_compose(at_scan, back_a)
+        return dataclasses.replace(
+            h,
+            x=float(pose[0]),
+            y=float(pose[1]),
+            yaw=float(angle_diff(pose[2], 0.0)),
+            vpr_x=h.vpr_x,
+            vpr_y=h.vpr_y,
+            vpr_yaw=h.vpr_yaw,
+            scan_score=sc,
+        )
+
+    out: list[Hypothesis] = []
+    boxes = []
+    for h in hyps:
+        ext = h.extent or (h.x, h.y, h.x, h.y)
+        lo = np.array(ext[:2]) - params.margin
+        hi = np.array(ext[2:]) + params.margin
+        boxes.append((lo, hi))
+        cands, _ = region_search(
+            score_coarse,
+            lo,
+            hi,
+            params.step,
+            params.yaw_step,
+            free=grid.is_free,
+            keep=params.candidates,
+            min_separation=params.separation,
+        )
+        if cands.shape[0] == 0:
+            cands = np.array([[h.x, h.y, h.yaw]])
+        out.append(moved(h, *best_of(cands)))
+    best = max(float(o.scan_score or 0.0) for o in out) if out else 0.0
+    mxy = np.asarray(matched_xy, dtype=np.float64).reshape(-1, 2) if matched_xy is not None else None
+    if params.fallback and best < params.accept and mxy is not None and len(mxy):
+        xy = lattice_near(mxy, params.margin, params.step)
+        for lo, hi in boxes:
+            xy = xy[~np.all((xy >= lo) & (xy <= hi), axis=1)]
+        xy = xy[grid.is_free(xy)] if xy.shape[0] else xy
+        cands, _ = search_positions(
+            score_coarse, xy, params.yaw_step, keep=params.candidates, min_separation=params.separation
+        )
+        if cands.shape[0]:
+            at_scan, sc = best_of(cands)
+            near = np.hypot(*(mxy - at_scan[:2]).T) <= params.margin
+            votes = int(near.sum())
+            h = Hypothesis(
+                x=float(at_scan[0]),
+                y=float(at_scan[1]),
+                yaw=float(at_scan[2]),
+                weight=votes / max(1, len(mxy)),
+                label=-1,
+                votes=votes,
+                queries=0,
+                source="matches",
+            )
+            out.append(moved(h, at_scan, sc))
+            best = max(best, sc)
+    return [dataclasses.replace(o, kept=bool(float(o.scan_score or 0.0) >= params.keep * best)) for o in out]

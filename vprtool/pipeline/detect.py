@@ -25,7 +25,6 @@ the chosen detector's), ``score.png`` (like thesis Fig. 3.4), ``events.json`` an
 
 from __future__ import annotations
 
-import math
 import os
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
@@ -37,14 +36,16 @@ from numpy.typing import NDArray
 
 from vprtool.config import Config, write_effective_config
 from vprtool.core.detectors import (
-    DETECTORS,
-    DetectorSpec,
+    SPECS,
     Event,
-    extract_events,
+    TrackTrace,
+    events_from_trace,
     max_weight_score,
+    score_detection,
     wfast_wslow,
 )
 from vprtool.core.geometry import interpolate_pose
+from vprtool.core.particle_filter import ScanSample, run_updates
 from vprtool.core.tf import TfBuffer
 from vprtool.core.types import LaserScan
 from vprtool.errors import ConfigError, RunError, TfError
@@ -58,57 +59,11 @@ Progress = Callable[[str, int, "int | None"], None]
 
 __all__ = ["DetectResult", "detect", "score_detection", "track", "TrackTrace"]
 
-#: Detectors offered by ``detect``: the core ones plus ``scan-fit``, the filter's own
-#: convergence score of the best particle (mean over beams of exp(-d²/2σ²): the soft fraction
-#: of the scan that lands on the map). Unlike ``max-weight`` (a geometric mean, which a few
-#: beams on unmapped objects drag down) it degrades gracefully in a changed world.
-SPECS: dict[str, DetectorSpec] = {
-    "scan-fit": DetectorSpec("scan-fit", below=True, threshold=0.5, release=0.6),
-    **DETECTORS,
-}
-
 #: Scans whose nearest odometry sample is farther than this in time are skipped (ns).
 ODOM_TOLERANCE_NS = 500_000_000
 CSV_HEADER = (
     "t_s,score,max_weight,entropy,wfast_wslow,scan_fit,thesis_max_weight,ess,particles,x,y,yaw,spread"
 )
-
-
-@dataclass
-class TrackTrace:
-    """Per-update statistics of a tracking run (arrays of equal length, one per update).
-
-    ``t_s``: seconds from the bag's first message; ``pose`` (n, 3) the filter estimate in
-    ``map``; the score columns are the three detectors' scores and the thesis' raw
-    normalised max weight (rescaled from [1/N, 1] to [0, 1]).
-    """
-
-    t_s: NDArray[np.float64]
-    max_weight: NDArray[np.float64]
-    entropy: NDArray[np.float64]
-    wfast_wslow: NDArray[np.float64]
-    thesis_max_weight: NDArray[np.float64]
-    ess: NDArray[np.float64]
-    particles: NDArray[np.int64]
-    pose: NDArray[np.float64]
-    spread: NDArray[np.float64]
-    fit: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
-    log_evidence: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
-    n_beams: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
-    scans: int = 0
-    skipped_scans: int = 0
-
-    def series(self, detector: str) -> NDArray[np.float64]:
-        """The score series of ``detector`` (a key of :data:`vprtool.core.detectors.DETECTORS`)."""
-        if detector == "max-weight":
-            return self.max_weight
-        if detector == "entropy":
-            return self.entropy
-        if detector == "wfast-wslow":
-            return self.wfast_wslow
-        if detector == "scan-fit":
-            return self.fit
-        raise ConfigError(f"unknown detector '{detector}': use one of {', '.join(SPECS)}")
 
 
 @dataclass
@@ -304,26 +259,32 @@ def track(
         poses: list[NDArray[np.float64]] = []
         spread: list[float] = []
         fit: list[float] = []
-        n_scans = 0
-        skipped = 0
+        counts = {"scans": 0, "skipped": 0}
         total = bag.topics[st].count
-        angles: NDArray[np.float64] | None = None
-        for t, odom, scan in scans_with_odometry(
-            bag, st, ot, tf if ot is None else None, "odom", base_frame, start_ns
-        ):
-            n_scans += 1
-            if progress is not None and n_scans % 25 == 0:
-                progress("detect", n_scans, total)
-            if odom is None:
-                skipped += 1
-                continue
-            if angles is None or angles.size != scan.ranges.size:
-                angles = scan.angles()
-            if not pf.step(odom, scan.ranges, angles, rng, scan.range_min, scan.range_max):
-                continue
+
+        def samples() -> Iterator[ScanSample]:
+            angles: NDArray[np.float64] | None = None
+            for t, odom, scan in scans_with_odometry(
+                bag, st, ot, tf if ot is None else None, "odom", base_frame, start_ns
+            ):
+                counts["scans"] += 1
+                if progress is not None and counts["scans"] % 25 == 0:
+                    progress("detect", counts["scans"], total)
+                if odom is None:
+                    counts["skipped"] += 1
+                    continue
+                if angles is None or angles.size != scan.ranges.size:
+                    angles = scan.angles()
+                beams = (scan.ranges, angles, scan.range_min, scan.range_max)
+
+                def given(b: tuple[Any, Any, float, float] = beams) -> tuple[Any, Any, float, float]:
+                    return b
+
+                yield t, odom, given
+
+        for t, e in run_updates(pf, samples(), rng):
             s = pf.last_stats
             assert s is not None
-            e = pf.estimate()
             t_list.append((t - bag.start_ns) * 1e-9)
             mw_ll.append(s.max_log_likelihood)
             nb.append(s.n_beams)
@@ -336,6 +297,7 @@ def track(
             poses.append(e.pose)
             spread.append(e.spread)
             fit.append(s.score)
+        n_scans, skipped = counts["scans"], counts["skipped"]
         if progress is not None:
             progress("detect", n_scans, total)
         info = {
@@ -373,123 +335,6 @@ def track(
     return trace, info
 
 
-def events_from_trace(
-    trace: TrackTrace,
-    detector: str,
-    threshold: float | None = None,
-    release: float | None = None,
-    min_duration_s: float = 0.5,
-) -> tuple[list[Event], float, float, bool, float | None]:
-    """Events of ``detector`` in a trace with hysteresis; returns (events, threshold,
-    release, below, armed_at_s). None threshold/release: the detector's defaults."""
-    if detector not in SPECS:
-        raise ConfigError(f"unknown detector '{detector}': use one of {', '.join(SPECS)}")
-    spec = SPECS[detector]
-    thr = spec.threshold if threshold is None else float(threshold)
-    if release is not None:
-        rel = float(release)
-    elif threshold is None:
-        rel = spec.release
-    else:
-        # Keep the default hysteresis gap when only the threshold is given.
-        rel = thr + (spec.release - spec.threshold)
-    s = trace.series(detector)
-    good = s >= rel if spec.below else s <= rel
-    idx = np.nonzero(good)[0]
-    if idx.size == 0:
-        return [], thr, rel, spec.below, None
-    a = int(idx[0])
-    ev = extract_events(
-        trace.t_s[a:], s[a:], thr, below=spec.below, release=rel, min_duration_s=min_duration_s
-    )
-    return ev, thr, rel, spec.below, float(trace.t_s[a])
-
-
-# ============================================================================ evaluation
-
-
-def _event_time(e: Any) -> tuple[float, float]:
-    """(t_detect, t_start) of an Event or a dict from events.json."""
-    if isinstance(e, Event):
-        return e.t_detect, e.t_start
-    if isinstance(e, dict):
-        t = float(e["t_s"])
-        return t, float(e.get("t_start_s", t))
-    t = float(e)
-    return t, t
-
-
-def score_detection(
-    events: Sequence[Any],
-    true_kidnap_times_s: Sequence[float],
-    duration_s: float,
-    tolerance_s: float = 2.0,
-) -> dict[str, Any]:
-    """Score detected events against the true kidnap times (seconds, same time base).
-
-    A kidnap is detected by the first event whose detection time lies in
-    ``[t_kidnap, t_kidnap + tolerance_s]``; its delay is ``t_detect - t_kidnap``. Otherwise it
-    is missed (``late_s`` gives the delay of a later event before the next kidnap, if any; that
-    event is neither a repeat nor a false alarm).
-    Other events after a kidnap and before the next are ``repeats`` (the tracking filter is
-    not re-initialised, so it stays lost); every remaining event is a false alarm, counted
-    per hour of ``duration_s``.
-    """
-    times = sorted(_event_time(e) for e in events)
-    kid = sorted(float(k) for k in true_kidnap_times_s)
-    used = [False] * len(times)
-    delays: list[float | None] = []
-    late: list[float | None] = []
-    for i, k in enumerate(kid):
-        nxt = kid[i + 1] if i + 1 < len(kid) else math.inf
-        match = None
-        later = None
-        for j, (td, _) in enumerate(times):
-            if used[j] or td < k:
-                continue
-            if td <= k + tolerance_s and match is None:
-                match = j
-            elif td > k + tolerance_s and td < nxt and later is None:
-                later = j
-        if match is not None:
-            used[match] = True
-            delays.append(times[match][0] - k)
-            late.append(None)
-        else:
-            delays.append(None)
-            late.append(None if later is None else times[later][0] - k)
-            if later is not None:
-                used[later] = True
-    repeats = 0
-    false_alarms = 0
-    fa_times: list[float] = []
-    for j, (td, _) in enumerate(times):
-        if used[j]:
-            continue
-        if any(k <= td for k in kid):
-            repeats += 1
-        else:
-            false_alarms += 1
-            fa_times.append(td)
-    got = [x for x in delays if x is not None]
-    hours = max(float(duration_s), 1e-9) / 3600.0
-    return {
-        "kidnaps": len(kid),
-        "detected": len(got),
-        "missed": len(kid) - len(got),
-        "delays_s": delays,
-        "late_s": late,
-        "mean_delay_s": float(np.mean(got)) if got else None,
-        "max_delay_s": float(np.max(got)) if got else None,
-        "false_alarms": false_alarms,
-        "false_alarm_times_s": fa_times,
-        "false_alarms_per_hour": false_alarms / hours,
-        "repeats": repeats,
-        "duration_s": float(duration_s),
-        "tolerance_s": float(tolerance_s),
-    }
-
-
 # ============================================================================ output
 
 
@@ -503,51 +348,6 @@ def _csv(trace: TrackTrace, score: NDArray[np.float64]) -> str:
             f"{int(trace.particles[i])},{x:.4f},{y:.4f},{yaw:.5f},{trace.spread[i]:.4f}"
         )
     return "\n".join(lines) + "\n"
-
-
-def plot_score(
-    trace: TrackTrace,
-    detector: str,
-    threshold: float,
-    events: Sequence[Event],
-    title: str,
-    true_kidnap_times_s: Sequence[float] | None = None,
-) -> bytes:
-    """PNG of the score over time (like thesis Fig. 3.4): the chosen detector's score, the
-    threshold, detected events (shaded from start to end, a marker at detection), true kidnaps."""
-    from matplotlib.figure import Figure
-
-    from vprtool.report.plots import render_png
-
-    fig = Figure(figsize=(8.0, 3.6))
-    ax = fig.add_subplot(1, 1, 1)
-    t = trace.t_s
-    s = trace.series(detector)
-    names = {
-        "max-weight": "normalised max weight",
-        "entropy": "weight entropy / log N",
-        "wfast-wslow": "w_fast / w_slow",
-        "scan-fit": "scan fit of the best particle",
-    }
-    ax.plot(t, s, color="#1f77b4", lw=1.4, label=names.get(detector, detector))
-    if detector != "max-weight" and trace.max_weight.size:
-        ax.plot(t, trace.max_weight, color="#7f7f7f", lw=0.8, alpha=0.6, label="normalised max weight")
-    ax.axhline(threshold, color="#ff7f0e", ls="--", lw=1.0, label=f"threshold {threshold:g}")
-    t_end = float(t[-1]) if t.size else 0.0
-    for i, e in enumerate(events):
-        ax.axvspan(e.t_start, e.t_end if e.t_end is not None else t_end, color="#d62728", alpha=0.12, lw=0)
-        ax.axvline(e.t_detect, color="#d62728", lw=1.2, label="detected" if i == 0 else None)
-    for i, k in enumerate(true_kidnap_times_s or []):
-        ax.axvline(k, color="k", ls=":", lw=1.2, label="true kidnap" if i == 0 else None)
-    top = max(1.05, float(np.nanmax(s)) * 1.05) if s.size else 1.05
-    ax.set_ylim(-0.02, top)
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel("score")
-    ax.set_title(title, fontsize=10)
-    ax.grid(alpha=0.3)
-    ax.legend(loc="lower left", fontsize=8, framealpha=0.85)
-    fig.tight_layout()
-    return render_png(fig)
 
 
 def detect(
@@ -603,6 +403,7 @@ def detect(
         atomic_write_text(tmp / "score.csv", _csv(trace, score))
         title = f"{Path(bag).name}: {d.detector} ({len(events)} event{'s' if len(events) != 1 else ''})"
         from vprtool.io.files import atomic_write_bytes
+        from vprtool.report.plots import plot_score
 
         atomic_write_bytes(
             tmp / "score.png", plot_score(trace, d.detector, thr, events, title, true_kidnap_times_s)

@@ -1,8 +1,16 @@
-"""The particle filter as every command builds it from the ``filter`` config section."""
+"""The particle filter as every command builds it from the ``filter`` config section.
+
+The section's keys are the constructor arguments of :class:`LikelihoodField` and
+:class:`ParticleFilter` by name (two keys are renamed, see :data:`SENSOR_KEYS`); the rest
+(seeding, convergence, recovery, time limit) belong to the loop that runs the filter.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import dataclasses
+import inspect
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -10,6 +18,21 @@ from vprtool.config import FilterConfig
 from vprtool.core.grid import OccupancyGrid
 from vprtool.core.particle_filter import ParticleFilter
 from vprtool.core.sensor import LikelihoodField
+
+#: Config keys whose constructor argument has another name (the config says whose range).
+SENSOR_KEYS = {"laser_max_range": "max_range", "likelihood_max_dist": "max_dist"}
+
+
+def _kwargs(ctor: Callable[..., Any], section: Any, renames: dict[str, str]) -> dict[str, Any]:
+    """The constructor's keyword arguments taken from a config section by name."""
+    params = inspect.signature(ctor).parameters
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(section):
+        name = renames.get(f.name, f.name)
+        if name in params:
+            value = getattr(section, f.name)
+            out[name] = tuple(value) if isinstance(value, list) else value
+    return out
 
 
 def make_filter(
@@ -20,34 +43,6 @@ def make_filter(
     ``laser_pose``: (x, y, yaw) of the laser in ``base_link`` (metres, radians).
     """
     sensor = LikelihoodField(
-        grid,
-        z_hit=f.z_hit,
-        z_rand=f.z_rand,
-        sigma_hit=f.sigma_hit,
-        max_range=f.laser_max_range,
-        max_dist=f.likelihood_max_dist,
-        beams=f.beams,
-        laser_pose=tuple(float(v) for v in laser_pose),
+        grid, laser_pose=tuple(float(v) for v in laser_pose), **_kwargs(LikelihoodField, f, SENSOR_KEYS)
     )
-    return ParticleFilter(
-        sensor,
-        alphas=tuple(f.alphas),
-        update_min_d=f.update_min_d,
-        update_min_a=f.update_min_a,
-        resample_ess=f.resample_ess,
-        kld=f.kld,
-        min_particles=f.min_particles,
-        max_particles=f.max_particles,
-        pf_err=f.pf_err,
-        pf_z=f.pf_z,
-        likelihood_scale=f.likelihood_scale,
-        score_trim=f.score_trim,
-        score_model=f.score_model,
-        score_max_occluded=f.score_max_occluded,
-        score_short_margin=f.score_short_margin,
-        beam_skip=f.beam_skip,
-        beam_skip_distance=f.beam_skip_distance,
-        beam_skip_threshold=f.beam_skip_threshold,
-        beam_skip_error_threshold=f.beam_skip_error_threshold,
-        beam_skip_max_spread=f.beam_skip_max_spread,
-    )
+    return ParticleFilter(sensor, **_kwargs(ParticleFilter, f, {}))

@@ -22,6 +22,7 @@ from matplotlib.lines import Line2D
 from matplotlib.transforms import Affine2D
 from numpy.typing import ArrayLike, NDArray
 
+from vprtool.core.detectors import Event, TrackTrace
 from vprtool.core.grid import OccupancyGrid
 from vprtool.core.metrics import GroupedTable, env_label, mode_label
 from vprtool.io.files import atomic_write_bytes
@@ -494,3 +495,66 @@ def plot_particles(
         _pose_marker(ax, true_pose, "#2ca02c", "true pose", L * 2.5)
     _legend(ax)
     return _save(fig, out_png)
+
+
+def plot_relocalization(
+    folder: Path,
+    grid: OccupancyGrid,
+    matched_xy: ArrayLike | None,
+    labels: ArrayLike | None,
+    init_particles: ArrayLike,
+    particles: ArrayLike,
+    scan_xy: ArrayLike | None,
+) -> None:
+    """The per-run figures of ``relocalize`` in ``folder``: ``matches.png`` and
+    ``clusters.png`` (vpr mode: retrieved database positions, all, then by DBSCAN label),
+    ``particles_init.png`` and ``particles_final.png`` (with the deskewed scan at the
+    final pose)."""
+    folder = Path(folder)
+    if matched_xy is not None and labels is not None:
+        xy = np.asarray(matched_xy, dtype=np.float64).reshape(-1, 2)
+        plot_matches_on_map(grid, xy, np.zeros(len(xy), dtype=np.int64), folder / "matches.png")
+        plot_matches_on_map(grid, xy, labels, folder / "clusters.png")
+    plot_particles(grid, init_particles, out_png=folder / "particles_init.png")
+    plot_particles(grid, particles, scan_xy=scan_xy, out_png=folder / "particles_final.png")
+
+
+def plot_score(
+    trace: TrackTrace,
+    detector: str,
+    threshold: float,
+    events: Sequence[Event],
+    title: str,
+    true_kidnap_times_s: Sequence[float] | None = None,
+) -> bytes:
+    """PNG of the score over time (like thesis Fig. 3.4): the chosen detector's score, the
+    threshold, detected events (shaded from start to end, a marker at detection), true kidnaps."""
+    fig = Figure(figsize=(8.0, 3.6))
+    ax = fig.add_subplot(1, 1, 1)
+    t = trace.t_s
+    s = trace.series(detector)
+    names = {
+        "max-weight": "normalised max weight",
+        "entropy": "weight entropy / log N",
+        "wfast-wslow": "w_fast / w_slow",
+        "scan-fit": "scan fit of the best particle",
+    }
+    ax.plot(t, s, color="#1f77b4", lw=1.4, label=names.get(detector, detector))
+    if detector != "max-weight" and trace.max_weight.size:
+        ax.plot(t, trace.max_weight, color="#7f7f7f", lw=0.8, alpha=0.6, label="normalised max weight")
+    ax.axhline(threshold, color="#ff7f0e", ls="--", lw=1.0, label=f"threshold {threshold:g}")
+    t_end = float(t[-1]) if t.size else 0.0
+    for i, e in enumerate(events):
+        ax.axvspan(e.t_start, e.t_end if e.t_end is not None else t_end, color="#d62728", alpha=0.12, lw=0)
+        ax.axvline(e.t_detect, color="#d62728", lw=1.2, label="detected" if i == 0 else None)
+    for i, k in enumerate(true_kidnap_times_s or []):
+        ax.axvline(k, color="k", ls=":", lw=1.2, label="true kidnap" if i == 0 else None)
+    top = max(1.05, float(np.nanmax(s)) * 1.05) if s.size else 1.05
+    ax.set_ylim(-0.02, top)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("score")
+    ax.set_title(title, fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="lower left", fontsize=8, framealpha=0.85)
+    fig.tight_layout()
+    return render_png(fig)

@@ -208,3 +208,22 @@ def pairing_markdown(missing: Sequence[tuple[str, str, str]]) -> str:
     lines = ["| missing | mode | name |", "|:--|:--|:--|"]
     lines += [f"| {w} | {m} | {n} |" for w, m, n in missing]
     return "\n".join(lines) + "\n"
+
+
+# --------------------------------------------------------------------------- relocalize summary
+def relocalization_rows(results: Sequence[Any]) -> tuple[list[str], list[list[str]]]:
+    """Header and rows of relocalize's per-bag summary (``RelocResult``-like objects with
+    ``name``, ``initial_pose``, ``final_pose``, ``converged``, ``time_to_converge_s``,
+    ``timings``): poses as ``x y yaw°`` in ``map``."""
+    header = ["run", "initial (x y yaw°)", "final (x y yaw°)", "conv.", "t (s)", "wall (s)"]
+    rows = []
+    for r in results:
+        ip = r.initial_pose
+        ini = f"{ip['x']:.2f} {ip['y']:.2f} {math.degrees(ip['yaw']):.0f}" if ip else "—"
+        fp = r.final_pose
+        fin = f"{fp['x']:.2f} {fp['y']:.2f} {math.degrees(fp['yaw']):.0f}"
+        ttc = f"{r.time_to_converge_s:.1f}" if r.time_to_converge_s is not None else "—"
+        rows.append(
+            [r.name, ini, fin, "yes" if r.converged else "no", ttc, f"{r.timings.get('total_s', 0):.1f}"]
+        )
+    return header, rows
