@@ -134,7 +134,12 @@ def test_make_filter_takes_every_matching_filter_key() -> None:
 
     c = load_config(
         "default",
-        ["filter.sigma_hit=0.33", "filter.laser_max_range=7.5", "filter.beam_skip_threshold=0.42", "filter.pf_z=0.9"],
+        [
+            "filter.sigma_hit=0.33",
+            "filter.laser_max_range=7.5",
+            "filter.beam_skip_threshold=0.42",
+            "filter.pf_z=0.9",
+        ],
     )
     pf = make_filter(OccupancyGrid(np.zeros((20, 20), dtype=np.int16), 0.1), c.filter, (0.1, 0.0, 3.0))
     assert pf.sensor.sigma_hit == 0.33 and pf.sensor.max_range == 7.5

@@ -285,7 +285,7 @@ def test_run_updates_is_steps_gated_like_amcl():
             want.append((k, b.estimate()))
     assert [t for t, _ in got] == [k for k, _ in want] == prepared
     assert len(prepared) < 30  # 0.02 rad steps: only every third scan passes the 0.05 rad gate
-    for (_, e1), (_, e2) in zip(got, want):
+    for (_, e1), (_, e2) in zip(got, want, strict=True):
         assert np.allclose(e1.pose, e2.pose) and e1.score == e2.score
     # a sample without odometry is skipped
     assert list(run_updates(a, [(0, None, lambda: (_ for _ in ()).throw(AssertionError))], rng)) == []
