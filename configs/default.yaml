@@ -27,5 +27,7 @@ filter:
   converge_updates: 3          # ... held for 3 updates, not just touched once
   recovery_after_s: 1.5        # not converged 1.5 s after seeding: respread half the cloud (AMCL-like)
   recovery_fraction: 0.5
+outcome:
+  enabled: true        # converged / ambiguous / failed from the candidates' evidence (README: "Honest outcomes")
 detect:
   detector: scan-fit   # the filter's convergence score: robust to people and moved furniture

@@ -163,6 +163,23 @@ class FilterConfig:
 
 
 @dataclass
+class OutcomeConfig:
+    """How a relocalization is judged (:func:`vprtool.core.outcome.decide`): converged,
+    ambiguous between look-alike places, or failed. Calibrated on the simulator (README)."""
+
+    enabled: bool = False  # thesis: the filter's rule alone; default.yaml: on
+    min_fit: float = num(0.85, 0.0, 1.0)  # best candidate's scan fit below this: failed
+    scan_margin: float = num(0.02, 0.0, 1.0)  # another place fitting within this: not beaten on geometry
+    appearance_margin: float = num(0.1, 0.0, 1.0)  # ... and agreeing within this: ambiguous
+    separation_m: float = num(
+        1.0, 0.0, open_lo=True
+    )  # candidates closer than this (and the yaw) are one mode
+    separation_deg: float = num(30.0, 0.0, 180.0, open_lo=True)
+    view_radius: float = num(1.5, 0.0, open_lo=True)  # m: database images a predicted view may come from
+    view_yaw_deg: float = num(30.0, 0.0, 180.0, open_lo=True)  # and how far their heading may differ
+
+
+@dataclass
 class EvalConfig:
     success_dist: float = num(0.5, 0.0, open_lo=True)  # m
     success_yaw_deg: float = num(15.0, 0.0, 180.0, open_lo=True)  # deg
@@ -204,6 +221,7 @@ class Config:
     retrieval: RetrievalConfig = field(default_factory=RetrievalConfig)
     cluster: ClusterConfig = field(default_factory=ClusterConfig)
     filter: FilterConfig = field(default_factory=FilterConfig)
+    outcome: OutcomeConfig = field(default_factory=OutcomeConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
     detect: DetectConfig = field(default_factory=DetectConfig)
     sim: SimConfig = field(default_factory=SimConfig)

@@ -109,6 +109,19 @@ class OccupancyGrid:
     def is_free(self, xy: ArrayLike) -> NDArray[np.bool_]:
         return np.asarray(self.value_at(xy) == FREE)
 
+    def near_free(self, xy: ArrayLike, radius: float) -> NDArray[np.bool_]:
+        """Whether each map-frame point lies within ``radius`` m of a free cell (False off the
+        grid): a robot's recorded path lies there; another building's does not."""
+        free = self.free_mask()
+        cr = self.world_to_cell(xy)
+        ok = self.in_bounds(cr)
+        out = np.zeros(cr.shape[:-1], dtype=bool)
+        if not free.any():
+            return out
+        d = ndimage.distance_transform_edt(~free, sampling=self.resolution)
+        out[ok] = np.asarray(d)[cr[..., 1][ok], cr[..., 0][ok]] <= radius
+        return out
+
     def free_cells_world(self) -> NDArray[np.float64]:
         """Map-frame centres of all free cells, shape (n, 2)."""
         rows, cols = np.nonzero(self.free_mask())

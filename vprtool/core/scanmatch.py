@@ -157,7 +157,15 @@ def refine(
     return p, cur
 
 
-__all__ = ["region_search", "search_positions", "lattice_near", "refine"]
+__all__ = [
+    "region_search",
+    "search_positions",
+    "lattice_near",
+    "refine",
+    "refine_hypotheses",
+    "fit_poses",
+    "ScanCheckParams",
+]
 
 
 # --- checking VPR hypotheses against one scan ------------------------------------------------
@@ -296,3 +304,29 @@ def refine_hypotheses(
             out.append(moved(h, at_scan, sc))
             best = max(best, sc)
     return [dataclasses.replace(o, kept=bool(float(o.scan_score or 0.0) >= params.keep * best)) for o in out]
+
+
+def fit_poses(
+    pf: ParticleFilter,
+    poses: ArrayLike,
+    ranges: ArrayLike,
+    angles: ArrayLike,
+    range_min: float,
+    range_max: float,
+    refine_step: float = 0.05,
+    refine_yaw_step: float = math.radians(2.0),
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Each pose (n, 3) refined locally against one scan (pattern search with all the filter's
+    beams) and its fit there (the filter's convergence score, [0, 1]). A scan without a
+    usable beam gives the poses back with fit 0."""
+    p = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+    fine = pf.sensor.select_beams(ranges, angles, range_min, range_max)
+    if len(fine) == 0 or p.shape[0] == 0:
+        return p.copy(), np.zeros(p.shape[0])
+
+    def score_fine(q: NDArray[np.float64]) -> NDArray[np.float64]:
+        return pf.sensor.score(q, fine)
+
+    refined = np.array([refine(score_fine, q, step=refine_step, yaw_step=refine_yaw_step)[0] for q in p])
+    fits = np.array([pf.pose_score(q, fine) for q in refined])
+    return refined, fits

@@ -25,6 +25,7 @@ from vprtool.config import ClusterConfig, Config, FilterConfig, QueryConfig, wri
 from vprtool.core.clustering import Hypothesis
 from vprtool.core.geometry import se2_between
 from vprtool.core.grid import OccupancyGrid
+from vprtool.core.outcome import Candidate
 from vprtool.core.particle_filter import ConvergenceRule, ParticleFilter, ScanSample, run_updates
 from vprtool.core.scan import scan_beams
 from vprtool.core.scanmatch import ScanCheckParams, refine_hypotheses
@@ -36,6 +37,7 @@ from vprtool.io.bags import open_bag
 from vprtool.io.files import atomic_dir, atomic_write_json
 from vprtool.io.maps import load_map
 from vprtool.pipeline.filtering import make_filter
+from vprtool.pipeline.judge import judge
 from vprtool.pipeline.vpr import VprContext, VprStage, load_vpr, vpr_stage
 
 Progress = Callable[[str, int, "int | None"], None]
@@ -73,6 +75,9 @@ class RelocResult:
     timings: dict[str, float] = field(default_factory=dict)
     run_dir: str = ""
     reason: str = ""
+    status: str = ""
+    candidates: list[Candidate] = field(default_factory=list)
+    final_fit: float | None = None
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -82,7 +87,10 @@ class RelocResult:
             "bag_start_ns": self.bag_start_ns,
             "initial_pose": self.initial_pose,
             "final_pose": self.final_pose,
+            "status": self.status or ("converged" if self.converged else "failed"),
             "converged": self.converged,
+            "final_fit": self.final_fit,
+            "candidates": [c.to_dict() for c in self.candidates],
             "time_to_converge_s": self.time_to_converge_s,
             "trigger_t_s": self.trigger_t_s,
             "converged_t_s": self.converged_t_s,
@@ -188,6 +196,20 @@ def query_window(
     return win_start, win_end, spin_info
 
 
+def check_db_on_map(db_poses: np.ndarray, grid: OccupancyGrid, db_dir: Path, map_yaml: Path) -> None:
+    """A database whose images were taken outside the map's free space was built in another
+    building (or the map is another one): refuse it rather than relocalize on it."""
+    if db_poses.shape[0] == 0:
+        return
+    inside = float(np.mean(grid.near_free(db_poses[:, :2], 0.5)))
+    if inside < 0.8:
+        raise ConfigError(
+            f"database {db_dir} does not belong to map {map_yaml}: only {100 * inside:.0f} % of its "
+            "image poses lie in the map's free space; build the database from a mapping bag of this "
+            "building (vprtool check BAG --map MAP --db DB shows the mismatch)"
+        )
+
+
 def scan_check_params(c: ClusterConfig) -> ScanCheckParams:
     """The scan check's settings from the ``cluster`` section (keys ``scan_*``)."""
     return ScanCheckParams(
@@ -258,6 +280,7 @@ class FilterRun:
     t_final: int
     scan_xy: np.ndarray | None
     recoveries: int
+    last_beams: tuple[Any, Any, float, float] | None = None
 
 
 def run_filter(
@@ -305,6 +328,7 @@ def run_filter(
             run.recoveries += 1
     if weighed:
         run.scan_xy = pf.scan_points(run.final, *weighed[0])
+        run.last_beams = weighed[0]
     run.final = np.asarray(run.final)
     return run
 
@@ -392,23 +416,48 @@ def relocalize_bag(
         timings["filter_s"] = time.perf_counter() - t2
 
     trigger = win_start if mode == "vpr" else t_ref
+    final, status, candidates, fit = run.final, "converged" if run.converged else "failed", [], None
     if run.converged:
         reason = ""
     elif run.trace:
         reason = f"no convergence within {f.time_limit_s:g} s of bag time"
     else:
         reason = "no scans after the query window"
+    if cfg.outcome.enabled and run.trace:
+        spin = None
+        if stage is not None and vpr is not None:
+            spin = {
+                "query_t_ns": stage.query_t_ns,
+                "query_desc": stage.query_desc,
+                "db_desc": np.asarray(vpr.db.descriptors, dtype=np.float32),
+                "db_poses": np.asarray(vpr.db.poses, dtype=np.float64),
+                "metric": cfg.retrieval.metric,
+            }
+        t_j = time.perf_counter()
+        outcome = judge(
+            pf, run.final, run.t_final, run.last_beams, run.converged, hyps, t_ref, odom, cfg, spin
+        )
+        timings["judge_s"] = time.perf_counter() - t_j
+        status, candidates = outcome.status, list(outcome.candidates)
+        fit = candidates[0].scan_score if candidates else None
+        if outcome.best is not None:
+            final = outcome.best.pose
+            fit = outcome.best.scan_score
+        elif candidates:
+            final = candidates[0].pose  # for the plots only: an unsure run names no answer
+        reason = reason or outcome.reason
+    converged = status == "converged"
     result = RelocResult(
         name=job.name,
         bag=str(job.bag),
         mode=mode,
         bag_start_ns=bag_start,
         initial_pose=initial,
-        final_pose=_pose_dict(run.final, (run.t_final - bag_start) * 1e-9),
-        converged=run.converged,
-        time_to_converge_s=(run.t_final - trigger) * 1e-9 if run.converged else None,
+        final_pose=_pose_dict(final, (run.t_final - bag_start) * 1e-9),
+        converged=converged,
+        time_to_converge_s=(run.t_final - trigger) * 1e-9 if converged else None,
         trigger_t_s=(trigger - bag_start) * 1e-9,
-        converged_t_s=(run.t_final - bag_start) * 1e-9 if run.converged else None,
+        converged_t_s=(run.t_final - bag_start) * 1e-9 if converged else None,
         spin=spin_info,
         clusters=stage.clusters if stage else [],
         hypotheses=hyps,
@@ -416,6 +465,9 @@ def relocalize_bag(
         matches=len(stage.matches) if stage else 0,
         timings=timings,
         reason=reason,
+        status=status,
+        candidates=candidates,
+        final_fit=fit,
     )
     t3 = time.perf_counter()
     target = run_dir / job.name
@@ -479,6 +531,8 @@ def relocalize(
             raise BagError(f"bag {j.bag} does not exist")
     grid = load_map(map_yaml)
     vpr = load_vpr(Path(db_dir), cfg) if mode == "vpr" and db_dir is not None else None
+    if vpr is not None:
+        check_db_on_map(np.asarray(vpr.db.poses, dtype=np.float64), grid, Path(db_dir or ""), Path(map_yaml))
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     write_effective_config(cfg, out_dir)

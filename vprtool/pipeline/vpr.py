@@ -39,6 +39,7 @@ class VprStage:
     clusters: list[dict[str, Any]]
     hypotheses: list[Hypothesis]
     query_t_ns: list[int]
+    query_desc: NDArray[np.float32]  # (q, dim) descriptors of the query images
     matches: Matches
     matched: NDArray[np.float64]  # (m, 3) database pose of each match
     labels: NDArray[np.int64]  # DBSCAN label of each match (-1: noise)
@@ -142,6 +143,7 @@ def vpr_stage(
         clusters=[cl.to_dict() for cl in result],
         hypotheses=hyps,
         query_t_ns=q_t,
+        query_desc=np.asarray(desc, dtype=np.float32),
         matches=matches,
         matched=matched,
         labels=np.asarray(result.labels, dtype=np.int64),

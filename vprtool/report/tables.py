@@ -212,18 +212,41 @@ def pairing_markdown(missing: Sequence[tuple[str, str, str]]) -> str:
 
 # --------------------------------------------------------------------------- relocalize summary
 def relocalization_rows(results: Sequence[Any]) -> tuple[list[str], list[list[str]]]:
-    """Header and rows of relocalize's per-bag summary (``RelocResult``-like objects with
-    ``name``, ``initial_pose``, ``final_pose``, ``converged``, ``time_to_converge_s``,
-    ``timings``): poses as ``x y yaw°`` in ``map``."""
-    header = ["run", "initial (x y yaw°)", "final (x y yaw°)", "conv.", "t (s)", "wall (s)"]
+    """Header and rows of relocalize's per-bag summary (``RelocResult``-like objects): the
+    status, poses as ``x y yaw° @ t`` in ``map`` (``t``: the bag time in s the pose refers to —
+    the VPR seed refers to the spin's end, the final pose to the filter's last update), the
+    final scan fit and the times. An ambiguous or failed run names no answer."""
+    header = [
+        "run",
+        "status",
+        "VPR seed (x y yaw° @ t)",
+        "answer (x y yaw° @ t)",
+        "fit",
+        "t conv. (s)",
+        "wall (s)",
+    ]
     rows = []
     for r in results:
         ip = r.initial_pose
-        ini = f"{ip['x']:.2f} {ip['y']:.2f} {math.degrees(ip['yaw']):.0f}" if ip else "—"
+        ini = f"{ip['x']:.2f} {ip['y']:.2f} {math.degrees(ip['yaw']):.0f} @ {ip['t_s']:.1f}" if ip else "—"
         fp = r.final_pose
-        fin = f"{fp['x']:.2f} {fp['y']:.2f} {math.degrees(fp['yaw']):.0f}"
+        status = getattr(r, "status", "") or ("converged" if r.converged else "failed")
+        if status == "converged":
+            fin = f"{fp['x']:.2f} {fp['y']:.2f} {math.degrees(fp['yaw']):.0f} @ {fp['t_s']:.1f}"
+        else:
+            n = len(getattr(r, "candidates", []) or [])
+            fin = f"no answer ({n} candidate{'s' if n != 1 else ''})"
+        fit = getattr(r, "final_fit", None)
         ttc = f"{r.time_to_converge_s:.1f}" if r.time_to_converge_s is not None else "—"
         rows.append(
-            [r.name, ini, fin, "yes" if r.converged else "no", ttc, f"{r.timings.get('total_s', 0):.1f}"]
+            [
+                r.name,
+                status,
+                ini,
+                fin,
+                f"{fit:.3f}" if fit is not None else "—",
+                ttc,
+                f"{r.timings.get('total_s', 0):.1f}",
+            ]
         )
     return header, rows

@@ -1,0 +1,52 @@
+"""Whole-spin appearance evidence: the hypothesis whose predicted views the spin's images
+match scores higher than a look-alike place that matches only some of them."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from vprtool.core.evidence import query_similarity, spin_agreement
+from vprtool.core.geometry import wrap_angle
+
+
+def _db(rng):
+    """Database: at each of two rooms' centres, 12 headings; room B looks like room A except
+    for 4 headings (a different wall)."""
+    poses, desc = [], []
+    base = rng.normal(size=(12, 16))
+    for cx, differ in ((2.0, ()), (12.0, (0, 1, 2, 3))):
+        for k in range(12):
+            poses.append((cx, 1.0, wrap_angle(k * math.pi / 6)))
+            d = base[k].copy()
+            if k in differ:
+                d = rng.normal(size=16)
+            desc.append(d)
+    return np.array(poses), np.array(desc), base
+
+
+def test_the_true_place_agrees_over_the_whole_spin():
+    rng = np.random.default_rng(0)
+    db_poses, db_desc, base = _db(rng)
+    # the robot spins in room A starting at heading 0.3: query j taken at yaw 0.3 + j*pi/6
+    rel = np.array([(0.0, 0.0, j * math.pi / 6) for j in range(12)])
+    queries = base + rng.normal(scale=0.05, size=base.shape)  # what room A looks like
+    sim = query_similarity(queries, db_desc, "euclidean")
+    assert sim.shape == (12, 24) and sim.max(axis=1).tolist() == [1.0] * 12
+    cands = np.array([[2.0, 1.0, 0.3], [12.0, 1.0, 0.3], [2.0, 1.0, 0.3 + math.pi]])
+    s = spin_agreement(cands, rel, sim, db_poses, radius=1.0, yaw_tol=math.radians(20))
+    assert s[0] > 0.95  # every view matches
+    assert s[0] - s[1] > 0.25  # the look-alike room lacks 4 of the 12 views
+    assert s[2] < 0.5  # the right place facing the wrong way predicts the wrong views
+
+
+def test_a_place_the_database_never_saw_scores_zero_and_cosine_works():
+    rng = np.random.default_rng(1)
+    db_poses, db_desc, base = _db(rng)
+    rel = np.array([(0.0, 0.0, j * math.pi / 6) for j in range(12)])
+    sim = query_similarity(base, db_desc, "cosine")
+    s = spin_agreement(
+        np.array([[30.0, 30.0, 0.0], [2.0, 1.0, 0.0]]), rel, sim, db_poses, 1.0, math.radians(20)
+    )
+    assert s[0] == 0.0 and s[1] > 0.95

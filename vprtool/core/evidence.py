@@ -1,0 +1,85 @@
+"""Evidence for and against pose hypotheses from a whole in-place spin.
+
+Retrieval votes one query image at a time: in a floor of look-alike rooms a single picture
+recurs, and the votes of a few distinctive-looking but wrong matches can outweigh the rest.
+A *hypothesis* ``(x, y, yaw)`` says more: for every query image of the spin it predicts the
+robot's pose when that image was taken (the hypothesis moved by the odometry between the
+reference time and the query), and so *which* database images that query should resemble —
+those taken near that position, looking the same way. :func:`spin_agreement` scores each
+hypothesis by how well the spin's images agree with those predictions, over the whole turn.
+
+:func:`query_similarity` turns descriptor distances into per-query similarities in [0, 1]
+(1 = the query's best database match, 0 = its median), so that queries of different
+contrast weigh alike and the two metrics compare.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from vprtool.core.geometry import angle_diff, se2_compose
+
+
+def query_similarity(
+    query_desc: ArrayLike, db_desc: ArrayLike, metric: str = "euclidean"
+) -> NDArray[np.float64]:
+    """(q, n) similarity of every query to every database descriptor, per query rescaled so
+    its best match is 1 and its median 0 (clipped at 0). ``metric``: euclidean | cosine."""
+    q = np.asarray(query_desc, dtype=np.float64)
+    d = np.asarray(db_desc, dtype=np.float64)
+    if metric == "cosine":
+        qn = q / np.maximum(np.linalg.norm(q, axis=1, keepdims=True), 1e-12)
+        dn = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+        raw = qn @ dn.T
+    else:
+        sq = np.sum(q * q, axis=1)[:, None] + np.sum(d * d, axis=1)[None, :] - 2.0 * (q @ d.T)
+        raw = -np.sqrt(np.maximum(sq, 0.0))
+    best = raw.max(axis=1, keepdims=True)
+    med = np.median(raw, axis=1, keepdims=True)
+    span = np.maximum(best - med, 1e-12)
+    return np.asarray(np.clip((raw - med) / span, 0.0, 1.0), dtype=np.float64)
+
+
+def spin_agreement(
+    candidates: ArrayLike,
+    query_rel: ArrayLike,
+    similarity: ArrayLike,
+    db_poses: ArrayLike,
+    radius: float = 1.5,
+    yaw_tol: float = math.radians(30.0),
+) -> NDArray[np.float64]:
+    """Whole-spin appearance score in [0, 1] of each candidate pose.
+
+    ``candidates`` (k, 3): base poses in ``map`` at the reference time t_ref (m, rad);
+    ``query_rel`` (q, 3): the base pose at each query's time seen from the base at t_ref
+    (odometry ``odom(t_ref)^-1 ⊕ odom(t_query)``; yaw only, for a spin in place);
+    ``similarity`` (q, n): :func:`query_similarity`; ``db_poses`` (n, 3): the database
+    images' poses (``map``, the camera heading as the database records it).
+
+    For candidate c and query j the predicted pose is ``c ⊕ query_rel[j]``; the database
+    images within ``radius`` m of it whose heading is within ``yaw_tol`` of its heading are
+    what query j should look like. The query's score is its best similarity among those
+    (0 when none exists: the candidate predicts a view the database never saw there), and
+    the candidate's score the mean over the queries.
+    """
+    cand = np.asarray(candidates, dtype=np.float64).reshape(-1, 3)
+    rel = np.asarray(query_rel, dtype=np.float64).reshape(-1, 3)
+    sim = np.asarray(similarity, dtype=np.float64)
+    db = np.asarray(db_poses, dtype=np.float64).reshape(-1, 3)
+    if sim.shape != (rel.shape[0], db.shape[0]):
+        raise ValueError(
+            f"similarity must be (queries, database) = {(rel.shape[0], db.shape[0])}, got {sim.shape}"
+        )
+    out = np.zeros(cand.shape[0])
+    if rel.shape[0] == 0 or db.shape[0] == 0:
+        return out
+    for i, c in enumerate(cand):
+        pred = se2_compose(c, rel)  # (q, 3)
+        dxy = np.hypot(db[None, :, 0] - pred[:, None, 0], db[None, :, 1] - pred[:, None, 1])
+        dyaw = np.abs(angle_diff(db[None, :, 2], pred[:, None, 2]))
+        ok = (dxy <= radius) & (dyaw <= yaw_tol)
+        out[i] = float(np.mean(np.max(np.where(ok, sim, 0.0), axis=1)))
+    return out

@@ -1,0 +1,105 @@
+"""How ``relocalize`` judges its result: the candidates and the evidence for each, then
+:func:`vprtool.core.outcome.decide` (converged / ambiguous / failed).
+
+Candidates are the filter's final mode and every VPR hypothesis (and, in scan mode, the
+global matcher's poses), all brought to the time of the filter's last update with odometry,
+refined against that scan and scored: scan fit there, appearance agreement over the whole
+spin (:func:`vprtool.core.evidence.spin_agreement`), particle mass near them.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from vprtool.config import Config
+from vprtool.core.clustering import Hypothesis
+from vprtool.core.evidence import query_similarity, spin_agreement
+from vprtool.core.geometry import angle_diff, se2_between, se2_compose
+from vprtool.core.outcome import Candidate, Outcome, decide
+from vprtool.core.particle_filter import ParticleFilter
+from vprtool.core.scanmatch import fit_poses
+from vprtool.core.trajectory import OdomTrack
+
+
+def _mass_near(pf: ParticleFilter, poses: np.ndarray, sep_m: float, sep_rad: float) -> np.ndarray:
+    p, w = pf.particles, pf.weights
+    out = np.zeros(poses.shape[0])
+    for i, c in enumerate(poses):
+        near = (np.hypot(p[:, 0] - c[0], p[:, 1] - c[1]) < sep_m) & (
+            np.abs(angle_diff(p[:, 2], c[2])) < sep_rad
+        )
+        out[i] = float(w[near].sum())
+    return out
+
+
+def judge(
+    pf: ParticleFilter,
+    final_pose: np.ndarray,
+    t_final: int,
+    last_beams: tuple[Any, Any, float, float] | None,
+    filter_converged: bool,
+    hyps: Sequence[Hypothesis],
+    t_ref: int,
+    odom: OdomTrack,
+    cfg: Config,
+    spin: dict[str, Any] | None = None,
+    extra: Sequence[tuple[np.ndarray, str]] = (),
+) -> Outcome:
+    """The outcome of one relocalization.
+
+    ``final_pose``/``t_final``: the filter's estimate and its time (ns); ``last_beams``: the
+    scan it last weighed (ranges, angles, range_min, range_max, as weighed); ``hyps``: VPR
+    hypotheses at ``t_ref``; ``spin``: for the appearance score, ``query_t_ns``,
+    ``query_desc``, ``db_desc``, ``db_poses`` and ``metric``; ``extra``: more candidate poses
+    at ``t_ref`` with their source (the lidar-only global matcher).
+    """
+    o = cfg.outcome
+    sep_rad = math.radians(o.separation_deg)
+    poses = [np.asarray(final_pose, dtype=np.float64)]
+    sources = ["filter"]
+    try:
+        fwd = se2_between(*odom.at(np.array([t_ref, t_final], dtype=np.int64)))
+    except ValueError:
+        fwd = np.zeros(3)
+    for h in hyps:
+        poses.append(se2_compose(h.pose, fwd))
+        sources.append(h.source)
+    for p, src in extra:
+        poses.append(se2_compose(np.asarray(p, dtype=np.float64), fwd))
+        sources.append(src)
+    at_final = np.array(poses)
+    if last_beams is not None:
+        refined, fits = fit_poses(pf, at_final, *last_beams)
+    else:
+        refined, fits = at_final, np.zeros(len(poses))
+    appearance: list[float | None] = [None] * len(poses)
+    if spin is not None and len(spin["query_t_ns"]):
+        back = se2_between(*odom.at(np.array([t_final, t_ref], dtype=np.int64)))
+        at_ref = se2_compose(refined, back)
+        o_ref = odom.at(np.array([t_ref], dtype=np.int64))[0]
+        rel = se2_between(o_ref, odom.at(np.asarray(spin["query_t_ns"], dtype=np.int64)))
+        sim = query_similarity(spin["query_desc"], spin["db_desc"], spin["metric"])
+        scores = spin_agreement(
+            at_ref, rel, sim, spin["db_poses"], o.view_radius, math.radians(o.view_yaw_deg)
+        )
+        appearance = [float(v) for v in scores]
+    mass = _mass_near(pf, refined, o.separation_m, sep_rad) + 1e-9
+    cands = [
+        Candidate(float(p[0]), float(p[1]), float(p[2]), float(m), a, float(f), s)
+        for p, m, a, f, s in zip(refined, mass, appearance, fits, sources, strict=True)
+    ]
+    out = decide(
+        cands,
+        min_fit=o.min_fit,
+        scan_margin=o.scan_margin,
+        appearance_margin=o.appearance_margin,
+        min_separation_m=o.separation_m,
+        min_separation_rad=sep_rad,
+    )
+    if not filter_converged:
+        return Outcome("failed", None, out.candidates, "the filter did not converge")
+    return out
