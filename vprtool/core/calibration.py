@@ -21,7 +21,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from vprtool.core.geometry import angle_diff, se2_compose, wrap_angle
-from vprtool.errors import GroundTruthError
+from vprtool.core.tf import TfBuffer
+from vprtool.core.trajectory import Trajectory
+from vprtool.errors import GroundTruthError, TfError
 
 FloatArray = NDArray[np.float64]
 
@@ -29,6 +31,8 @@ MIN_CORRESPONDENCES = 3
 # Below this spread (metres, RMS distance from the centroid) the points carry no rotation
 # information and the fit would only reflect noise.
 MIN_SPREAD_M = 1e-3
+# Pose pairs drawn from a calibration run: plenty for a 3-parameter fit, cheap to look up.
+CALIB_SAMPLES = 200
 
 
 @dataclass(frozen=True)
@@ -163,3 +167,46 @@ def fit_se2_poses(src_poses: ArrayLike, dst_poses: ArrayLike, heading_weight: fl
     if a.ndim != 2 or a.shape[1] != 3 or b.ndim != 2 or b.shape[1] != 3:
         raise GroundTruthError(f"poses must be (N, 3) arrays, got {a.shape} and {b.shape}")
     return fit_se2(a[:, :2], b[:, :2], src_yaw=a[:, 2], dst_yaw=b[:, 2], heading_weight=heading_weight)
+
+
+def fit_calibration_run(
+    tf: TfBuffer,
+    bag_span_ns: tuple[int, int],
+    gt: Trajectory,
+    n_samples: int = CALIB_SAMPLES,
+    map_frame: str = "map",
+    base_frame: str = "base_link",
+    bag_name: str = "",
+) -> Se2Fit:
+    """Vicon→map transform from a calibration run: ``n_samples`` times evenly over the overlap
+    of the bag's span ``(start_ns, end_ns)`` and the ground truth ``gt`` (Vicon frame), TF
+    ``map_frame → base_frame`` looked up in ``tf`` at each, ground truth interpolated there,
+    closed-form SE(2) fit of the positions (:func:`fit_se2_poses`).
+
+    Times where TF cannot be looked up are skipped. Raises GroundTruthError (``bag_name`` in the
+    message) for no overlap or fewer than 3 usable pose pairs.
+    """
+    b0, b1 = bag_span_ns
+    lo, hi = max(b0, gt.start_ns), min(b1, gt.end_ns)
+    if hi <= lo:
+        raise GroundTruthError(
+            f"calibration ground truth [{gt.start_ns * 1e-9:.3f}, {gt.end_ns * 1e-9:.3f}] s does not overlap "
+            f"the calibration bag {bag_name} [{b0 * 1e-9:.3f}, {b1 * 1e-9:.3f}] s; check the pairing or --gt-start"
+        )
+    ts = np.unique(np.linspace(lo, hi, n_samples).round().astype(np.int64))
+    map_poses: list[FloatArray] = []
+    keep: list[int] = []
+    for t in ts:
+        try:
+            map_poses.append(tf.lookup(map_frame, base_frame, int(t)))
+        except TfError:
+            continue
+        keep.append(int(t))
+    if len(keep) < MIN_CORRESPONDENCES:
+        raise GroundTruthError(
+            f"calibration needs at least {MIN_CORRESPONDENCES} usable poses, got {len(keep)}: the calibration "
+            f"bag {bag_name} has too few TF {map_frame}→{base_frame} lookups inside the ground truth's time span; "
+            "use a run with a localized robot (TF map→odom→base_link) that overlaps the ground truth"
+        )
+    vicon = gt.interpolate(np.asarray(keep, dtype=np.int64))
+    return fit_se2_poses(vicon, np.asarray(map_poses))

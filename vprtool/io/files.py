@@ -1,15 +1,25 @@
-"""Atomic file and folder writes: outputs appear whole or not at all."""
+"""Atomic file and folder writes: outputs appear whole or not at all.
+
+:func:`staged_output` is the one rule for a command's ``--out`` folder: refused when it
+holds something unless ``--force`` (which replaces it as a whole), written into a hidden
+sibling folder and renamed into place on success, one writer at a time.
+"""
 
 from __future__ import annotations
 
+import errno
+import fcntl
 import json
 import os
+import re
 import shutil
 import tempfile
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from pathlib import Path
 from typing import Any
+
+from vprtool.errors import RunError
 
 
 def _umask() -> int:
@@ -45,11 +55,29 @@ def atomic_write_json(path: Path, obj: Any) -> None:
     atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=False) + "\n")
 
 
+def _swap_in(tmp: Path, target: Path, aside: Path) -> None:
+    """Put the finished folder ``tmp`` at ``target``: one rename when ``target`` is absent;
+    else ``target`` is renamed to ``aside``, ``tmp`` renamed in (``aside`` renamed back if that
+    fails), and ``aside`` deleted, so ``target`` is always either the old or the new folder."""
+    if not target.exists() and not target.is_symlink():
+        os.replace(tmp, target)
+        return
+    os.replace(target, aside)
+    try:
+        os.replace(tmp, target)
+    except BaseException:
+        os.replace(aside, target)
+        raise
+    shutil.rmtree(aside, ignore_errors=True)
+
+
 @contextmanager
 def atomic_dir(target: Path, overwrite: bool = False) -> Iterator[Path]:
     """Yield a temporary sibling folder; on success it replaces ``target`` in one rename.
 
-    On any exception the temporary folder is removed and ``target`` is left as it was.
+    On any exception the temporary folder is removed and ``target`` is left as it was. An
+    existing ``target`` raises FileExistsError (after the work) unless ``overwrite``. Commands
+    writing a user's ``--out`` use :func:`staged_output` instead.
     """
     target = Path(target)
     target.parent.mkdir(parents=True, exist_ok=True)
@@ -57,17 +85,173 @@ def atomic_dir(target: Path, overwrite: bool = False) -> Iterator[Path]:
     try:
         os.chmod(tmp, 0o777 & ~_umask())
         yield tmp
-        if target.exists():
-            if not overwrite:
-                raise FileExistsError(str(target))
-            old = target.with_name(f".{target.name}.old")
-            if old.exists():
-                shutil.rmtree(old)
-            os.replace(target, old)
-            os.replace(tmp, target)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, target)
+        if target.exists() and not overwrite:
+            raise FileExistsError(str(target))
+        old = target.with_name(f".{target.name}.old")
+        if old.exists():
+            shutil.rmtree(old)
+        _swap_in(tmp, target, old)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+# --------------------------------------------------------------------------- the --out rule
+
+# Our own temporaries, next to OUT: ``.OUT.vprtool-<pid>-<random>.partial`` (being written) and
+# ``.OUT.vprtool-<pid>-<random>.old`` (the replaced folder, between two renames).
+_TAG = "vprtool"
+
+
+def _own_temp(name: str) -> re.Pattern[str]:
+    return re.compile(rf"^\.{re.escape(name)}\.{_TAG}-(\d+)-[a-z0-9_]+\.(partial|old)$")
+
+
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True  # someone else's live process
+    return True
+
+
+def _clean_stale(out: Path) -> None:
+    """Remove the temporaries a killed vprtool left next to ``out`` (never anyone else's).
+
+    A stale ``.old`` is the user's previous folder caught between the two renames of a
+    replace: it is put back when ``out`` is missing, else deleted.
+    """
+    pat = _own_temp(out.name)
+    for p in out.parent.iterdir():
+        m = pat.match(p.name)
+        if m is None or _alive(int(m.group(1))):
+            continue
+        if m.group(2) == "old" and not out.exists():
+            os.replace(p, out)
+        else:
+            shutil.rmtree(p, ignore_errors=True)
+
+
+def _empty_dir(p: Path) -> bool:
+    return p.is_dir() and not p.is_symlink() and not any(p.iterdir())
+
+
+def _missing_parents(p: Path) -> list[Path]:
+    """Ancestors of ``p`` that do not exist yet, outermost first."""
+    out = []
+    for a in p.parents:
+        if a.exists():
+            break
+        out.append(a)
+    return out[::-1]
+
+
+def _why(e: OSError) -> str:
+    if e.errno in (errno.EACCES, errno.EPERM, errno.EROFS):
+        return f"{e.strerror} (is its folder read-only?)"
+    return e.strerror or type(e).__name__
+
+
+@contextmanager
+def _out_lock(out: Path, label: Path) -> Iterator[None]:
+    """Hold an exclusive lock on ``out`` (``flock`` on the sibling ``.OUT.lock``) while inside.
+
+    The lock file is removed on release; a process that locked a removed file notices (its
+    inode is no longer the path's) and locks the new one instead. ``label``: the user's
+    spelling of ``out``, for messages.
+    """
+    path = out.parent / f".{out.name}.lock"
+    while True:
+        try:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666 & ~_umask())
+        except OSError as e:
+            raise RunError(f"cannot write to --out {label}: {_why(e)}") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            raise RunError(
+                f"another vprtool is writing {label}; wait for it to finish or choose another --out"
+            ) from None
+        try:
+            same = os.stat(path).st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        os.close(fd)
+    try:
+        yield
+    finally:
+        with suppress(OSError):
+            os.unlink(path)
+        os.close(fd)
+
+
+@contextmanager
+def staged_output(out: Path, force: bool = False, what: str = "output") -> Iterator[Path]:
+    """The one ``--out`` rule: yield a hidden folder to write ``what`` into; on success it
+    becomes ``out``.
+
+    - An existing ``out`` that is not an empty folder is refused (RunError naming ``--out``
+      and ``--force``) unless ``force``; with ``force`` it is replaced as a whole (renamed
+      aside, the new folder renamed in, the old one deleted).
+    - Another vprtool writing the same ``out`` is refused ("another vprtool is writing OUT").
+    - Temporaries of vprtool processes that died next to ``out`` are cleaned up first.
+    - On any error, KeyboardInterrupt included, ``out`` is left exactly as it was (and folders
+      created for it are removed again); errors name ``out``, never the hidden folder.
+
+    Enter it before the long work, so that a refusal comes at once.
+    """
+    label = Path(out)
+    out = Path(os.path.abspath(label))
+    if out.is_symlink() or (out.exists() and not out.is_dir()):
+        raise RunError(f"--out {label} exists and is not a folder; choose another --out")
+    created = _missing_parents(out)
+    try:
+        try:
+            out.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise RunError(f"cannot create --out {label}: {_why(e)}") from None
+        with _out_lock(out, label):
+            with suppress(OSError):
+                _clean_stale(out)
+            if out.exists() and not force and not _empty_dir(out):
+                raise RunError(
+                    f"--out {label} already holds files; choose another --out, or pass --force to replace "
+                    f"the whole folder with the new {what}"
+                )
+            try:
+                tmp = Path(
+                    tempfile.mkdtemp(
+                        prefix=f".{out.name}.{_TAG}-{os.getpid()}-", suffix=".partial", dir=out.parent
+                    )
+                )
+                os.chmod(tmp, 0o777 & ~_umask())
+            except OSError as e:
+                raise RunError(f"cannot write to --out {label}: {_why(e)}") from None
+            try:
+                try:
+                    yield tmp
+                except OSError as e:
+                    if e.filename is None or not str(e.filename).startswith(str(tmp)):
+                        raise
+                    # The user knows --out, not our hidden folder: say where it would have gone.
+                    rel = os.path.relpath(e.filename, tmp)
+                    where = label if rel == "." else label / rel
+                    raise RunError(f"cannot write the {what} to --out {label} ({where}): {_why(e)}") from None
+                try:
+                    _swap_in(tmp, out, tmp.with_name(tmp.name[: -len(".partial")] + ".old"))
+                except OSError as e:
+                    raise RunError(f"cannot put the {what} in place at --out {label}: {_why(e)}") from None
+            finally:
+                shutil.rmtree(tmp, ignore_errors=True)
+    except BaseException:
+        for p in reversed(created):
+            with suppress(OSError):
+                p.rmdir()
         raise

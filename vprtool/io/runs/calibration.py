@@ -1,0 +1,130 @@
+"""The Vicon→map calibration: its YAML file, and the TF of a calibration run's bag.
+
+The transform is ``(x, y, yaw)``, **the pose of the Vicon world frame in the map frame**
+(metres, radians): ``p_map = R(yaw) p_vicon + (x, y)`` and ``yaw_map = yaw_vicon + yaw``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import yaml
+
+from vprtool.errors import BagError, GroundTruthError
+from vprtool.io.files import atomic_write_text
+from vprtool.io.runs._json import JsonObject
+
+if TYPE_CHECKING:
+    from vprtool.core.tf import TfBuffer
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """The Vicon→map transform used: ``pose`` = pose of the Vicon frame in ``map`` (m, rad).
+
+    ``source``: ``file`` (a YAML, ``path``), ``estimated`` (from the calibration run ``bag`` +
+    ``gt``) or ``identity``. Residuals (metres / degrees) and ``n`` pose pairs only for
+    ``estimated``.
+    """
+
+    pose: tuple[float, float, float]
+    source: str
+    path: str | None = None
+    bag: str | None = None
+    gt: str | None = None
+    n: int | None = None
+    rms_m: float | None = None
+    max_m: float | None = None
+    yaw_rms_deg: float | None = None
+
+    def to_dict(self) -> JsonObject:
+        """JSON object of every field, the pose as ``{x, y, yaw}``."""
+        d = dataclasses.asdict(self)
+        d["pose"] = {"x": self.pose[0], "y": self.pose[1], "yaw": self.pose[2]}
+        return d
+
+
+IDENTITY = Calibration(pose=(0.0, 0.0, 0.0), source="identity")
+
+
+def read_calibration(path: Path) -> Calibration:
+    """Read a calibration YAML (or JSON): the pose of the Vicon world frame in ``map``.
+
+    Accepted forms (``yaw`` in radians, or ``yaw_deg`` in degrees; x, y in metres)::
+
+        x: 1.20
+        y: -0.40
+        yaw: 0.30
+
+    or the same keys nested under ``vicon_to_map:`` (as :func:`calibration_yaml` writes, so
+    an estimated calibration can be reused). GroundTruthError for anything else.
+    """
+    try:
+        data = yaml.safe_load(Path(path).read_text())
+    except OSError as e:
+        raise GroundTruthError(f"cannot read calibration {path}: {e.strerror}") from None
+    except yaml.YAMLError as e:
+        raise GroundTruthError(f"calibration {path} is not valid YAML: {str(e).splitlines()[0]}") from None
+    if isinstance(data, dict) and isinstance(data.get("vicon_to_map"), dict):
+        data = data["vicon_to_map"]
+    if not isinstance(data, dict):
+        raise GroundTruthError(
+            f"calibration {path} must be a mapping with x, y, yaw (or vicon_to_map: {{x, y, yaw}})"
+        )
+    try:
+        x = float(data["x"])
+        y = float(data["y"])
+        if "yaw" in data:
+            yaw = float(data["yaw"])
+        elif "yaw_deg" in data:
+            yaw = math.radians(float(data["yaw_deg"]))
+        else:
+            raise KeyError("yaw")
+    except KeyError as e:
+        raise GroundTruthError(
+            f"calibration {path} lacks '{e.args[0]}': give x, y (m) and yaw (rad) or yaw_deg (deg), "
+            "the pose of the Vicon frame in the map"
+        ) from None
+    except (TypeError, ValueError):
+        raise GroundTruthError(f"calibration {path}: x, y and yaw must be numbers") from None
+    if not all(math.isfinite(v) for v in (x, y, yaw)):
+        raise GroundTruthError(f"calibration {path}: x, y and yaw must be finite")
+    return Calibration(pose=(x, y, yaw), source="file", path=str(path))
+
+
+def calibration_yaml(cal: Calibration) -> str:
+    """YAML text of a calibration (readable back by :func:`read_calibration`); the source and
+    residuals go into comments."""
+    lines = [
+        "# Pose of the Vicon (motion-capture) world frame in the map frame:",
+        "#   p_map = R(yaw) * p_vicon + (x, y);  yaw_map = yaw_vicon + yaw",
+        f"# source: {cal.source}" + (f" ({cal.path or cal.bag})" if (cal.path or cal.bag) else ""),
+    ]
+    if cal.rms_m is not None:
+        lines.append(f"# residual: rms {cal.rms_m:.4f} m, max {cal.max_m:.4f} m over {cal.n} pose pairs")
+    body = {"vicon_to_map": {"x": cal.pose[0], "y": cal.pose[1], "yaw": cal.pose[2]}}
+    return "\n".join(lines) + "\n" + yaml.safe_dump(body, sort_keys=False)
+
+
+def write_calibration(path: Path, cal: Calibration) -> Path:
+    """Write :func:`calibration_yaml` to ``path`` atomically."""
+    atomic_write_text(Path(path), calibration_yaml(cal))
+    return Path(path)
+
+
+def read_bag_tf(bag: Path) -> tuple[TfBuffer, int, int]:
+    """The TF buffer of a calibration run's bag and the bag's time span ``(start_ns, end_ns)``.
+
+    GroundTruthError (a calibration problem to the user) when the bag cannot be read.
+    """
+    from vprtool.io.bags import open_bag
+
+    try:
+        with open_bag(bag) as reader:
+            return reader.read_tf(), int(reader.start_ns), int(reader.end_ns)
+    except BagError as e:
+        raise GroundTruthError(f"calibration bag: {e}") from None
