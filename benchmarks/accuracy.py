@@ -483,7 +483,9 @@ def run_protocol(plan: Plan, out: Path, fresh: bool, jobs: int, log: Log) -> dic
                 # figures, and plotting the big worlds costs a minute of the 30-minute budget.
                 plots = plan.label in ("full", "custom") and world == "lab"
                 with log.stage(f"evaluate {world} s{seed} {cname}", "evaluate"):
-                    ev = evaluate(run_dirs, manifest, ev_dir, cfg.eval, full_config=cfg, plots=plots)
+                    ev = evaluate(
+                        run_dirs, manifest, ev_dir, cfg.eval, full_config=cfg, plots=plots, force=True
+                    )
                 eval_dirs.append(str(ev_dir))
                 for e in ev.runs:
                     rm = e.metrics

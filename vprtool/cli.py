@@ -388,6 +388,7 @@ def evaluate_cmd(
     rotation: Annotated[
         str, typer.Option(help="Vicon rotation convention: euler-xyz | helical.")
     ] = "euler-xyz",
+    force: Annotated[bool, typer.Option("--force", help="Replace an existing --out.")] = False,
     config: ConfigOpt = None,
     sets: SetOpt = None,
 ) -> None:
@@ -409,6 +410,7 @@ def evaluate_cmd(
         gt_start_ns=None if gt_start is None else int(round(gt_start * 1e9)),
         rotation=rotation,
         full_config=cfg,
+        force=force,
     )
     for renderable in result.renderables():
         out.print(renderable)

@@ -422,9 +422,9 @@ def test_gt_not_covering_the_run_names_run_and_times(tmp_path: Path) -> None:
     out.mkdir()
     (out / "keep.txt").write_text("mine")
     with pytest.raises(GroundTruthError, match=r"run 'late' \(vpr\).*final-pose.*1700000012\.000"):
-        ev.evaluate([runs], tmp_path / "gt", out, EvalConfig())
-    assert sorted(p.name for p in out.iterdir()) == ["keep.txt"]  # nothing half-written
-    _no_partial(tmp_path)
+        ev.evaluate([runs], tmp_path / "gt", out, EvalConfig(), force=True)
+    assert sorted(p.name for p in out.iterdir()) == ["keep.txt"]  # nothing half-written, nothing replaced
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["gt", "out", "runs"]
 
 
 def test_small_gap_within_tolerance_is_accepted(tmp_path: Path) -> None:
@@ -501,13 +501,17 @@ def test_duplicate_run_in_one_mode_and_no_pairing_at_all(tmp_path: Path) -> None
         ev.evaluate([tmp_path / "a"], tmp_path / "gt", tmp_path / "out", EvalConfig())
 
 
-def test_rerun_into_existing_report_replaces_it(tmp_path: Path) -> None:
+def test_rerun_into_existing_report_needs_force_and_replaces_it(tmp_path: Path) -> None:
     runs, gt, cal = build_folder_case(tmp_path)
     out = tmp_path / "out"
     ev.evaluate([runs], gt, out, EvalConfig(), calibration=cal, plots=False)
     (out / "notes.txt").write_text("user file")
-    ev.evaluate([runs], gt, out, EvalConfig(success_dist=0.05), calibration=cal, plots=False)
-    assert (out / "notes.txt").read_text() == "user file"
+    with pytest.raises(RunError, match="--force"):
+        ev.evaluate([runs], gt, out, EvalConfig(success_dist=0.05), calibration=cal, plots=False)
+    assert (out / "notes.txt").exists()
+    assert read_csv_table(out / "table51.csv")["success_pct"]["final_static"] != "0.000000"
+    ev.evaluate([runs], gt, out, EvalConfig(success_dist=0.05), calibration=cal, plots=False, force=True)
+    assert not (out / "notes.txt").exists()  # --force replaces the whole folder
     assert read_csv_table(out / "table51.csv")["success_pct"]["final_static"] == "0.000000"
     _no_partial(tmp_path)
 

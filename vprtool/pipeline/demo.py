@@ -94,7 +94,13 @@ def run_demo(
     t0 = time.perf_counter()
     report_dir = out_dir / "report"
     evaluation = evaluate(
-        list(run_dirs.values()), manifest, report_dir, cfg.eval, full_config=cfg, progress=progress
+        list(run_dirs.values()),
+        manifest,
+        report_dir,
+        cfg.eval,
+        full_config=cfg,
+        progress=progress,
+        force=True,
     )
     timings["evaluate_s"] = time.perf_counter() - t0
     return DemoResult(out_dir, manifest, db_dir, run_dirs, report_dir, evaluation, timings)

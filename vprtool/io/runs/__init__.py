@@ -21,13 +21,15 @@ writers are atomic. Keys a reader does not know are kept in ``extra`` and writte
 from vprtool.io.runs.calibration import (
     IDENTITY,
     Calibration,
+    calibrate_from_run,
     calibration_yaml,
+    estimate_calibration,
     read_bag_tf,
     read_calibration,
     write_calibration,
 )
 from vprtool.io.runs.events import EventsFile, KidnapEvent, read_events, write_events
-from vprtool.io.runs.gtsource import GT_SUFFIXES, GtEntry, GtSource, read_gt, resolve_gt
+from vprtool.io.runs.gtsource import GT_SUFFIXES, GtEntry, GtSource, read_gt, resolve_gt, run_labels
 from vprtool.io.runs.manifest import (
     MANIFEST_FILE,
     Manifest,
@@ -57,19 +59,20 @@ from vprtool.io.runs.result import (
     read_run,
     read_trace,
     result_to_json,
+    run_bag_start_ns,
     trace_csv,
     write_result,
     write_trace,
 )
 
 __all__ = [
-    "IDENTITY", "Calibration", "calibration_yaml", "read_bag_tf", "read_calibration", "write_calibration",
+    "IDENTITY", "Calibration", "calibrate_from_run", "calibration_yaml", "estimate_calibration", "read_bag_tf", "read_calibration", "write_calibration",
     "EventsFile", "KidnapEvent", "read_events", "write_events",
-    "GT_SUFFIXES", "GtEntry", "GtSource", "read_gt", "resolve_gt",
+    "GT_SUFFIXES", "GtEntry", "GtSource", "read_gt", "resolve_gt", "run_labels",
     "MANIFEST_FILE", "Manifest", "ManifestRun", "ManifestTrial", "manifest_to_json", "read_manifest",
     "write_manifest",
     "MODE_ORDER", "RESULT_FILE", "STATUSES", "TRACE_COLUMNS", "TRACE_FILE", "Candidate", "RunFolder",
     "RunResult", "Spin", "TimedPose", "Trace", "find_runs", "first_bag_start_ns", "mode_rank",
-    "parse_result", "read_result", "read_run", "read_trace", "result_to_json", "trace_csv", "write_result",
+    "parse_result", "read_result", "read_run", "read_trace", "result_to_json", "run_bag_start_ns", "trace_csv", "write_result",
     "write_trace",
 ]  # fmt: skip

@@ -14,12 +14,14 @@ from typing import TYPE_CHECKING
 
 import yaml
 
+from vprtool.core.calibration import CALIB_SAMPLES, Se2Fit, fit_calibration_run
 from vprtool.errors import BagError, GroundTruthError
 from vprtool.io.files import atomic_write_text
 from vprtool.io.runs._json import JsonObject
 
 if TYPE_CHECKING:
     from vprtool.core.tf import TfBuffer
+    from vprtool.core.trajectory import Trajectory
 
 
 @dataclass(frozen=True)
@@ -128,3 +130,37 @@ def read_bag_tf(bag: Path) -> tuple[TfBuffer, int, int]:
             return reader.read_tf(), int(reader.start_ns), int(reader.end_ns)
     except BagError as e:
         raise GroundTruthError(f"calibration bag: {e}") from None
+
+
+def calibrate_from_run(
+    bag: Path,
+    gt: Trajectory,
+    n_samples: int = CALIB_SAMPLES,
+    map_frame: str = "map",
+    base_frame: str = "base_link",
+) -> Se2Fit:
+    """Estimate the Vicon→map transform from a calibration run: TF ``map_frame → base_frame``
+    of ``bag`` against its ground truth ``gt`` (Vicon frame) at ``n_samples`` times of their
+    overlap (:func:`vprtool.core.calibration.fit_calibration_run`). GroundTruthError when it
+    cannot."""
+    tf, b0, b1 = read_bag_tf(bag)
+    return fit_calibration_run(tf, (b0, b1), gt, n_samples, map_frame, base_frame, bag_name=str(bag))
+
+
+def estimate_calibration(bag: Path, gt_path: Path, gt: Trajectory) -> Calibration:
+    """:func:`calibrate_from_run` as a :class:`Calibration` (``source`` ``estimated``, with
+    residuals); errors name the calibration run."""
+    try:
+        fit = calibrate_from_run(bag, gt)
+    except GroundTruthError as e:
+        raise GroundTruthError(f"calibration run ({bag}, {gt_path}): {e}") from None
+    return Calibration(
+        pose=(float(fit.pose[0]), float(fit.pose[1]), float(fit.pose[2])),
+        source="estimated",
+        bag=str(bag),
+        gt=str(gt_path),
+        n=fit.n,
+        rms_m=fit.rms_m,
+        max_m=fit.max_m,
+        yaw_rms_deg=None if fit.yaw_rms_rad is None else math.degrees(fit.yaw_rms_rad),
+    )

@@ -3,6 +3,7 @@ simulator manifest — resolved to a ground-truth file per run name."""
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -107,3 +108,21 @@ def read_gt(path: Path, rotation: str, gt_start_ns: int | None) -> Trajectory:
     if len(traj) == 0:
         raise GroundTruthError(f"ground truth {path} holds no poses")
     return traj
+
+
+_ENV_TOKEN = re.compile(r"(?i)(^|[_\-. ])(static|dynamic)(?=$|[_\-. ])")
+
+
+def run_labels(name: str, entry: GtEntry | None, env: str | None, position: str | None) -> tuple[str, str]:
+    """``(env, position)`` of run ``name``: from its manifest ``entry``, else the result's own
+    ``env`` / ``position``, else its name (a ``static`` / ``dynamic`` token is the env, the
+    rest the position, so ``p1_static`` is at ``p1``)."""
+    e = (entry.env if entry is not None else None) or env
+    if not e:
+        m = _ENV_TOKEN.search(name)
+        e = m.group(2).lower() if m else "unknown"
+    pos = (entry.position if entry is not None else None) or position
+    if not pos:
+        stripped = _ENV_TOKEN.sub(r"\1", name).strip("_-. ")
+        pos = re.sub(r"[_\-. ]{2,}", "_", stripped) or name
+    return e, pos

@@ -486,3 +486,20 @@ def first_bag_start_ns(candidates: Sequence[Path]) -> int | None:
             except BagError:
                 continue
     return None
+
+
+def run_bag_start_ns(run: RunFolder, other_bag: Path | None = None) -> int:
+    """Absolute start (ns) of the bag a run's ``t_s`` count from: ``bag_start_ns`` of its
+    result, else the start of its bag (``bag``, relative to the run folder or as given, then
+    ``other_bag``, e.g. the manifest's). RunError when neither is available."""
+    if run.result.bag_start_ns is not None:
+        return run.result.bag_start_ns
+    bag = run.result.bag
+    cands = [] if not bag else [Path(bag)] if Path(bag).is_absolute() else [run.folder / bag, Path(bag)]
+    start = first_bag_start_ns(cands + ([other_bag] if other_bag is not None else []))
+    if start is None:
+        raise RunError(
+            f"{run.folder / RESULT_FILE} has no 'bag_start_ns' and its bag ({bag!r}) cannot be opened, so "
+            f"its times cannot be matched to ground truth; {RERUN} or restore the bag path"
+        )
+    return start
