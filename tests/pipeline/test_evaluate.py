@@ -534,3 +534,22 @@ def test_error_curve_time_axis(tmp_path: Path) -> None:
     ).runs[0]
     assert e.trace_t_s is not None
     assert e.trace_t_s[0] == pytest.approx(2.0) and e.converge_t_s == pytest.approx(11.0)
+
+
+def test_cli_evaluate_refuses_a_used_out_then_force_replaces_it(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from tests.test_cli import assert_one_line_error, run
+
+    runs, gt, cal = build_folder_case(tmp_path)
+    out = tmp_path / "rep"
+    args = ["evaluate", str(runs), "--gt", str(gt), "--calibration", str(cal), "--out", str(out)]
+    code, _, err = run(args, capsys)
+    assert code == 0, err
+    (out / "mine.txt").write_text("x")
+    code, _, err = run(args, capsys)
+    assert_one_line_error(code, err, f"--out {out} already holds files")
+    assert "--force" in err and (out / "mine.txt").exists()
+    code, _, err = run([*args, "--force"], capsys)
+    assert code == 0, err
+    assert not (out / "mine.txt").exists() and (out / "table51.md").is_file()

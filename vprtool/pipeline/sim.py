@@ -34,6 +34,7 @@ from vprtool.errors import SimError
 from vprtool.io.files import atomic_dir, atomic_write_json
 from vprtool.io.groundtruth import write_timestamped_csv
 from vprtool.io.maps import save_map
+from vprtool.io.runs import Manifest, ManifestRun, ManifestTrial, write_manifest
 from vprtool.sim.camera import CameraModel, Light
 from vprtool.sim.dynamic import make_walkers, rearrange_furniture, trial_positions
 from vprtool.sim.lidar import LidarModel
@@ -219,7 +220,7 @@ def simulate(
     alphas = [float(a) for a in cfg.odom_alphas]
     fmt = cfg.format
     runs: list[SimRun] = []
-    manifest_trials: list[dict[str, Any]] = []
+    manifest_trials: list[ManifestTrial] = []
     people_truth: dict[str, Any] = {}
 
     with atomic_dir(out_dir, overwrite=overwrite) as tmp:
@@ -261,13 +262,13 @@ def simulate(
             )
         )
         timings["mapping_s"] = time.perf_counter() - t
-        mapping_entry = {
-            "name": "mapping",
-            "bag": str(bag.relative_to(tmp)),
-            "gt": str(gt_path.relative_to(tmp)),
-            "duration_s": round(motion.duration_s, 6),
-            "camera_rate_hz": MAPPING_CAMERA_HZ,
-        }
+        mapping_entry = ManifestRun(
+            name="mapping",
+            bag=str(bag.relative_to(tmp)),
+            gt=str(gt_path.relative_to(tmp)),
+            duration_s=round(motion.duration_s, 6),
+            camera_rate_hz=MAPPING_CAMERA_HZ,
+        )
 
         # --- the saved map
         report("map", 0, 1)
@@ -349,46 +350,42 @@ def simulate(
                     )
                 )
                 manifest_trials.append(
-                    {
-                        "name": name,
-                        "env": env,
-                        "bag": str(bag.relative_to(tmp)),
-                        "gt": str(gt_path.relative_to(tmp)),
-                        "kidnap_pose": {
-                            "x": round(pose[0], 6),
-                            "y": round(pose[1], 6),
-                            "yaw": round(pose[2], 6),
-                        },
-                        "kidnap_time_s": 0.0,
-                        "position": k + 1,
-                        "spin_start_s": round(spin0, 6),
-                        "spin_end_s": round(spin1, 6),
-                        "duration_s": round(motion.duration_s, 6),
-                        "people": len(content.walkers),
-                        "light_gain": round(content.light.gain, 6),
-                    }
+                    ManifestTrial(
+                        name=name,
+                        env=env,
+                        bag=str(bag.relative_to(tmp)),
+                        gt=str(gt_path.relative_to(tmp)),
+                        kidnap_pose=(round(pose[0], 6), round(pose[1], 6), round(pose[2], 6)),
+                        kidnap_time_s=0.0,
+                        position=k + 1,
+                        spin_start_s=round(spin0, 6),
+                        spin_end_s=round(spin1, 6),
+                        duration_s=round(motion.duration_s, 6),
+                        people=len(content.walkers),
+                        light_gain=round(content.light.gain, 6),
+                    )
                 )
                 t_cursor = rec.end_ns + int(TRIAL_GAP_S * 1e9)
                 report("trials", len(manifest_trials), n_trials * len(envs))
         timings["trials_s"] = time.perf_counter() - t
 
         # --- manifest and hidden truth
-        manifest = {
-            "format_version": 1,
-            "world": cfg.world,
-            "seed": int(seed),
-            "map": "map.yaml",
-            "mapping": mapping_entry,
-            "trials": manifest_trials,
-            "bag_format": fmt,
-            "gt_format": cfg.gt_format,
-            "gt_frame": "vicon",
-            "start_time_ns": EPOCH_NS,
-            "topics": rig.topics(),
-            "frames": rig.frames(),
-            "sim": dataclasses.asdict(cfg),
-        }
-        atomic_write_json(tmp / "manifest.json", manifest)
+        manifest = Manifest(
+            format_version=1,
+            world=cfg.world,
+            seed=int(seed),
+            map="map.yaml",
+            mapping=mapping_entry,
+            trials=manifest_trials,
+            bag_format=fmt,
+            gt_format=cfg.gt_format,
+            gt_frame="vicon",
+            start_time_ns=EPOCH_NS,
+            topics=dict(rig.topics()),
+            frames=dict(rig.frames()),
+            sim=dataclasses.asdict(cfg),
+        )
+        write_manifest(tmp / "manifest.json", manifest)
         atomic_write_json(
             tmp / "truth" / "vicon_to_map.json",
             {
