@@ -237,7 +237,16 @@ def _evaluate_run(
         success_dist=cfg.success_dist,
         success_yaw_deg=cfg.success_yaw_deg,
     )
-    ev = RunEvaluation(m, rec.folder, gt_path, it, ft, igt, fgt, reason=res.reason)
+    ev = RunEvaluation(
+        metrics=m,
+        folder=rec.folder,
+        gt_path=gt_path,
+        initial_t_ns=it,
+        final_t_ns=ft,
+        initial_gt=igt,
+        final_gt=fgt,
+        reason=res.reason,
+    )
     if rec.trace is not None and rec.trace.t_s.size:
         ts = np.array([abs_ns(t) for t in rec.trace.t_s], dtype=np.int64)
         d, y = pose_errors(rec.trace.poses, gt_map(ts, "trace"))
@@ -344,21 +353,25 @@ def evaluate(
             progress("evaluate", len(paired), len(paired))
 
         modes = sorted({e.metrics.mode for e in evals}, key=lambda m: (mode_rank(m), m))
+        tables = {
+            m: table51(
+                [e.metrics for e in evals if e.metrics.mode == m],
+                title=f"Table 5.1 — {mode_label(m)} ({m})",
+            )
+            for m in modes
+        }
+        comparison = comparison_table([e.metrics for e in evals], modes) if len(modes) >= 2 else None
+        notes = evaluation_notes(cal, evals)
+        primary = modes[0]
         result = EvalResult(
             out_dir=out_dir,
             runs=evals,
-            tables={
-                m: table51(
-                    [e.metrics for e in evals if e.metrics.mode == m],
-                    title=f"Table 5.1 — {mode_label(m)} ({m})",
-                )
-                for m in modes
-            },
-            primary_mode=modes[0],
-            comparison=comparison_table([e.metrics for e in evals], modes) if len(modes) >= 2 else None,
+            tables=tables,
+            primary_mode=primary,
+            comparison=comparison,
             calibration=cal,
             missing=missing,
-            notes=evaluation_notes(cal, evals),
+            notes=notes,
         )
         inputs = {"run_dirs": [str(d) for d in run_dirs], "gt": str(gt)}
         files = write_report(result, stage, cfg, full_config, inputs, progress, plots)

@@ -24,7 +24,8 @@ _FIX = "pass the manifest.json written by vprtool sim"
 
 @dataclass(frozen=True)
 class ManifestRun:
-    """The mapping run: its bag and ground truth (paths relative to the manifest)."""
+    """A recorded run of the data set (the mapping run, or a trial): its bag and ground truth
+    (paths relative to the manifest), duration (s) and camera rate (Hz)."""
 
     name: str
     bag: str | None = None
@@ -35,23 +36,19 @@ class ManifestRun:
 
 
 @dataclass(frozen=True)
-class ManifestTrial:
-    """One kidnap trial: ``env`` static | dynamic, ``kidnap_pose`` (x, y, yaw) in ``map``,
-    ``position`` the kidnap position it shares with its other-env twin, spin window in s."""
+class ManifestTrial(ManifestRun):
+    """A kidnap trial: ``env`` static | dynamic, ``kidnap_pose`` (x, y, yaw) in ``map`` at
+    ``kidnap_time_s``, ``position`` the kidnap position it shares with its other-env twin,
+    the spin window (s), and the dynamic world's ``people`` and ``light_gain``."""
 
-    name: str
     env: str | None = None
-    bag: str | None = None
-    gt: str | None = None
     kidnap_pose: tuple[float, float, float] | None = None
     kidnap_time_s: float | None = None
     position: int | str | None = None
     spin_start_s: float | None = None
     spin_end_s: float | None = None
-    duration_s: float | None = None
     people: int | None = None
     light_gain: float | None = None
-    extra: Mapping[str, Any] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -85,7 +82,7 @@ class Manifest:
 _RUN_KEYS = ("name", "bag", "gt", "duration_s", "camera_rate_hz")
 _TRIAL_KEYS = (
     "name", "env", "bag", "gt", "kidnap_pose", "kidnap_time_s", "position", "spin_start_s",
-    "spin_end_s", "duration_s", "people", "light_gain",
+    "spin_end_s", "duration_s", "camera_rate_hz", "people", "light_gain",
 )  # fmt: skip
 _TOP_KEYS = (
     "format_version", "world", "seed", "map", "mapping", "trials", "bag_format", "gt_format",
@@ -157,6 +154,7 @@ def _trial(t: Any, i: int, path: Path, require: Sequence[str], error: type[VprEr
         spin_start_s=opt("spin_start_s"),
         spin_end_s=opt("spin_end_s"),
         duration_s=opt("duration_s"),
+        camera_rate_hz=opt("camera_rate_hz"),
         people=opt_int(t.get("people"), f"{where}.people", _FIX, error),
         light_gain=opt("light_gain"),
         extra=extra_keys(t, _TRIAL_KEYS),
