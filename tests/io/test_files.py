@@ -192,3 +192,20 @@ def test_staged_output_read_only_parent(tmp_path: Path) -> None:
     finally:
         ro.chmod(0o755)
     assert list(ro.iterdir()) == []
+
+
+def test_staged_output_never_replaces_a_folder_holding_its_inputs(tmp_path: Path) -> None:
+    runs = tmp_path / "runs"
+    (runs / "r1").mkdir(parents=True)
+    (runs / "r1" / "result.json").write_text("{}")
+    for out in (runs, tmp_path):
+        with pytest.raises(RunError, match="holds the input"):
+            _write_out_with_inputs(out, [runs / "r1"])
+    assert (runs / "r1" / "result.json").read_text() == "{}"
+    _write_out_with_inputs(tmp_path / "report", [runs / "r1"])
+    assert (tmp_path / "report" / "a.txt").is_file()
+
+
+def _write_out_with_inputs(out: Path, inputs: list[Path]) -> None:
+    with staged_output(out, force=True, inputs=inputs) as stage:
+        (stage / "a.txt").write_text("1")

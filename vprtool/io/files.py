@@ -14,7 +14,7 @@ import os
 import re
 import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager, suppress
 from pathlib import Path
 from typing import Any
@@ -193,13 +193,16 @@ def _out_lock(out: Path, label: Path) -> Iterator[None]:
 
 
 @contextmanager
-def staged_output(out: Path, force: bool = False, what: str = "output") -> Iterator[Path]:
+def staged_output(
+    out: Path, force: bool = False, what: str = "output", inputs: Sequence[Path] = ()
+) -> Iterator[Path]:
     """The one ``--out`` rule: yield a hidden folder to write ``what`` into; on success it
     becomes ``out``.
 
     - An existing ``out`` that is not an empty folder is refused (RunError naming ``--out``
       and ``--force``) unless ``force``; with ``force`` it is replaced as a whole (renamed
       aside, the new folder renamed in, the old one deleted).
+    - ``inputs`` (what the command reads) must not lie in ``out``, which ``force`` would delete.
     - Another vprtool writing the same ``out`` is refused ("another vprtool is writing OUT").
     - Temporaries of vprtool processes that died next to ``out`` are cleaned up first.
     - On any error, KeyboardInterrupt included, ``out`` is left exactly as it was (and folders
@@ -211,6 +214,12 @@ def staged_output(out: Path, force: bool = False, what: str = "output") -> Itera
     out = Path(os.path.abspath(label))
     if out.is_symlink() or (out.exists() and not out.is_dir()):
         raise RunError(f"--out {label} exists and is not a folder; choose another --out")
+    for p in inputs:
+        a = Path(os.path.abspath(p))
+        if a == out or out in a.parents:
+            raise RunError(
+                f"--out {label} holds the input {p}, which writing there would remove; choose another --out"
+            )
     created = _missing_parents(out)
     try:
         try:

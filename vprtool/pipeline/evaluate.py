@@ -325,7 +325,8 @@ def evaluate(
     from vprtool.report.markdown import evaluation_notes, write_report
 
     out_dir = Path(out_dir)
-    with staged_output(out_dir, force, "report") as stage:
+    read_from = [Path(d) for d in run_dirs] + [Path(gt)]
+    with staged_output(out_dir, force, "report", inputs=read_from) as stage:
         runs = find_runs([Path(d) for d in run_dirs])
         src = resolve_gt(Path(gt))
         if gt_start_ns is not None and src.kind != "file":
