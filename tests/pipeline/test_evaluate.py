@@ -422,9 +422,9 @@ def test_gt_not_covering_the_run_names_run_and_times(tmp_path: Path) -> None:
     out.mkdir()
     (out / "keep.txt").write_text("mine")
     with pytest.raises(GroundTruthError, match=r"run 'late' \(vpr\).*final-pose.*1700000012\.000"):
-        ev.evaluate([runs], tmp_path / "gt", out, EvalConfig())
-    assert sorted(p.name for p in out.iterdir()) == ["keep.txt"]  # nothing half-written
-    _no_partial(tmp_path)
+        ev.evaluate([runs], tmp_path / "gt", out, EvalConfig(), force=True)
+    assert sorted(p.name for p in out.iterdir()) == ["keep.txt"]  # nothing half-written, nothing replaced
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["gt", "out", "runs"]
 
 
 def test_small_gap_within_tolerance_is_accepted(tmp_path: Path) -> None:
@@ -501,13 +501,17 @@ def test_duplicate_run_in_one_mode_and_no_pairing_at_all(tmp_path: Path) -> None
         ev.evaluate([tmp_path / "a"], tmp_path / "gt", tmp_path / "out", EvalConfig())
 
 
-def test_rerun_into_existing_report_replaces_it(tmp_path: Path) -> None:
+def test_rerun_into_existing_report_needs_force_and_replaces_it(tmp_path: Path) -> None:
     runs, gt, cal = build_folder_case(tmp_path)
     out = tmp_path / "out"
     ev.evaluate([runs], gt, out, EvalConfig(), calibration=cal, plots=False)
     (out / "notes.txt").write_text("user file")
-    ev.evaluate([runs], gt, out, EvalConfig(success_dist=0.05), calibration=cal, plots=False)
-    assert (out / "notes.txt").read_text() == "user file"
+    with pytest.raises(RunError, match="--force"):
+        ev.evaluate([runs], gt, out, EvalConfig(success_dist=0.05), calibration=cal, plots=False)
+    assert (out / "notes.txt").exists()
+    assert read_csv_table(out / "table51.csv")["success_pct"]["final_static"] != "0.000000"
+    ev.evaluate([runs], gt, out, EvalConfig(success_dist=0.05), calibration=cal, plots=False, force=True)
+    assert not (out / "notes.txt").exists()  # --force replaces the whole folder
     assert read_csv_table(out / "table51.csv")["success_pct"]["final_static"] == "0.000000"
     _no_partial(tmp_path)
 
@@ -530,3 +534,22 @@ def test_error_curve_time_axis(tmp_path: Path) -> None:
     ).runs[0]
     assert e.trace_t_s is not None
     assert e.trace_t_s[0] == pytest.approx(2.0) and e.converge_t_s == pytest.approx(11.0)
+
+
+def test_cli_evaluate_refuses_a_used_out_then_force_replaces_it(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from tests.test_cli import assert_one_line_error, run
+
+    runs, gt, cal = build_folder_case(tmp_path)
+    out = tmp_path / "rep"
+    args = ["evaluate", str(runs), "--gt", str(gt), "--calibration", str(cal), "--out", str(out)]
+    code, _, err = run(args, capsys)
+    assert code == 0, err
+    (out / "mine.txt").write_text("x")
+    code, _, err = run(args, capsys)
+    assert_one_line_error(code, err, f"--out {out} already holds files")
+    assert "--force" in err and (out / "mine.txt").exists()
+    code, _, err = run([*args, "--force"], capsys)
+    assert code == 0, err
+    assert not (out / "mine.txt").exists() and (out / "table51.md").is_file()
