@@ -97,6 +97,7 @@ SetOpt = Annotated[
     list[str] | None, typer.Option("--set", help="Override a config value: section.key=value (repeatable).")
 ]
 SeedOpt = Annotated[int | None, typer.Option("--seed", help="Random seed (same seed, same numbers).")]
+ForceOpt = Annotated[bool, typer.Option("--force", help="Replace an existing --out as a whole.")]
 
 
 def _config(config: str | None, sets: list[str] | None, seed: int | None = None, **flags: Any) -> Any:
@@ -326,6 +327,7 @@ def relocalize_cmd(
         typer.Option(help="events.json from vprtool detect: relocalize at the spin after its first kidnap."),
     ] = None,
     plots: Annotated[bool, typer.Option("--plots/--no-plots", help="Write the per-run PNGs.")] = True,
+    force: ForceOpt = False,
     seed: SeedOpt = None,
     config: ConfigOpt = None,
     sets: SetOpt = None,
@@ -346,12 +348,20 @@ def relocalize_cmd(
             cfg=cfg,
             progress=progress,
             plots=plots,
+            force=force,
         )
     header, rows = relocalization_rows(results)
     table = Table(*header, title=f"relocalization ({mode}) → {out_dir}")
     for r in rows:
         table.add_row(*r)
     out.print(table)
+    for name, _bag, why in results.failures:
+        err.print(f"{name}: {why}", markup=False, highlight=False)
+    if results.failures:
+        err.print(
+            f"{len(results.failures)} of {len(results) + len(results.failures)} bags failed: see {out_dir}/failures.json"
+        )
+        raise typer.Exit(1)
 
 
 # --- evaluate -------------------------------------------------------------------------------
@@ -386,7 +396,7 @@ def evaluate_cmd(
     rotation: Annotated[
         str, typer.Option(help="Vicon rotation convention: euler-xyz | helical.")
     ] = "euler-xyz",
-    force: Annotated[bool, typer.Option("--force", help="Replace an existing --out.")] = False,
+    force: ForceOpt = False,
     config: ConfigOpt = None,
     sets: SetOpt = None,
 ) -> None:
@@ -477,7 +487,7 @@ def detect_cmd(
         str | None,
         typer.Option(help="True kidnap times (s from bag start), comma-separated, to score detection."),
     ] = None,
-    force: Annotated[bool, typer.Option("--force", help="Write into a non-empty --out.")] = False,
+    force: ForceOpt = False,
     seed: SeedOpt = None,
     config: ConfigOpt = None,
     sets: SetOpt = None,
@@ -538,7 +548,7 @@ def import_carmen_cmd(
     ] = None,
     fmt: Annotated[str, typer.Option("--format", help="Bag format: mcap | sqlite3 | ros1.")] = "mcap",
     resolution: Annotated[float, typer.Option(help="Map resolution (m/cell).")] = 0.05,
-    force: Annotated[bool, typer.Option("--force", help="Replace an existing --out.")] = False,
+    force: ForceOpt = False,
     seed: SeedOpt = None,
 ) -> None:
     from vprtool.pipeline.carmen import DEFAULT_ODOM_NOISE, import_carmen
@@ -605,7 +615,7 @@ def db_sparsify_cmd(
     out_dir: Annotated[Path, typer.Option("--out", "-o", help="New database folder.")],
     min_dist: Annotated[float, typer.Option(help="Keep when moved at least this far (m).")] = 0.15,
     min_yaw_deg: Annotated[float, typer.Option(help="Or turned at least this much (deg).")] = 10.0,
-    force: Annotated[bool, typer.Option("--force", help="Replace an existing --out.")] = False,
+    force: ForceOpt = False,
 ) -> None:
     from vprtool.io.database import sparsify_database
 

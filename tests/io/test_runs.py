@@ -90,28 +90,12 @@ def test_result_round_trip(tmp_path: Path) -> None:
     assert doc["status"] == "ambiguous" and doc["converged"] is False
     assert doc["candidates"][0] == {
         "x": 1.3, "y": -0.45, "yaw": 0.7, "weight": 0.6, "appearance_score": 0.8, "scan_score": 0.9,
+        "source": None,
     }  # fmt: skip
     # a heading that was not estimated is null in the file and NaN in the record
     write_result(tmp_path / "r2.json", _result(final_pose=TimedPose(1.0, 2.0, math.nan, 3.0)))
     assert json.loads((tmp_path / "r2.json").read_text())["final_pose"]["yaw"] is None
     assert math.isnan(read_result(tmp_path / "r2.json").final_pose.yaw)  # type: ignore[union-attr]
-
-
-def test_result_json_is_what_relocalize_writes_plus_status_and_candidates(tmp_path: Path) -> None:
-    from vprtool.pipeline.relocalize import RelocResult
-
-    reloc = RelocResult(
-        name="t", bag="/b/t", mode="vpr", bag_start_ns=10**18, initial_pose={"x": 1.0, "y": 2.0, "yaw": 0.5, "t_s": 4.0},
-        final_pose={"x": 1.1, "y": 2.1, "yaw": 0.4, "t_s": 9.0}, converged=True, time_to_converge_s=5.0,
-        trigger_t_s=4.0, converged_t_s=9.0, spin={"start_s": 1.0, "end_s": 4.0, "rotation_rad": 6.3},
-        clusters=[{"label": 0}], hypotheses=[{"x": 1.0, "y": 2.0, "yaw": 0.5}], queries=18, matches=90,
-        timings={"total_s": 2.0}, reason="",
-    )  # fmt: skip
-    old = reloc.to_json()
-    (tmp_path / "result.json").write_text(json.dumps(old))
-    new = result_to_json(read_result(tmp_path))
-    assert new.pop("status") == "converged" and new.pop("candidates") == []
-    assert list(new.items()) == list(old.items())  # same keys, same order, same values
 
 
 def test_result_status_from_old_files_and_contradictions(tmp_path: Path) -> None:

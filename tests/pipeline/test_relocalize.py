@@ -43,9 +43,9 @@ def test_vpr_mode_converges_close_to_the_truth(lab: Path, vpr_runs: tuple[Path, 
     for r in results:
         assert (out / r.name / "result.json").exists() and (out / r.name / "trace.csv").exists()
         if r.converged:
-            t = _truth_at(lab, r.name, r.final_pose["t_s"], r.bag_start_ns)
-            err = math.hypot(r.final_pose["x"] - t[0], r.final_pose["y"] - t[1])
-            yaw = abs(math.remainder(r.final_pose["yaw"] - t[2], 2 * math.pi))
+            t = _truth_at(lab, r.name, r.final_pose.t_s, r.bag_start_ns)
+            err = math.hypot(r.final_pose.x - t[0], r.final_pose.y - t[1])
+            yaw = abs(math.remainder(r.final_pose.yaw - t[2], 2 * math.pi))
             good += err < 0.3 and yaw < math.radians(15)
     assert good == 4, [(r.name, r.converged, r.final_pose) for r in results]
 
@@ -87,12 +87,12 @@ def test_initial_pose_from_vpr_and_the_scan_check_is_close(lab: Path, vpr_runs: 
     _, results = vpr_runs
     errs, yaws, centre = [], [], []
     for r in results:
-        t = _truth_at(lab, r.name, r.initial_pose["t_s"], r.bag_start_ns)
-        errs.append(math.hypot(r.initial_pose["x"] - t[0], r.initial_pose["y"] - t[1]))
-        yaws.append(abs(math.degrees(math.remainder(r.initial_pose["yaw"] - t[2], 2 * math.pi))))
-        best = max(r.hypotheses, key=lambda h: h.scan_score)
-        assert best.kept and best.vpr_x is not None
-        centre.append(math.hypot(best.vpr_x - t[0], best.vpr_y - t[1]))
+        t = _truth_at(lab, r.name, r.initial_pose.t_s, r.bag_start_ns)
+        errs.append(math.hypot(r.initial_pose.x - t[0], r.initial_pose.y - t[1]))
+        yaws.append(abs(math.degrees(math.remainder(r.initial_pose.yaw - t[2], 2 * math.pi))))
+        best = max(r.hypotheses, key=lambda h: h["scan_score"])
+        assert best["kept"] and best["vpr_x"] is not None
+        centre.append(math.hypot(best["vpr_x"] - t[0], best["vpr_y"] - t[1]))
     assert float(np.median(errs)) < 0.15, errs
     assert float(np.median(yaws)) < 5.0, yaws
     assert float(np.median(errs)) < float(np.median(centre)), (errs, centre)

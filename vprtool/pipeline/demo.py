@@ -88,6 +88,7 @@ def run_demo(
             mode=mode,
             cfg=cfg,
             progress=progress,
+            force=True,
         )
         timings[f"relocalize_{mode}_s"] = time.perf_counter() - t0
 

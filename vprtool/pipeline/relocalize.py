@@ -12,10 +12,9 @@ result.json turns them back into bag time (ns).
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal, get_args
 
@@ -25,17 +24,27 @@ from vprtool.config import ClusterConfig, Config, FilterConfig, QueryConfig, wri
 from vprtool.core.clustering import Hypothesis
 from vprtool.core.geometry import se2_between
 from vprtool.core.grid import OccupancyGrid
-from vprtool.core.outcome import Candidate
 from vprtool.core.particle_filter import ConvergenceRule, ParticleFilter, ScanSample, run_updates
 from vprtool.core.scan import scan_beams
 from vprtool.core.scanmatch import ScanCheckParams, refine_hypotheses
 from vprtool.core.spin import find_spins
 from vprtool.core.trajectory import OdomTrack
-from vprtool.errors import BagError, ConfigError, RunError, TfError
+from vprtool.errors import BagError, ConfigError, RunError, TfError, VprError
 from vprtool.io.bag_types import IMAGE_TYPES, ODOM, SCAN
 from vprtool.io.bags import open_bag
-from vprtool.io.files import atomic_dir, atomic_write_json
+from vprtool.io.files import atomic_dir, atomic_write_json, staged_output
 from vprtool.io.maps import load_map
+from vprtool.io.runs import Candidate as RunCandidate
+from vprtool.io.runs import (
+    RunResult,
+    Spin,
+    TimedPose,
+    Trace,
+    read_events,
+    read_manifest,
+    write_result,
+    write_trace,
+)
 from vprtool.pipeline.filtering import make_filter
 from vprtool.pipeline.judge import judge
 from vprtool.pipeline.vpr import VprContext, VprStage, load_vpr, vpr_stage
@@ -53,55 +62,13 @@ class BagJob:
     bag: Path
 
 
-@dataclass
-class RelocResult:
-    """What one relocalization produced (also written as result.json)."""
+class RelocBatch(list[RunResult]):
+    """The results of one ``relocalize`` call, in bag order, and the bags that could not be
+    relocalized (``failures``: (name, bag, one-line reason)); also in ``failures.json``."""
 
-    name: str
-    bag: str
-    mode: str
-    bag_start_ns: int
-    initial_pose: dict[str, float] | None
-    final_pose: dict[str, float]
-    converged: bool
-    time_to_converge_s: float | None
-    trigger_t_s: float
-    converged_t_s: float | None
-    spin: dict[str, float] | None
-    clusters: list[dict[str, Any]] = field(default_factory=list)
-    hypotheses: list[Hypothesis] = field(default_factory=list)
-    queries: int = 0
-    matches: int = 0
-    timings: dict[str, float] = field(default_factory=dict)
-    run_dir: str = ""
-    reason: str = ""
-    status: str = ""
-    candidates: list[Candidate] = field(default_factory=list)
-    final_fit: float | None = None
-
-    def to_json(self) -> dict[str, Any]:
-        return {
-            "name": self.name,
-            "bag": self.bag,
-            "mode": self.mode,
-            "bag_start_ns": self.bag_start_ns,
-            "initial_pose": self.initial_pose,
-            "final_pose": self.final_pose,
-            "status": self.status or ("converged" if self.converged else "failed"),
-            "converged": self.converged,
-            "final_fit": self.final_fit,
-            "candidates": [c.to_dict() for c in self.candidates],
-            "time_to_converge_s": self.time_to_converge_s,
-            "trigger_t_s": self.trigger_t_s,
-            "converged_t_s": self.converged_t_s,
-            "reason": self.reason,
-            "spin": self.spin,
-            "queries": self.queries,
-            "matches": self.matches,
-            "clusters": self.clusters,
-            "hypotheses": [h.to_dict() for h in self.hypotheses],
-            "timings": self.timings,
-        }
+    def __init__(self, results: list[RunResult], failures: list[tuple[str, str, str]]) -> None:
+        super().__init__(results)
+        self.failures = failures
 
 
 # --- inputs -----------------------------------------------------------------------------------
@@ -111,12 +78,8 @@ def expand_jobs(inputs: list[Path]) -> list[BagJob]:
     for p in inputs:
         p = Path(p)
         if p.suffix == ".json" and p.is_file():
-            try:
-                manifest = json.loads(p.read_text())
-                trials = manifest["trials"]
-                jobs += [BagJob(str(t["name"]), (p.parent / t["bag"]).resolve()) for t in trials]
-            except (json.JSONDecodeError, KeyError, TypeError) as e:
-                raise RunError(f"{p} is not a simulator manifest.json (trials[].name/bag): {e}") from None
+            m = read_manifest(p, require=("bag",))
+            jobs += [BagJob(t.name, m.resolve(str(t.bag)).resolve()) for t in m.trials]
         else:
             name = p.name[:-4] if p.name.endswith(".bag") else p.stem if p.suffix == ".mcap" else p.name
             jobs.append(BagJob(name, p))
@@ -161,12 +124,12 @@ def laser_mount(bag: Any, base_frame: str, laser_frame: str, t_ns: int) -> np.nd
 
 def query_window(
     odom: OdomTrack, bag_start: int, q: QueryConfig, mode: str, bag_path: Path
-) -> tuple[int, int, dict[str, float] | None]:
+) -> tuple[int, int, Spin | None]:
     """The query window (ns) and the spin in it: ``--start/--end`` when both are given, else
     the first in-place spin (after ``--start`` when given)."""
     win_start = bag_start + int(q.start_s * 1e9) if q.start_s is not None else None
     win_end = bag_start + int(q.end_s * 1e9) if q.end_s is not None else None
-    spin_info: dict[str, float] | None = None
+    spin_info: Spin | None = None
     if win_start is None or win_end is None:
         p = odom.poses
         spins = find_spins(odom.t_ns, p[:, 0], p[:, 1], p[:, 2], q.spin_min_rate, q.spin_max_speed)
@@ -179,11 +142,9 @@ def query_window(
             win_start = s0.start_ns if win_start is None else max(win_start, s0.start_ns)
             if win_end is None:
                 win_end = s0.turn_ns if s0.turn_ns is not None else s0.end_ns
-            spin_info = {
-                "start_s": (s0.start_ns - bag_start) * 1e-9,
-                "end_s": (s0.end_ns - bag_start) * 1e-9,
-                "rotation_rad": s0.total_rotation,
-            }
+            spin_info = Spin(
+                (s0.start_ns - bag_start) * 1e-9, (s0.end_ns - bag_start) * 1e-9, s0.total_rotation
+            )
         elif mode == "vpr":
             raise RunError(
                 f"{bag_path}: found no in-place spin in the odometry; give the query window with --start/--end (s)"
@@ -333,8 +294,8 @@ def run_filter(
     return run
 
 
-def _pose_dict(p: np.ndarray, t_s: float) -> dict[str, float]:
-    return {"x": float(p[0]), "y": float(p[1]), "yaw": float(p[2]), "t_s": float(t_s)}
+def _pose(p: np.ndarray, t_s: float) -> TimedPose:
+    return TimedPose(float(p[0]), float(p[1]), float(p[2]), float(t_s))
 
 
 def seed_filter(
@@ -365,7 +326,7 @@ def relocalize_bag(
     vpr: VprContext | None,
     run_dir: Path,
     plots: bool = True,
-) -> RelocResult:
+) -> RunResult:
     """Relocalize one bag and write its folder under ``run_dir`` (atomically)."""
     timings: dict[str, float] = {}
     t_start = time.perf_counter()
@@ -386,7 +347,7 @@ def relocalize_bag(
         pf = make_filter(grid, f, laser)
         stage: VprStage | None = None
         hyps: list[Hypothesis] = []
-        initial: dict[str, float] | None = None
+        initial: TimedPose | None = None
         t1 = time.perf_counter()
         if mode == "vpr":
             assert vpr is not None
@@ -405,7 +366,7 @@ def relocalize_bag(
             seeds = [h for h in hyps if h.kept] or hyps
             # the reported VPR estimate: the best-scoring hypothesis against the scan, else the most voted
             best = max(seeds, key=lambda h: (h.scan_score or 0.0, h.weight))
-            initial = _pose_dict(best.pose, (t_ref - bag_start) * 1e-9)
+            initial = _pose(best.pose, (t_ref - bag_start) * 1e-9)
             seed_filter(pf, hyps, f, rng)
         else:
             t_ref = win_start
@@ -447,66 +408,49 @@ def relocalize_bag(
             final = candidates[0].pose  # for the plots only: an unsure run names no answer
         reason = reason or outcome.reason
     converged = status == "converged"
-    result = RelocResult(
+    result = RunResult(
         name=job.name,
         bag=str(job.bag),
         mode=mode,
         bag_start_ns=bag_start,
         initial_pose=initial,
-        final_pose=_pose_dict(final, (run.t_final - bag_start) * 1e-9),
-        converged=converged,
+        final_pose=_pose(final, (run.t_final - bag_start) * 1e-9),
+        status=status,
+        final_fit=fit,
         time_to_converge_s=(run.t_final - trigger) * 1e-9 if converged else None,
         trigger_t_s=(trigger - bag_start) * 1e-9,
         converged_t_s=(run.t_final - bag_start) * 1e-9 if converged else None,
+        reason=reason,
         spin=spin_info,
-        clusters=stage.clusters if stage else [],
-        hypotheses=hyps,
         queries=len(stage.query_t_ns) if stage else 0,
         matches=len(stage.matches) if stage else 0,
+        clusters=stage.clusters if stage else [],
+        hypotheses=[h.to_dict() for h in hyps],
+        candidates=[
+            RunCandidate(c.x, c.y, c.yaw, c.weight, c.appearance_score, c.scan_score, c.source)
+            for c in candidates
+        ],
         timings=timings,
-        reason=reason,
-        status=status,
-        candidates=candidates,
-        final_fit=fit,
     )
     t3 = time.perf_counter()
-    target = run_dir / job.name
-    with atomic_dir(target, overwrite=True) as tmp:
-        _write_trace(tmp / "trace.csv", run.trace)
+    with atomic_dir(run_dir / job.name, overwrite=True) as tmp:
+        write_trace(tmp, Trace.from_rows(run.trace))
         if plots:
             from vprtool.report.plots import plot_relocalization
 
             xy = stage.matched[:, :2] if stage is not None else None
             labels = stage.labels if stage is not None else None
             plot_relocalization(tmp, grid, xy, labels, init_particles, pf.particles, run.scan_xy)
-        result.timings["write_s"] = time.perf_counter() - t3
-        result.timings["total_s"] = time.perf_counter() - t_start
-        atomic_write_json(tmp / "result.json", result.to_json())
-    result.run_dir = str(target)
+        timings["write_s"] = time.perf_counter() - t3
+        timings["total_s"] = time.perf_counter() - t_start
+        write_result(tmp, result)
     return result
 
 
-def _write_trace(path: Path, rows: list[tuple[float, ...]]) -> None:
-    lines = ["t_s,x,y,yaw,score,spread,particles"]
-    lines += [f"{r[0]:.6f},{r[1]:.6f},{r[2]:.6f},{r[3]:.6f},{r[4]:.6f},{r[5]:.6f},{int(r[6])}" for r in rows]
-    path.write_text("\n".join(lines) + "\n")
-
-
 def event_start_s(events_json: Path, index: int = 0) -> float:
-    """Bag time (s from the first message) of a kidnap detected by ``vprtool detect``.
-
-    This is the thesis chain: detect → spin → VPR → filter. ``index`` picks the event.
-    """
-    try:
-        data = json.loads(Path(events_json).read_text())
-        events = data["events"]
-    except (OSError, json.JSONDecodeError, KeyError, TypeError) as e:
-        raise RunError(f"{events_json} is not an events.json written by vprtool detect: {e}") from None
-    if not events:
-        raise RunError(f"{events_json} holds no kidnap event: nothing to relocalize after")
-    if not 0 <= index < len(events):
-        raise RunError(f"{events_json} has {len(events)} event(s); there is no event {index + 1}")
-    return float(events[index]["t_s"])
+    """Bag time (s from the first message) of a kidnap detected by ``vprtool detect``: the
+    thesis chain detect → spin → VPR → filter. ``index`` picks the event."""
+    return read_events(Path(events_json)).start_s(index)
 
 
 # --- many bags --------------------------------------------------------------------------------
@@ -519,31 +463,52 @@ def relocalize(
     cfg: Config,
     progress: Progress | None = None,
     plots: bool = True,
-) -> list[RelocResult]:
-    """Relocalize every bag (or manifest trial); one result folder per bag under ``out_dir``."""
+    force: bool = False,
+) -> RelocBatch:
+    """Relocalize every bag (or manifest trial); one result folder per bag under ``out_dir``.
+
+    ``out_dir`` follows the one ``--out`` rule (:func:`vprtool.io.files.staged_output`): it is
+    written whole or not at all. A bag that cannot be relocalized (a bad bag among several)
+    does not stop the others: it is listed in ``failures.json`` and in the returned batch's
+    ``failures``. When every bag fails, the first error is raised and nothing is written.
+    """
     if mode not in MODES:
         raise ConfigError(f"--mode {mode!r} is not one of {', '.join(MODES)}")
     if mode == "vpr" and db_dir is None:
         raise ConfigError("--mode vpr needs --db DB (an image database from build-db); or use --mode global")
     jobs = expand_jobs(bags)
-    for j in jobs:
-        if not j.bag.exists():
-            raise BagError(f"bag {j.bag} does not exist")
-    grid = load_map(map_yaml)
-    vpr = load_vpr(Path(db_dir), cfg) if mode == "vpr" and db_dir is not None else None
-    if vpr is not None:
-        check_db_on_map(np.asarray(vpr.db.poses, dtype=np.float64), grid, Path(db_dir or ""), Path(map_yaml))
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    write_effective_config(cfg, out_dir)
-    results = []
-    for i, job in enumerate(jobs):
+    inputs = [j.bag for j in jobs] + [Path(map_yaml)] + ([Path(db_dir)] if db_dir is not None else [])
+    with staged_output(Path(out_dir), force, "relocalization runs", inputs=inputs) as tmp:
+        grid = load_map(map_yaml)
+        vpr = load_vpr(Path(db_dir), cfg) if mode == "vpr" and db_dir is not None else None
+        if vpr is not None:
+            check_db_on_map(
+                np.asarray(vpr.db.poses, dtype=np.float64), grid, Path(db_dir or ""), Path(map_yaml)
+            )
+        write_effective_config(cfg, tmp)
+        results: list[RunResult] = []
+        failures: list[tuple[str, str, str]] = []
+        first: VprError | None = None
+        for i, job in enumerate(jobs):
+            if progress:
+                progress(f"relocalize ({mode})", i, len(jobs))
+            try:
+                if not job.bag.exists():
+                    raise BagError(f"bag {job.bag} does not exist")
+                results.append(relocalize_bag(job, grid, mode, cfg, vpr, tmp, plots=plots))
+            except VprError as e:
+                first = first or e
+                failures.append((job.name, str(job.bag), str(e)))
         if progress:
-            progress(f"relocalize ({mode})", i, len(jobs))
-        results.append(relocalize_bag(job, grid, mode, cfg, vpr, out_dir, plots=plots))
-    if progress:
-        progress(f"relocalize ({mode})", len(jobs), len(jobs))
-    return results
+            progress(f"relocalize ({mode})", len(jobs), len(jobs))
+        if not results and first is not None:
+            raise first
+        if failures:
+            atomic_write_json(
+                tmp / "failures.json",
+                {"failures": [{"name": n, "bag": b, "error": e} for n, b, e in failures]},
+            )
+    return RelocBatch(results, failures)
 
 
-__all__ = ["relocalize", "relocalize_bag", "RelocResult", "BagJob", "expand_jobs", "load_vpr", "VprContext"]
+__all__ = ["relocalize", "relocalize_bag", "RelocBatch", "BagJob", "expand_jobs", "load_vpr", "VprContext"]

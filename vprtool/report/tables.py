@@ -212,7 +212,7 @@ def pairing_markdown(missing: Sequence[tuple[str, str, str]]) -> str:
 
 # --------------------------------------------------------------------------- relocalize summary
 def relocalization_rows(results: Sequence[Any]) -> tuple[list[str], list[list[str]]]:
-    """Header and rows of relocalize's per-bag summary (``RelocResult``-like objects): the
+    """Header and rows of relocalize's per-bag summary (:class:`vprtool.io.runs.RunResult`): the
     status, poses as ``x y yaw° @ t`` in ``map`` (``t``: the bag time in s the pose refers to —
     the VPR seed refers to the spin's end, the final pose to the filter's last update), the
     final scan fit and the times. An ambiguous or failed run names no answer."""
@@ -228,15 +228,15 @@ def relocalization_rows(results: Sequence[Any]) -> tuple[list[str], list[list[st
     rows = []
     for r in results:
         ip = r.initial_pose
-        ini = f"{ip['x']:.2f} {ip['y']:.2f} {math.degrees(ip['yaw']):.0f} @ {ip['t_s']:.1f}" if ip else "—"
+        ini = f"{ip.x:.2f} {ip.y:.2f} {math.degrees(ip.yaw):.0f} @ {ip.t_s:.1f}" if ip else "—"
         fp = r.final_pose
-        status = getattr(r, "status", "") or ("converged" if r.converged else "failed")
-        if status == "converged":
-            fin = f"{fp['x']:.2f} {fp['y']:.2f} {math.degrees(fp['yaw']):.0f} @ {fp['t_s']:.1f}"
+        status = r.status
+        if status == "converged" and fp is not None:
+            fin = f"{fp.x:.2f} {fp.y:.2f} {math.degrees(fp.yaw):.0f} @ {fp.t_s:.1f}"
         else:
-            n = len(getattr(r, "candidates", []) or [])
+            n = len(r.candidates)
             fin = f"no answer ({n} candidate{'s' if n != 1 else ''})"
-        fit = getattr(r, "final_fit", None)
+        fit = r.final_fit
         ttc = f"{r.time_to_converge_s:.1f}" if r.time_to_converge_s is not None else "—"
         rows.append(
             [

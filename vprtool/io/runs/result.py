@@ -73,6 +73,7 @@ class Candidate:
     weight: float | None = None
     appearance_score: float | None = None
     scan_score: float | None = None
+    source: str | None = None  # filter | cluster | matches | scan: what proposed it
 
     def to_json(self) -> JsonObject:
         return {
@@ -82,6 +83,7 @@ class Candidate:
             "weight": self.weight,
             "appearance_score": self.appearance_score,
             "scan_score": self.scan_score,
+            "source": self.source,
         }
 
 
@@ -116,6 +118,7 @@ class RunResult:
     initial_pose: TimedPose | None = None
     final_pose: TimedPose | None = None
     status: str = "failed"
+    final_fit: float | None = None
     time_to_converge_s: float | None = None
     trigger_t_s: float | None = None
     converged_t_s: float | None = None
@@ -141,7 +144,7 @@ class RunResult:
 
 
 _RESULT_KEYS = (
-    "name", "bag", "mode", "bag_start_ns", "initial_pose", "final_pose", "status", "converged",
+    "name", "bag", "mode", "bag_start_ns", "initial_pose", "final_pose", "status", "converged", "final_fit",
     "time_to_converge_s", "trigger_t_s", "converged_t_s", "reason", "spin", "queries", "matches",
     "clusters", "hypotheses", "candidates", "timings", "env", "position",
 )  # fmt: skip
@@ -158,6 +161,7 @@ def result_to_json(r: RunResult) -> JsonObject:
         "final_pose": None if r.final_pose is None else r.final_pose.to_json(),
         "status": r.status,
         "converged": r.converged,
+        "final_fit": r.final_fit,
         "time_to_converge_s": r.time_to_converge_s,
         "trigger_t_s": r.trigger_t_s,
         "converged_t_s": r.converged_t_s,
@@ -229,6 +233,7 @@ def _candidate(c: Mapping[str, Any], where: str) -> Candidate:
         weight=opt_num(c.get("weight"), f"{where}.weight"),
         appearance_score=opt_num(c.get("appearance_score"), f"{where}.appearance_score"),
         scan_score=opt_num(c.get("scan_score"), f"{where}.scan_score"),
+        source=str(c["source"]) if c.get("source") is not None else None,
     )
 
 
@@ -276,6 +281,7 @@ def parse_result(res: Mapping[str, Any], path: Path, default_name: str = "") -> 
         initial_pose=_timed_pose(res, "initial_pose", path),
         final_pose=_timed_pose(res, "final_pose", path),
         status=_status(res, path),
+        final_fit=finite_or_none(res.get("final_fit")),
         time_to_converge_s=opt_num(res.get("time_to_converge_s"), f"{path}: time_to_converge_s"),
         trigger_t_s=finite_or_none(res.get("trigger_t_s")),
         converged_t_s=finite_or_none(res.get("converged_t_s")),
