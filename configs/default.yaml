@@ -29,3 +29,16 @@ filter:
   recovery_fraction: 0.5
 detect:
   detector: scan-fit   # the filter's convergence score: robust to people and moved furniture
+topics:            # null = auto-detect by message type (--scan-topic, --odom-topic, --image-topic)
+  scan: null
+  odom: null       # or "tf": odometry from TF odom→base
+  image: null
+frames:            # null = from the message headers / TF tree (--base-frame; --set frames.KEY=...)
+  map: null
+  odom: null
+  base: null
+  laser: null
+  camera: null
+  laser_pose: null   # "x,y,yaw" in the base frame instead of TF
+  camera_pose: null
+  time_source: header  # header | receive (bag record times)

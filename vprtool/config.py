@@ -160,6 +160,38 @@ class SimConfig:
 
 
 @dataclass
+class TopicsConfig:
+    """Topic of each sensor role, for every command that reads a bag; None = auto-detect by type.
+
+    CLI: ``--scan-topic``, ``--odom-topic`` (a topic, or ``tf`` for TF odom→base), ``--image-topic``.
+    """
+
+    scan: str | None = None  # sensor_msgs/LaserScan
+    odom: str | None = None  # nav_msgs/Odometry, or "tf": TF odom→base (auto when the bag has none)
+    image: str | None = None  # sensor_msgs/Image or CompressedImage
+
+
+@dataclass
+class FramesConfig:
+    """Frame names (None = from the message headers / TF tree) and hand-given sensor mounts.
+
+    ``laser_pose`` / ``camera_pose``: ``"x,y,yaw"`` (m, m, rad) of the sensor in the base frame,
+    used instead of TF (for bags without the mount in ``/tf_static``). ``time_source``:
+    ``header`` (message header stamps count) or ``receive`` (the bag's record times).
+    CLI: ``--base-frame``; the rest with ``--set frames.KEY=VALUE``.
+    """
+
+    map: str | None = None  # None: "map"
+    odom: str | None = None  # None: the odometry's header frame, else "odom"
+    base: str | None = None  # None: the odometry's child frame, else the TF root below odom
+    laser: str | None = None  # None: the scans' header frame
+    camera: str | None = None  # None: the images' header frame
+    laser_pose: str | None = None
+    camera_pose: str | None = None
+    time_source: str = "header"  # header | receive
+
+
+@dataclass
 class Config:
     database: DatabaseConfig = field(default_factory=DatabaseConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
@@ -170,6 +202,8 @@ class Config:
     eval: EvalConfig = field(default_factory=EvalConfig)
     detect: DetectConfig = field(default_factory=DetectConfig)
     sim: SimConfig = field(default_factory=SimConfig)
+    topics: TopicsConfig = field(default_factory=TopicsConfig)
+    frames: FramesConfig = field(default_factory=FramesConfig)
     seed: int = 0
 
     def to_dict(self) -> dict[str, Any]:

@@ -68,6 +68,9 @@ class Transform:
     y: float
     yaw: float
     z: float = 0.0
+    # The child's z axis points down (a sensor mounted upside down, roll pi): its planar
+    # angles are mirrored. ``yaw`` is then the heading of the child's x axis in the parent.
+    flipped: bool = False
 
     @property
     def pose(self) -> NDArray[np.float64]:

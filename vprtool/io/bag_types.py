@@ -7,6 +7,9 @@ rosbags ``Typestore`` (ROS 2 Humble for MCAP/sqlite3, ROS 1 Noetic for ``.bag``)
 
 from __future__ import annotations
 
+import dataclasses
+import math
+from collections.abc import Iterable, Iterator
 from typing import Any
 
 import cv2
@@ -15,6 +18,10 @@ import numpy as np
 from vprtool.core.geometry import quaternion_from_yaw, yaw_from_quaternion
 from vprtool.core.types import Image, LaserScan, Odometry, PoseStamped, Transform
 from vprtool.errors import BagError
+from vprtool.io.quiet import NoiseCounter
+
+#: Codec messages (libjpeg "Corrupt JPEG data ...") caught while decoding, process-wide.
+DECODER_NOISE = NoiseCounter()
 
 # Message type names, always in the ROS 2 form; ROS 1 names are normalised to these.
 SCAN = "sensor_msgs/msg/LaserScan"
@@ -33,8 +40,44 @@ IMAGE_TYPES: tuple[str, ...] = (IMAGE, COMPRESSED_IMAGE)
 POSE_TYPES: tuple[str, ...] = (POSE, POSE_COV)
 SUPPORTED_TYPES: tuple[str, ...] = SCAN_TYPES + ODOM_TYPES + TF_TYPES + IMAGE_TYPES + POSE_TYPES
 
-RAW_ENCODINGS: tuple[str, ...] = ("rgb8", "bgr8", "rgba8", "bgra8", "mono8")
+RAW_ENCODINGS: tuple[str, ...] = (
+    "rgb8",
+    "bgr8",
+    "rgba8",
+    "bgra8",
+    "mono8",
+    "mono16",
+    "bayer_rggb8",
+    "bayer_bggr8",
+    "bayer_gbrg8",
+    "bayer_grbg8",
+    "yuv422",
+    "uyvy",
+    "yuyv",
+    "yuv422_yuy2",
+)
 _CHANNELS = {"rgb8": 3, "bgr8": 3, "rgba8": 4, "bgra8": 4, "mono8": 1}
+# Two bytes per pixel: 16-bit grey, and packed 4:2:2 YUV (ROS "yuv422" is UYVY order).
+_YUV_CODES = {
+    "yuv422": cv2.COLOR_YUV2RGB_UYVY,
+    "uyvy": cv2.COLOR_YUV2RGB_UYVY,
+    "yuyv": cv2.COLOR_YUV2RGB_YUYV,
+    "yuv422_yuy2": cv2.COLOR_YUV2RGB_YUYV,
+}
+# OpenCV names a Bayer pattern after the second row's first two pixels, ROS after the first
+# row's: ROS bayer_rggb8 is OpenCV's BayerBG.
+_BAYER_CODES = {
+    "bayer_rggb8": cv2.COLOR_BayerBG2RGB,
+    "bayer_bggr8": cv2.COLOR_BayerRG2RGB,
+    "bayer_gbrg8": cv2.COLOR_BayerGR2RGB,
+    "bayer_grbg8": cv2.COLOR_BayerGB2RGB,
+}
+_BYTES_PER_PIXEL = {
+    **{k: v for k, v in _CHANNELS.items()},
+    "mono16": 2,
+    **{k: 2 for k in _YUV_CODES},
+    **{k: 1 for k in _BAYER_CODES},
+}
 
 #: ``Image.format`` of a compressed image whose bytes could not be decoded. The stream goes on;
 #: callers count these (see ``BagReader.corrupt_images``).
@@ -59,6 +102,13 @@ def stamp_ns(header: Any) -> int:
 
 def _yaw(q: Any) -> float:
     return float(yaw_from_quaternion(q.x, q.y, q.z, q.w))
+
+
+def _flipped(q: Any) -> bool:
+    """Whether the rotation turns the z axis downwards (R[2, 2] < 0): roll or pitch near pi."""
+    x, y, z, w = float(q.x), float(q.y), float(q.z), float(q.w)
+    n = x * x + y * y + z * z + w * w
+    return bool(n > 0 and 1.0 - 2.0 * (x * x + y * y) / n < 0.0)
 
 
 def scan_from_ros(msg: Any) -> LaserScan:
@@ -108,6 +158,7 @@ def transforms_from_ros(msg: Any) -> list[Transform]:
                 y=float(tr.translation.y),
                 yaw=_yaw(tr.rotation),
                 z=float(tr.translation.z),
+                flipped=_flipped(tr.rotation),
             )
         )
     return out
@@ -147,10 +198,14 @@ def decode_compressed(data: bytes, t_ns: int, frame_id: str, fmt_hint: str = "")
     """
     fmt = _sniff_format(data) or (fmt_hint.split(";")[0].strip().lower() or "jpeg")
     buf = np.frombuffer(data, dtype=np.uint8)
-    try:
-        bgr = cv2.imdecode(buf, cv2.IMREAD_COLOR) if buf.size else None
-    except cv2.error:
-        bgr = None
+    bgr = None
+    # libjpeg/libpng complain on fd 2 about damaged data (once per image); that text is
+    # counted in DECODER_NOISE, never printed, and the image is judged by the result alone.
+    with DECODER_NOISE.quiet():
+        try:
+            bgr = cv2.imdecode(buf, cv2.IMREAD_COLOR) if buf.size else None
+        except cv2.error:
+            bgr = None
     if bgr is None:
         return Image(t_ns=t_ns, frame_id=frame_id, rgb=None, format=CORRUPT, encoded=data)
     rgb = np.ascontiguousarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), dtype=np.uint8)
@@ -182,16 +237,19 @@ def compressed_from_ros(msg: Any, topic: str, decode: bool = True) -> Image:
 
 
 def raw_from_ros(msg: Any, topic: str) -> Image:
-    """``sensor_msgs/Image`` (rgb8, bgr8, rgba8, bgra8, mono8) → Image with RGB uint8 pixels.
+    """``sensor_msgs/Image`` → Image with RGB uint8 pixels.
 
-    Raises BagError for any other encoding. A buffer too short for ``height * step`` gives a
-    ``format="corrupt"`` image (as a broken compressed frame does).
+    Encodings: rgb8, bgr8, rgba8, bgra8, mono8, mono16 (scaled to 8 bits by its top byte),
+    bayer_rggb8/bggr8/gbrg8/grbg8 (OpenCV demosaicing), yuv422 (= uyvy), uyvy, yuyv
+    (= yuv422_yuy2). Raises BagError for any other encoding. A buffer too short for
+    ``height * step`` gives a ``format="corrupt"`` image (as a broken compressed frame does).
     """
     t_ns = stamp_ns(msg.header)
     frame_id = str(msg.header.frame_id)
     enc = str(msg.encoding)
-    ch = _CHANNELS.get(enc.lower())
-    if ch is None:
+    key = enc.lower()
+    bpp = _BYTES_PER_PIXEL.get(key)
+    if bpp is None:
         raise BagError(
             f"topic {topic}: raw image encoding {enc!r} is not supported (supported: "
             f"{', '.join(RAW_ENCODINGS)}, or a CompressedImage in jpeg/png); convert the images, "
@@ -199,21 +257,115 @@ def raw_from_ros(msg: Any, topic: str) -> Image:
         )
     h, w, step = int(msg.height), int(msg.width), int(msg.step)
     data = np.asarray(msg.data, dtype=np.uint8).reshape(-1)
-    if step < w * ch or data.size < h * step or h == 0 or w == 0:
+    if step < w * bpp or data.size < h * step or h == 0 or w == 0:
         return Image(t_ns=t_ns, frame_id=frame_id, rgb=None, format=CORRUPT, encoded=None)
-    px = data[: h * step].reshape(h, step)[:, : w * ch].reshape(h, w, ch)
-    enc = enc.lower()
-    if enc == "rgb8":
-        rgb = px.copy()
-    elif enc == "bgr8":
-        rgb = np.ascontiguousarray(px[:, :, ::-1])
-    elif enc == "rgba8":
-        rgb = np.ascontiguousarray(px[:, :, :3])
-    elif enc == "bgra8":
-        rgb = np.ascontiguousarray(px[:, :, 2::-1])
-    else:  # mono8
-        rgb = np.ascontiguousarray(np.repeat(px, 3, axis=2))
-    return Image(t_ns=t_ns, frame_id=frame_id, rgb=rgb, format=enc, encoded=None)
+    rows = data[: h * step].reshape(h, step)[:, : w * bpp]
+    if key in _CHANNELS:
+        ch = _CHANNELS[key]
+        px = rows.reshape(h, w, ch)
+        if key == "rgb8":
+            rgb = px.copy()
+        elif key == "bgr8":
+            rgb = np.ascontiguousarray(px[:, :, ::-1])
+        elif key == "rgba8":
+            rgb = np.ascontiguousarray(px[:, :, :3])
+        elif key == "bgra8":
+            rgb = np.ascontiguousarray(px[:, :, 2::-1])
+        else:  # mono8
+            rgb = np.ascontiguousarray(np.repeat(px, 3, axis=2))
+    elif key == "mono16":
+        order = ">u2" if int(getattr(msg, "is_bigendian", 0)) else "<u2"
+        grey = np.ascontiguousarray(rows).view(order).reshape(h, w)
+        g8 = (grey >> 8).astype(np.uint8)
+        rgb = np.ascontiguousarray(np.repeat(g8[:, :, None], 3, axis=2))
+    elif key in _BAYER_CODES:
+        rgb = np.ascontiguousarray(cv2.cvtColor(np.ascontiguousarray(rows), _BAYER_CODES[key]))
+    else:  # packed YUV 4:2:2
+        if w % 2:
+            return Image(t_ns=t_ns, frame_id=frame_id, rgb=None, format=CORRUPT, encoded=None)
+        packed = np.ascontiguousarray(rows).reshape(h, w, 2)
+        rgb = np.ascontiguousarray(cv2.cvtColor(packed, _YUV_CODES[key]))
+    return Image(t_ns=t_ns, frame_id=frame_id, rgb=rgb.astype(np.uint8, copy=False), format=key, encoded=None)
+
+
+# --------------------------------------------------------------------------- laser scans
+
+
+def scan_ranges(scan: LaserScan) -> np.ndarray:
+    """Ranges (metres, float64) with every "no return" as NaN, whatever the driver wrote.
+
+    Drivers mark a missing echo with NaN, +inf, -inf or 0, and some write values outside their
+    own ``[range_min, range_max]``; all of these become NaN. When ``range_max`` is 0 or not
+    finite (a driver that leaves it unset) only the upper clip is skipped.
+    """
+    r = np.asarray(scan.ranges, dtype=np.float64).copy()
+    with np.errstate(invalid="ignore"):
+        bad = ~np.isfinite(r) | (r <= 0.0)
+        lo = float(scan.range_min)
+        if math.isfinite(lo) and lo > 0:
+            bad |= r < lo
+        hi = float(scan.range_max)
+        if math.isfinite(hi) and hi > 0:
+            bad |= r > hi
+    r[bad] = np.nan
+    return r
+
+
+def scan_angles(scan: LaserScan) -> np.ndarray:
+    """Beam angles (radians, laser frame): ``angle_min + i * angle_increment``.
+
+    Works for asymmetric fields of view and a negative increment (a counter-rotating head);
+    ``angle_max`` is not trusted (drivers disagree by one beam about it).
+    """
+    return float(scan.angle_min) + float(scan.angle_increment) * np.arange(
+        np.asarray(scan.ranges).size, dtype=np.float64
+    )
+
+
+def scan_period_s(scan: LaserScan, stamp_period_s: float | None) -> tuple[float, float]:
+    """``(scan_time, time_increment)`` in seconds, filled in when the driver left them 0.
+
+    ``stamp_period_s``: the time between this scan's stamp and its neighbour's (the rotation
+    period of a spinning lidar). Missing ``time_increment`` is the time the head takes to
+    turn by one ``angle_increment`` at that period. Both 0 when nothing is known.
+    """
+    st = float(scan.scan_time) if math.isfinite(scan.scan_time) and scan.scan_time > 0 else 0.0
+    ti = float(scan.time_increment)
+    ti = abs(ti) if math.isfinite(ti) and ti != 0 else 0.0
+    if st <= 0 and ti > 0:
+        st = ti * np.asarray(scan.ranges).size
+    if st <= 0 and stamp_period_s is not None and stamp_period_s > 0:
+        st = float(stamp_period_s)
+    if ti <= 0 and st > 0:
+        ti = abs(float(scan.angle_increment)) / (2.0 * math.pi) * st
+    return st, ti
+
+
+def fill_scan_timing(scans: Iterable[tuple[int, LaserScan]]) -> Iterator[tuple[int, LaserScan]]:
+    """Stream ``(t_ns, scan)`` with ``scan_time``/``time_increment`` filled from the stamps.
+
+    A scan without them gets the period to the next scan's stamp (the last one: to the previous
+    scan's), so deskewing works on drivers that do not publish the timing. One scan is held
+    back to look ahead. Scans that have their timing pass unchanged.
+    """
+    held: tuple[int, LaserScan] | None = None
+    last_period: float | None = None
+    for item in scans:
+        if held is not None:
+            period = (item[1].t_ns - held[1].t_ns) * 1e-9
+            if period > 0:
+                last_period = period
+            yield held[0], _with_timing(held[1], last_period)
+        held = item
+    if held is not None:
+        yield held[0], _with_timing(held[1], last_period)
+
+
+def _with_timing(scan: LaserScan, period_s: float | None) -> LaserScan:
+    st, ti = scan_period_s(scan, period_s)
+    if st == scan.scan_time and ti == scan.time_increment:
+        return scan
+    return dataclasses.replace(scan, scan_time=st, time_increment=ti)
 
 
 # --------------------------------------------------------------------------- writing
@@ -292,6 +444,9 @@ class RosBuilder:
         stamped = []
         for tf in tfs:
             x, y, z, w = quaternion_from_yaw(float(tf.yaw))
+            if tf.flipped:
+                # yaw then roll pi: q_yaw * (1, 0, 0, 0) = (cos(yaw/2), sin(yaw/2), 0, 0)
+                x, y, z, w = w, z, 0.0, 0.0
             stamped.append(
                 T["geometry_msgs/msg/TransformStamped"](
                     header=self.header(tf.t_ns, tf.parent, topic),

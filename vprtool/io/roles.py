@@ -1,0 +1,220 @@
+"""Which topic and which frame serves each role (scan, odometry, image; map, odom, base, laser,
+camera) in a bag: given in the config (``topics.*``, ``frames.*``, the ``--scan-topic`` ...
+flags) or auto-detected by message type and from the message headers and the TF tree.
+
+Every command that reads a bag resolves its roles here, so that the rules and the error
+messages are the same everywhere: when several topics fit a role the error lists them and the
+exact flag that picks one; when none fits it says which message type is needed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from typing import Any
+
+from vprtool.config import FramesConfig, TopicsConfig
+from vprtool.core.tf import TfBuffer
+from vprtool.errors import BagError, ConfigError
+from vprtool.io.bag_types import IMAGE_TYPES, ODOM_TYPES, SCAN_TYPES, TF_TYPES, normalize_msgtype
+
+#: role → (accepted message types, CLI flag, words used in messages)
+ROLE_TYPES: dict[str, tuple[tuple[str, ...], str, str]] = {
+    "scan": (SCAN_TYPES, "--scan-topic", "laser scan"),
+    "odom": (ODOM_TYPES, "--odom-topic", "odometry"),
+    "image": (IMAGE_TYPES, "--image-topic", "image"),
+}
+#: ``topics.odom`` value meaning "odometry from TF odom→base".
+ODOM_FROM_TF = "tf"
+TIME_SOURCES = ("header", "receive")
+
+
+@dataclass(frozen=True)
+class Topics:
+    """The chosen topics. ``odom`` is None when odometry comes from TF (``odom_from_tf``).
+
+    ``notes``: one line per choice that the user did not make (auto-detected, fallback).
+    """
+
+    scan: str | None = None
+    odom: str | None = None
+    image: str | None = None
+    odom_from_tf: bool = False
+    notes: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class Frames:
+    """Frame names of a bag (leading ``/`` removed). ``sources``: role → where the name came from."""
+
+    map: str
+    odom: str
+    base: str
+    laser: str | None
+    camera: str | None
+    sources: dict[str, str] = field(default_factory=dict)
+
+
+def _topic_table(bag: Any) -> tuple[str, dict[str, str]]:
+    """``(path, {topic: ROS 2 type})`` of a BagReader or a BagInfo."""
+    topics = bag.topics
+    items = topics.values() if isinstance(topics, dict) else topics
+    return str(bag.path), {t.name: normalize_msgtype(t.msgtype) for t in items}
+
+
+def _pick(path: str, table: dict[str, str], role: str, given: str | None) -> tuple[str, str | None]:
+    """``(topic, note)`` for one role; BagError when the given topic is wrong or the choice is unclear."""
+    types, flag, what = ROLE_TYPES[role]
+    cands = sorted(t for t, ty in table.items() if ty in types)
+    type_list = " or ".join(types)
+    if given is not None:
+        ty = table.get(given)
+        if ty in types:
+            return given, None
+        listing = ", ".join(cands) if cands else "none"
+        if ty is not None:
+            raise BagError(
+                f"topic {given} in {path} is a {ty}, not a {what} topic ({type_list}); {what} topics "
+                f"in this bag: {listing}; choose one with {flag} TOPIC"
+            )
+        raise BagError(
+            f"topic {given} is not in {path}; {what} topics ({type_list}) in this bag: {listing}; "
+            f"choose one with {flag} TOPIC"
+        )
+    if len(cands) == 1:
+        return cands[0], f"{what}: {cands[0]} (the only {types[0].rsplit('/', 1)[-1]} topic)"
+    if not cands:
+        others = ", ".join(f"{t} ({ty})" for t, ty in sorted(table.items())) or "none"
+        raise BagError(f"no {what} topic in {path}: needs a {type_list} topic; topics in this bag: {others}")
+    raise BagError(
+        f"several {what} topics in {path}: {', '.join(cands)}; choose one with {flag} {cands[0]}"
+        + (f" (or {flag} {cands[1]})" if len(cands) > 1 else "")
+    )
+
+
+def resolve_topics(bag: Any, topics: TopicsConfig, need: Iterable[str] = ("scan", "odom", "image")) -> Topics:
+    """Choose the topic of each role in ``need`` (``"scan"``, ``"odom"``, ``"image"``).
+
+    ``bag``: a :class:`~vprtool.io.bags.BagReader` or its :class:`~vprtool.io.bags.BagInfo`.
+    A role set in ``topics`` must name a topic of the right type. Unset: the one topic of the
+    role's type. Odometry falls back to TF ``odom→base`` when the bag has no
+    ``nav_msgs/msg/Odometry`` topic but has TF (``topics.odom: tf`` asks for it explicitly).
+    Raises BagError naming the candidates and the flag (``--scan-topic``, ``--odom-topic``,
+    ``--image-topic``).
+    """
+    path, table = _topic_table(bag)
+    want = set(need)
+    unknown = want - set(ROLE_TYPES)
+    if unknown:
+        raise ConfigError(f"unknown topic role(s) {sorted(unknown)}; roles are scan, odom, image")
+    chosen: dict[str, str | None] = {"scan": None, "odom": None, "image": None}
+    notes: list[str] = []
+    from_tf = False
+    for role in ("scan", "odom", "image"):
+        if role not in want:
+            continue
+        given = getattr(topics, role)
+        if role == "odom":
+            has_tf = any(ty in TF_TYPES for ty in table.values())
+            has_odom = any(ty in ODOM_TYPES for ty in table.values())
+            if given == ODOM_FROM_TF or (given is None and not has_odom and has_tf):
+                if not has_tf:
+                    raise BagError(
+                        f"--odom-topic tf asks for odometry from TF, but {path} has no /tf topic; "
+                        "give a nav_msgs/msg/Odometry topic with --odom-topic TOPIC"
+                    )
+                from_tf = True
+                if given is None:
+                    notes.append("odometry: no nav_msgs/msg/Odometry topic; using TF odom→base instead")
+                continue
+            if given is None and not has_odom:
+                raise BagError(
+                    f"no odometry in {path}: needs a nav_msgs/msg/Odometry topic or TF odom→base "
+                    "on /tf; record one of them"
+                )
+        topic, note = _pick(path, table, role, given)
+        chosen[role] = topic
+        if note:
+            notes.append(note)
+    return Topics(chosen["scan"], chosen["odom"], chosen["image"], from_tf, tuple(notes))
+
+
+def _strip(name: str | None) -> str | None:
+    return name.lstrip("/") if name else None
+
+
+def _first(bag: Any, topic: str | None) -> Any:
+    if topic is None:
+        return None
+    for _, _, msg in bag.messages([topic], decode_images=False):
+        return msg
+    return None
+
+
+def _child_of(tf: TfBuffer | None, parent: str) -> str | None:
+    """The frame a dynamic TF edge from ``parent`` leads to (odom→base), if exactly one."""
+    if tf is None:
+        return None
+    kids = sorted({c for p, c, static, _ in tf.edges() if p == parent and not static})
+    return kids[0] if len(kids) == 1 else None
+
+
+def resolve_frames(bag: Any, frames: FramesConfig, topics: Topics, tf: TfBuffer | None = None) -> Frames:
+    """Frame names for the chosen topics.
+
+    Given names win (``--base-frame``, ``--set frames.KEY=NAME``). Otherwise: ``map`` is
+    "map"; ``odom`` and ``base`` come from the odometry's ``header.frame_id`` and
+    ``child_frame_id`` (with TF odometry: ``odom`` and the one frame TF moves from it);
+    ``laser`` and ``camera`` from the first scan's / image's ``header.frame_id``. ``tf`` (the
+    bag's TF buffer) is only needed for TF odometry without a given base frame.
+    """
+    if frames.time_source not in TIME_SOURCES:
+        raise ConfigError(f"frames.time_source must be header or receive, not {frames.time_source!r}")
+    src: dict[str, str] = {}
+
+    def pick(role: str, auto: str | None, how: str, default: str | None = None) -> str | None:
+        given = _strip(getattr(frames, role))
+        if given:
+            src[role] = "given"
+            return given
+        if auto:
+            src[role] = how
+            return _strip(auto)
+        if default is not None:
+            src[role] = "default"
+        return default
+
+    odom_msg = _first(bag, topics.odom)
+    o_frame = str(odom_msg.frame_id) if odom_msg is not None and odom_msg.frame_id else None
+    b_frame = str(odom_msg.child_frame_id) if odom_msg is not None and odom_msg.child_frame_id else None
+    map_f = pick("map", None, "", "map")
+    odom_f = pick("odom", o_frame, f"header of {topics.odom}", "odom")
+    assert map_f is not None and odom_f is not None
+    if topics.odom_from_tf and not b_frame:
+        b_frame = _child_of(tf, odom_f)
+        how = f"TF {odom_f}→child"
+    else:
+        how = f"child_frame_id of {topics.odom}"
+    base_f = pick("base", b_frame, how)
+    if base_f is None:
+        raise BagError(
+            f"cannot tell the robot's base frame in {bag.path}: no odometry child frame and no single "
+            f"frame moved by TF from {odom_f!r}; give it with --base-frame NAME"
+        )
+    scan_msg = _first(bag, topics.scan)
+    laser_f = pick("laser", scan_msg.frame_id if scan_msg is not None else None, f"header of {topics.scan}")
+    img_msg = _first(bag, topics.image)
+    cam_f = pick("camera", img_msg.frame_id if img_msg is not None else None, f"header of {topics.image}")
+    return Frames(map_f, odom_f, base_f, laser_f, cam_f, src)
+
+
+def role_lines(t: Topics, f: Frames | None) -> list[str]:
+    """Human-readable ``role  topic/frame`` lines (for ``bag info`` and ``check``)."""
+    odom = "TF " + (f"{f.odom}→{f.base}" if f else "odom→base") if t.odom_from_tf else (t.odom or "-")
+    lines = [f"scan topic    {t.scan or '-'}", f"odom topic    {odom}", f"image topic   {t.image or '-'}"]
+    if f is not None:
+        for role in ("map", "odom", "base", "laser", "camera"):
+            name = getattr(f, role)
+            how = f.sources.get(role, "")
+            lines.append(f"{role + ' frame':<13} {name or '-'}" + (f"  ({how})" if how and name else ""))
+    return lines
