@@ -54,8 +54,8 @@ class OdomTrack:
     """Base poses ``(n, 3)`` in the odom frame at strictly increasing ``t_ns`` (int64 ns).
 
     ``source``: e.g. ``"topic /odom"`` or ``"TF odom→base_footprint"``. ``out_of_order``:
-    samples whose stamp was earlier than the previous one in the bag; ``duplicates``: samples
-    with the stamp of an earlier one (the last of them is kept).
+    samples whose stamp is earlier than one before them in the bag (:func:`behind_count`);
+    ``duplicates``: samples with the stamp of an earlier one (the last of them is kept).
     """
 
     t_ns: NDArray[np.int64]
@@ -131,10 +131,19 @@ class OdomTrack:
         )
 
 
+def behind_count(t_ns: NDArray[np.int64]) -> int:
+    """How many stamps are earlier than some stamp before them in the stream (a clock that
+    jumped back 1 s at 10 Hz puts the next 10 samples behind)."""
+    if t_ns.size < 2:
+        return 0
+    latest = np.maximum.accumulate(t_ns)
+    return int(np.count_nonzero(t_ns[1:] < latest[:-1]))
+
+
 def _track(t: list[int], p: list[tuple[float, float, float]], source: str, odom: str, base: str) -> OdomTrack:
     ta = np.asarray(t, dtype=np.int64)
     pa = np.asarray(p, dtype=np.float64).reshape(-1, 3)
-    back = int(np.count_nonzero(np.diff(ta) < 0)) if ta.size > 1 else 0
+    back = behind_count(ta)
     order = np.argsort(ta, kind="stable")
     ta, pa = ta[order], pa[order]
     keep = np.ones(ta.size, dtype=bool)
@@ -196,7 +205,7 @@ def read_odometry(
                 "odometry topic with --odom-topic TOPIC, or the frames with --base-frame NAME and "
                 "--set frames.odom=NAME"
             ) from None
-        back = int(np.count_nonzero(np.diff(np.asarray(stamps, dtype=np.int64)) < 0))
+        back = behind_count(np.asarray(stamps, dtype=np.int64))
         track = OdomTrack(uniq, poses, source, odom_frame, base_frame, back, 0)
         if len(track) < 2:
             raise BagError(
