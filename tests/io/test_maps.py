@@ -115,3 +115,30 @@ def test_willow_loads_with_sensible_fractions(willow_yaml: Path) -> None:
     # a building: walls close to most free cells
     d = g.distance_field(2.0)
     assert float(np.median(d[g.free_mask()])) < 1.5
+
+
+def test_named_pipes_are_refused_not_read(tmp_path: Path) -> None:
+    import os
+
+    from vprtool.io.maps import load_map, read_map_yaml
+
+    fifo = tmp_path / "map.yaml"
+    os.mkfifo(fifo)
+    with pytest.raises(MapError, match="named pipe"):
+        read_map_yaml(fifo)
+    (tmp_path / "m.yaml").write_text("image: img.pgm\nresolution: 0.05\norigin: [0, 0, 0]\n")
+    os.mkfifo(tmp_path / "img.pgm")
+    with pytest.raises(MapError, match="map image .*img.pgm is a named pipe"):
+        load_map(tmp_path / "m.yaml")
+
+
+def test_truncated_pgm_is_one_error_without_opencv_noise(
+    tmp_path: Path, capfd: pytest.CaptureFixture[str]
+) -> None:
+    from vprtool.io.maps import load_map
+
+    (tmp_path / "img.pgm").write_bytes(b"P5\n100 100\n255\n" + b"\xfe" * 50)
+    (tmp_path / "m.yaml").write_text("image: img.pgm\nresolution: 0.05\norigin: [0, 0, 0]\n")
+    with pytest.raises(MapError, match="cannot decode image"):
+        load_map(tmp_path / "m.yaml")
+    assert capfd.readouterr().err == ""
