@@ -97,6 +97,28 @@ SetOpt = Annotated[
     list[str] | None, typer.Option("--set", help="Override a config value: section.key=value (repeatable).")
 ]
 SeedOpt = Annotated[int | None, typer.Option("--seed", help="Random seed (same seed, same numbers).")]
+# Topic/frame roles, the same flags on every command that reads a bag (see vprtool.io.roles).
+ScanTopicOpt = Annotated[str | None, typer.Option("--scan-topic", help="LaserScan topic (auto by type).")]
+OdomTopicOpt = Annotated[
+    str | None, typer.Option("--odom-topic", help="Odometry topic, or 'tf' for TF odom→base (auto by type).")
+]
+ImageTopicOpt = Annotated[str | None, typer.Option("--image-topic", help="Image topic (auto by type).")]
+BaseFrameOpt = Annotated[
+    str | None, typer.Option("--base-frame", help="Robot base frame (auto: odometry child).")
+]
+
+
+def _roles(cfg: Any, scan: str | None, odom: str | None, image: str | None, base: str | None) -> Any:
+    """Put the role flags into ``cfg.topics`` / ``cfg.frames`` (flags win over the config)."""
+    for section, key, val in (
+        ("topics", "scan", scan),
+        ("topics", "odom", odom),
+        ("topics", "image", image),
+        ("frames", "base", base),
+    ):
+        if val is not None:
+            setattr(getattr(cfg, section), key, val)
+    return cfg
 
 
 def _config(config: str | None, sets: list[str] | None, seed: int | None = None) -> Any:
@@ -147,12 +169,21 @@ def _fmt_time(t_ns: int) -> str:
 @bag_app.command("info")
 def bag_info(
     bag: Annotated[Path, typer.Argument(help="ROS 1 .bag, ROS 2 bag folder, or .mcap file.")],
+    scan_topic: ScanTopicOpt = None,
+    odom_topic: OdomTopicOpt = None,
+    image_topic: ImageTopicOpt = None,
+    base_frame: BaseFrameOpt = None,
+    config: ConfigOpt = None,
+    sets: SetOpt = None,
 ) -> None:
-    """Storage format, duration, start/end and per-topic type, count and rate of a bag."""
+    """Storage format, duration, per-topic type/count/rate, the TF tree and each role's topic/frame."""
     from vprtool.io.bags import open_bag
+    from vprtool.io.roles import describe_roles
 
+    cfg = _roles(_config(config, sets), scan_topic, odom_topic, image_topic, base_frame)
     with open_bag(bag) as reader:
         info = reader.info()
+        roles = describe_roles(reader, cfg)
     out.print(f"[bold]{bag}[/bold]")
     out.print(f"storage   {info.storage}")
     out.print(f"duration  {info.duration_s:.3f} s")
@@ -162,6 +193,42 @@ def bag_info(
     for t in info.topics:
         table.add_row(t.name, t.msgtype, str(t.count), f"{t.rate_hz:.2f}")
     out.print(table)
+    for line in roles:
+        out.print(line, markup=False)
+
+
+@app.command(
+    "check",
+    short_help="Preflight: can this bag serve build-db, relocalize and detect?",
+    help="Check a bag before build-db, relocalize and detect: topics, frames, mounts, odometry, spin; "
+    "with --map and --db, that the database lies in the map. One line per problem with the fix; "
+    "exit 0 when the bag is usable. Example: vprtool check run.bag --map map.yaml --db db",
+)
+def check_cmd(
+    bag: Annotated[Path, typer.Argument(help="ROS 1 .bag, ROS 2 bag folder, or .mcap file.")],
+    map_yaml: Annotated[Path | None, typer.Option("--map", help="Saved map (map_server YAML).")] = None,
+    db: Annotated[Path | None, typer.Option("--db", help="Image database folder from build-db.")] = None,
+    scan_topic: ScanTopicOpt = None,
+    odom_topic: OdomTopicOpt = None,
+    image_topic: ImageTopicOpt = None,
+    base_frame: BaseFrameOpt = None,
+    config: ConfigOpt = None,
+    sets: SetOpt = None,
+) -> None:
+    from vprtool.pipeline.check import COMMANDS, check
+
+    cfg = _roles(_config(config, sets), scan_topic, odom_topic, image_topic, base_frame)
+    res = check(bag, cfg, map_yaml, db)
+    table = Table("item", "value", show_header=False)
+    for k, v in res.info:
+        table.add_row(k, v)
+    out.print(table)
+    for c in COMMANDS:
+        out.print(f"{c:<11} {'yes' if res.serves.get(c) else 'no'}", markup=False)
+    for p in res.problems:
+        out.print(f"problem: {p}", markup=False)
+    out.print("usable" if res.usable else "not usable", markup=False)
+    raise typer.Exit(0 if res.usable else 1)
 
 
 @map_app.command("info")
@@ -203,6 +270,10 @@ def sim_cmd(
     image_size: Annotated[str | None, typer.Option(help="Camera image size WxH, e.g. 320x240.")] = None,
     camera_rate: Annotated[float | None, typer.Option(help="Trial camera rate (Hz).")] = None,
     gt_format: Annotated[str | None, typer.Option(help="timestamped | vicon-tracker.")] = None,
+    profile: Annotated[
+        str | None,
+        typer.Option(help="default | nav2 (base_footprint, reversed lidar, yawed camera, 2 odom topics)."),
+    ] = None,
     seed: SeedOpt = None,
     config: ConfigOpt = None,
     sets: SetOpt = None,
@@ -223,6 +294,8 @@ def sim_cmd(
         sc.camera_rate_hz = camera_rate
     if gt_format is not None:
         sc.gt_format = gt_format
+    if profile is not None:
+        sc.profile = profile
     if image_size is not None:
         try:
             w, h = (int(v) for v in image_size.lower().split("x"))
@@ -246,12 +319,14 @@ def sim_cmd(
 def build_db_cmd(
     bag: Annotated[Path, typer.Argument(help="Mapping bag (ROS 1 .bag, ROS 2 folder, or .mcap).")],
     out_dir: Annotated[Path, typer.Option("--out", "-o", help="Database folder to write.")],
-    image_topic: Annotated[str | None, typer.Option(help="Image topic (auto-detected by type).")] = None,
+    image_topic: ImageTopicOpt = None,
     pose_source: Annotated[
         str | None, typer.Option(help="'tf' or a pose topic (PoseStamped, Odometry ...).")
     ] = None,
     map_frame: Annotated[str | None, typer.Option(help="Map frame id.")] = None,
-    base_frame: Annotated[str | None, typer.Option(help="Robot base frame id.")] = None,
+    base_frame: BaseFrameOpt = None,
+    scan_topic: ScanTopicOpt = None,
+    odom_topic: OdomTopicOpt = None,
     rate: Annotated[float | None, typer.Option(help="At most this many images per second (Hz).")] = None,
     min_dist: Annotated[
         float | None, typer.Option(help="Sparsify: keep when moved at least this far (m).")
@@ -272,13 +347,11 @@ def build_db_cmd(
 ) -> None:
     from vprtool.pipeline.build_db import build_db
 
-    cfg = _config(config, sets)
+    cfg = _roles(_config(config, sets), scan_topic, odom_topic, image_topic, base_frame)
     d, m = cfg.database, cfg.model
     for obj, name, val in (
-        (d, "image_topic", image_topic),
         (d, "pose_source", pose_source),
-        (d, "map_frame", map_frame),
-        (d, "base_frame", base_frame),
+        (cfg.frames, "map", map_frame),
         (d, "rate_hz", rate),
         (d, "min_dist", min_dist),
         (d, "min_yaw_deg", min_yaw_deg),

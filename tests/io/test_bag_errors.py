@@ -120,16 +120,16 @@ def test_unknown_image_encoding(tmp_path: Path, fmt: str) -> None:
     p = bag_path(tmp_path, fmt)
     with BagWriter(p, fmt) as w:
         w.write_image("/cam", Image(T0, "cam", np.zeros((4, 4, 3), np.uint8)), compressed=False)
-        yuv = np.zeros(4 * 4 * 2, np.uint8)
+        depth = np.zeros(4 * 4 * 4, np.uint8)  # yuv422 is supported now; float depth is not
         w.write_message(
-            "/cam", IMAGE, T0 + 1, w.ros.raw_image_bytes("/cam", T0 + 1, "cam", yuv, 4, 4, "yuv422", 8)
+            "/cam", IMAGE, T0 + 1, w.ros.raw_image_bytes("/cam", T0 + 1, "cam", depth, 4, 4, "32FC1", 16)
         )
     with open_bag(p) as bag:
         it = bag.messages("/cam")
         assert next(it)[2].format == "rgb8"
         with pytest.raises(
             BagError,
-            match=r"topic /cam: raw image encoding 'yuv422' is not supported \(supported: rgb8, bgr8, rgba8, bgra8, mono8",
+            match=r"topic /cam: raw image encoding '32FC1' is not supported \(supported: rgb8, bgr8, rgba8, bgra8, mono8",
         ):
             next(it)
 

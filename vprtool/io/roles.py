@@ -159,6 +159,21 @@ def _child_of(tf: TfBuffer | None, parent: str) -> str | None:
     return kids[0] if len(kids) == 1 else None
 
 
+def auto_base_frame(bag: Any, odom_frame: str = "odom", tf: TfBuffer | None = None) -> str | None:
+    """The robot's base frame when nobody named it: the ``child_frame_id`` all Odometry topics
+    agree on (``/odom`` and ``/odometry/filtered`` both say ``base_footprint``), else the one
+    frame TF moves from ``odom_frame``; None when neither tells."""
+    _, table = _topic_table(bag)
+    kids = set()
+    for topic in sorted(t for t, ty in table.items() if ty in ODOM_TYPES):
+        msg = _first(bag, topic)
+        if msg is not None and msg.child_frame_id:
+            kids.add(str(msg.child_frame_id).lstrip("/"))
+    if len(kids) == 1:
+        return kids.pop()
+    return _child_of(tf, odom_frame.lstrip("/"))
+
+
 def resolve_frames(bag: Any, frames: FramesConfig, topics: Topics, tf: TfBuffer | None = None) -> Frames:
     """Frame names for the chosen topics.
 
@@ -217,4 +232,53 @@ def role_lines(t: Topics, f: Frames | None) -> list[str]:
             name = getattr(f, role)
             how = f.sources.get(role, "")
             lines.append(f"{role + ' frame':<13} {name or '-'}" + (f"  ({how})" if how and name else ""))
+    return lines
+
+
+def tf_tree(bag: Any, tf: TfBuffer | None = None) -> list[str]:
+    """One line per TF edge: ``parent → child  static`` or ``parent → child  dynamic 20.0 Hz``."""
+    buf = tf if tf is not None else bag.read_tf()
+    lines = []
+    for parent, child, static, n in buf.edges():
+        if static:
+            lines.append(f"{parent} → {child}  static")
+            continue
+        rng = buf.time_range(parent, child)
+        dur = (rng[1] - rng[0]) * 1e-9 if rng else 0.0
+        rate = (n - 1) / dur if dur > 0 and n > 1 else 0.0
+        lines.append(f"{parent} → {child}  dynamic {rate:.1f} Hz")
+    return lines
+
+
+def describe_roles(bag: Any, cfg: Any) -> list[str]:
+    """``bag info``'s extra lines: the TF tree, then the topic and frame each role would use
+    (or, per role, the one-line reason it cannot be chosen). ``cfg``: a full Config."""
+    lines: list[str] = []
+    tf = bag.read_tf() if bag.topics_of_type(*TF_TYPES) else None
+    tree = tf_tree(bag, tf) if tf is not None else []
+    lines.append("TF tree" + ("" if tree else ": none (no /tf or /tf_static)"))
+    lines.extend(f"  {row}" for row in tree)
+    lines.append("roles")
+    chosen: dict[str, Any] = {}
+    odom_from_tf = False
+    for role in ("scan", "odom", "image"):
+        try:
+            t = resolve_topics(bag, cfg.topics, need=(role,))
+        except BagError as e:
+            lines.append(f"  {role:<6} topic  -  ({e})")
+            continue
+        chosen[role] = getattr(t, role)
+        odom_from_tf = odom_from_tf or t.odom_from_tf
+        name = "TF odom→base" if role == "odom" and t.odom_from_tf else chosen[role]
+        lines.append(f"  {role:<6} topic  {name}")
+    topics = Topics(chosen.get("scan"), chosen.get("odom"), chosen.get("image"), odom_from_tf)
+    try:
+        f = resolve_frames(bag, cfg.frames, topics, tf)
+    except (BagError, ConfigError) as e:
+        lines.append(f"  frames: {e}")
+        return lines
+    for role in ("map", "odom", "base", "laser", "camera"):
+        name = getattr(f, role)
+        how = f.sources.get(role, "")
+        lines.append(f"  {role:<6} frame  {name or '-'}" + (f"  ({how})" if how and name else ""))
     return lines

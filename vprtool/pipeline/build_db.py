@@ -36,7 +36,8 @@ from vprtool.core.geometry import interpolate_pose
 from vprtool.core.sparsify import Sparsifier
 from vprtool.core.tf import TfBuffer
 from vprtool.errors import BagError, DatabaseError, TfError
-from vprtool.io.bags import IMAGE_TYPES, ODOM_TYPES, POSE_TYPES, TF_TYPES, BagReader, decode_image, open_bag
+from vprtool.io.bag_types import DECODER_NOISE
+from vprtool.io.bags import ODOM_TYPES, POSE_TYPES, TF_TYPES, BagReader, decode_image, open_bag
 from vprtool.io.database import (
     DatabaseWriter,
     EmbeddingCache,
@@ -45,6 +46,12 @@ from vprtool.io.database import (
     read_meta,
 )
 from vprtool.io.database import load_database as _load_database
+from vprtool.io.mounts import MountTf, camera_yaw, mount_tf_from_bag
+from vprtool.io.odometry import message_time
+from vprtool.io.roles import auto_base_frame, resolve_topics
+
+#: ``database.base_frame``'s default; an unchanged value means "not given" (auto-detect).
+OLD_BASE_DEFAULT = "base_link"
 
 PoseArray = NDArray[np.float64]
 # Images closer in time than this fraction of the rate period are dropped; the slack keeps a
@@ -65,6 +72,7 @@ class BuildDbResult:
     out_dir: Path
     images_seen: int = 0  # messages on the image topic
     skipped_rate: int = 0  # dropped by the rate limit
+    out_of_order: int = 0  # stamp earlier than the image before it (clock jump); not dropped for that
     corrupt: int = 0  # undecodable images (skipped)
     skipped_no_pose: int = 0  # no pose within pose_tolerance_s (skipped)
     with_pose: int = 0  # decodable images with a pose
@@ -75,6 +83,10 @@ class BuildDbResult:
     dtype: str = "float32"
     image_topic: str = ""
     pose_source: str = ""
+    base_frame: str = ""
+    camera_yaw: float = 0.0  # rad, camera heading relative to the base (added to every pose's yaw)
+    camera_mount: str = ""  # where camera_yaw came from
+    decoder_messages: str = ""  # codec complaints caught off stderr, one line
     seconds: dict[str, float] = field(default_factory=dict)
 
     def summary_rows(self) -> list[tuple[str, str]]:
@@ -83,9 +95,12 @@ class BuildDbResult:
         return [
             ("image topic", self.image_topic),
             ("pose source", self.pose_source),
+            ("camera mount", self.camera_mount),
             ("images seen", str(self.images_seen)),
+            ("out of order (clock went back)", str(self.out_of_order)),
             ("skipped (rate limit)", str(self.skipped_rate)),
-            ("skipped (corrupt)", str(self.corrupt)),
+            ("skipped (corrupt images)", str(self.corrupt)),
+            *([("decoder messages", self.decoder_messages)] if self.decoder_messages else []),
             ("skipped (no pose)", str(self.skipped_no_pose)),
             ("with pose", str(self.with_pose)),
             ("kept after sparsification", str(self.kept)),
@@ -285,6 +300,8 @@ def _recipe(bag_path: Path, cfg: Config) -> dict[str, Any]:
     return {
         "source_bag": str(Path(bag_path).resolve()),
         "database": dataclasses.asdict(cfg.database),
+        "topics": dataclasses.asdict(cfg.topics),
+        "frames": dataclasses.asdict(cfg.frames),
         "model": {
             "backbone": cfg.model.backbone,
             "weights": str(Path(weights).expanduser().resolve()) if weights else None,
@@ -309,7 +326,9 @@ def _check_output(out_dir: Path, recipe: dict[str, Any], force: bool) -> bool:
         ) from None
     if meta.get("recipe") != recipe:
         old = meta.get("recipe", {}) or {}
-        what = [k for k in ("source_bag", "database", "model") if old.get(k) != recipe.get(k)]
+        what = [
+            k for k in ("source_bag", "database", "topics", "frames", "model") if old.get(k) != recipe.get(k)
+        ]
         raise DatabaseError(
             f"{out_dir} already holds a different database (differs in: {', '.join(what) or 'format'}); "
             "choose another --out or pass --force to replace it"
@@ -336,6 +355,52 @@ def _seed_cache_from(out_dir: Path, cache: EmbeddingCache) -> int:
     for i in range(db.n):
         cache.seed(cache.key(db.image_path(i).read_bytes()), np.asarray(db.descriptors[i], dtype=np.float32))
     return db.n
+
+
+# --------------------------------------------------------------------------- roles
+
+
+def _image_topic(bag: BagReader, cfg: Config) -> str:
+    """``topics.image`` (``--image-topic``), else the old ``database.image_topic``, else auto."""
+    given = cfg.topics.image or cfg.database.image_topic
+    chosen = resolve_topics(bag, dataclasses.replace(cfg.topics, image=given), need=("image",)).image
+    assert chosen is not None
+    return chosen
+
+
+def _map_base(bag: BagReader, cfg: Config) -> tuple[str, str]:
+    """Map and base frame: ``frames.*`` (``--base-frame``), else the old ``database.*_frame``
+    when changed from its default, else auto-detected (odometry child frame, TF), else the
+    old defaults."""
+    d, f = cfg.database, cfg.frames
+    map_frame = f.map or d.map_frame
+    base = f.base or (d.base_frame if d.base_frame != OLD_BASE_DEFAULT else None)
+    if base is None:
+        base = auto_base_frame(bag, f.odom or "odom")
+    if base is None and bag.topics_of_type(*TF_TYPES):
+        base = auto_base_frame(bag, f.odom or "odom", bag.read_tf())
+    return map_frame.lstrip("/"), (base or OLD_BASE_DEFAULT).lstrip("/")
+
+
+def _camera(bag: BagReader, cfg: Config, topic: str, base: str, tf: MountTf | None) -> tuple[float, str]:
+    """``(camera yaw in the base frame, description)``: ``frames.camera_pose``, else TF at the
+    first image. A bag without the camera's transform keeps yaw 0 and says so (a database is
+    still useful when the camera looks forward); give the mount with
+    ``--set frames.camera_pose=x,y,yaw``."""
+    first = next(iter(bag.messages(topic, decode_images=False)), None)
+    cam = cfg.frames.camera or (str(first[2].frame_id) if first is not None else "")
+    t = int(first[2].t_ns or first[1]) if first is not None else 0
+    if tf is None and not cfg.frames.camera_pose and bag.topics_of_type(*TF_TYPES):
+        tf = mount_tf_from_bag(bag)
+    try:
+        yaw = camera_yaw(tf, base, cam, t, cfg.frames.camera_pose)
+    except TfError:
+        return 0.0, (
+            f"no TF {base}→{cam}: headings assume a forward-looking camera "
+            "(give it with --set frames.camera_pose=x,y,yaw)"
+        )
+    src = "frames.camera_pose" if cfg.frames.camera_pose else f"TF {base}→{cam or base}"
+    return yaw, f"yaw {math.degrees(yaw):+.1f}° ({src})"
 
 
 # --------------------------------------------------------------------------- main
@@ -377,7 +442,7 @@ def build_db(
     replace = _check_output(out_dir, recipe, force)
 
     with open_bag(bag_path) as bag:
-        topic = bag.resolve_topic(d.image_topic, IMAGE_TYPES, "image")
+        topic = _image_topic(bag, cfg)
         res.image_topic = topic
         total = bag.topics[topic].count
         if total == 0:
@@ -394,12 +459,18 @@ def build_db(
         report("poses", 0, None)
         tol_ns = int(round(d.pose_tolerance_s * 1e9))
         lookup: _TfPoses | _TopicPoses
+        map_frame, base_frame = _map_base(bag, cfg)
+        res.base_frame = base_frame
+        mtf: MountTf | None = None
         if d.pose_source == "tf":
-            lookup = _TfPoses(bag, d.map_frame, d.base_frame, tol_ns)
+            lookup = _TfPoses(bag, map_frame, base_frame, tol_ns)
             res.pose_source = f"tf {lookup.chain}"
+            mtf = MountTf(lookup.buf, {})
         else:
-            lookup = _TopicPoses(bag, d.pose_source, d.map_frame, tol_ns)
+            lookup = _TopicPoses(bag, d.pose_source, map_frame, tol_ns)
             res.pose_source = f"topic {d.pose_source}"
+        res.camera_yaw, res.camera_mount = _camera(bag, cfg, topic, base_frame, mtf)
+        noise_before = DECODER_NOISE.lines
         report("poses", 1, 1)
         sec["poses"] = time.perf_counter() - t0
 
@@ -435,8 +506,13 @@ def build_db(
                 res.images_seen += 1
                 if res.images_seen % 16 == 0 or res.images_seen == total:
                     report("extract", res.images_seen, total)
-                t = int(img.t_ns) or int(t_rec)
+                t = message_time(t_rec, img, cfg.frames.time_source)
                 first_t = t if first_t is None else min(first_t, t)
+                if t < last_img_t:
+                    # A clock that jumped back: counted as such, and the rate limit starts
+                    # again from here instead of dropping everything until the clock catches up.
+                    res.out_of_order += 1
+                    last_t = None
                 last_img_t = max(last_img_t, t)
                 if period_ns and last_t is not None and t - last_t < period_ns * (1.0 - RATE_SLACK):
                     res.skipped_rate += 1
@@ -452,6 +528,9 @@ def build_db(
                     continue
                 res.with_pose += 1
                 x, y, yaw = (float(v) for v in pose)
+                # The database heading is where the camera looked: a camera yawed on the base
+                # turns every heading (relocalize takes the query camera's yaw off again).
+                yaw = math.remainder(yaw + res.camera_yaw, 2.0 * math.pi)
                 if not sparsifier.offer(x, y, yaw):
                     continue
                 data, ext = image_bytes_and_ext(img.format, img.encoded, img.rgb)
@@ -471,6 +550,15 @@ def build_db(
             report("extract", res.images_seen, total)
             sec["extract"] = time.perf_counter() - t_loop - sec["embed"]
             res.kept = len(descs)
+            noise = DECODER_NOISE.lines - noise_before
+            if noise:
+                res.decoder_messages = f"{noise} (first: {DECODER_NOISE.first})"
+            tried = res.images_seen - res.skipped_rate
+            if res.kept == 0 and tried > 0 and res.corrupt == tried:
+                raise DatabaseError(
+                    f"all {res.corrupt} images considered on {topic} are corrupt images (they cannot be "
+                    "decoded); check the recording, or choose another --image-topic"
+                )
             if res.kept == 0:
                 span = f"images {(first_t or 0) * 1e-9:.3f}…{last_img_t * 1e-9:.3f} s"
                 raise DatabaseError(
@@ -494,13 +582,16 @@ def build_db(
                 },
                 "image_topic": topic,
                 "pose_source": d.pose_source,
-                "map_frame": d.map_frame,
-                "base_frame": d.base_frame,
+                "map_frame": map_frame,
+                "base_frame": base_frame,
+                "heading": "camera",  # yaw = base yaw + camera_yaw
+                "camera_yaw": res.camera_yaw,
                 "rate_hz": d.rate_hz,
                 "pose_tolerance_s": d.pose_tolerance_s,
                 "thresholds": {"min_dist": d.min_dist, "min_yaw_deg": d.min_yaw_deg},
                 "counts": {
                     "images_seen": res.images_seen,
+                    "out_of_order": res.out_of_order,
                     "skipped_rate": res.skipped_rate,
                     "corrupt": res.corrupt,
                     "skipped_no_pose": res.skipped_no_pose,
@@ -529,12 +620,13 @@ def dense_poses(bag_path: str | os.PathLike[str], cfg: Config) -> NDArray[np.flo
     tol_ns = int(round(d.pose_tolerance_s * 1e9))
     out: list[NDArray[np.float64]] = []
     with open_bag(bag_path) as bag:
-        topic = bag.resolve_topic(d.image_topic, IMAGE_TYPES, "image")
+        topic = _image_topic(bag, cfg)
+        map_frame, base_frame = _map_base(bag, cfg)
         lookup: _TfPoses | _TopicPoses
         if d.pose_source == "tf":
-            lookup = _TfPoses(bag, d.map_frame, d.base_frame, tol_ns)
+            lookup = _TfPoses(bag, map_frame, base_frame, tol_ns)
         else:
-            lookup = _TopicPoses(bag, d.pose_source, d.map_frame, tol_ns)
+            lookup = _TopicPoses(bag, d.pose_source, map_frame, tol_ns)
         for _, t_rec, img in bag.messages(topic, decode_images=False):
             pose = lookup(int(img.t_ns) or int(t_rec))
             if pose is not None:

@@ -40,12 +40,13 @@ from vprtool.sim.lidar import LidarModel
 from vprtool.sim.mapbuild import OccupancyMapper
 from vprtool.sim.odometry import SlamError
 from vprtool.sim.record import (
-    Rig,
+    PROFILES,
     RunContent,
     RunStreams,
     ViconSetup,
     ground_truth,
     record_run,
+    rig_for_profile,
     write_ground_truth,
 )
 from vprtool.sim.robot import (
@@ -125,6 +126,8 @@ def _check(cfg: SimConfig) -> None:
         raise SimError(f"sim.camera_rate_hz must be within 0.1 .. 30 Hz, got {cfg.camera_rate_hz}")
     if len(cfg.odom_alphas) != 4 or any(not (0.0 <= a <= 1.0) for a in cfg.odom_alphas):
         raise SimError(f"sim.odom_alphas must be four numbers in [0, 1], got {cfg.odom_alphas}")
+    if cfg.profile not in PROFILES:
+        raise SimError(f"sim.profile must be one of {', '.join(PROFILES)}, got {cfg.profile!r}")
 
 
 def _bag_name(name: str, fmt: str) -> str:
@@ -213,7 +216,7 @@ def simulate(
     timings["world_s"] = time.perf_counter() - t
     report("world", 1, 1)
 
-    rig = Rig()
+    rig = rig_for_profile(cfg.profile)
     lidar = LidarModel(z=rig.laser[3])
     camera = CameraModel(cfg.image_width, cfg.image_height, z=rig.camera[3])
     alphas = [float(a) for a in cfg.odom_alphas]
@@ -384,6 +387,7 @@ def simulate(
             "gt_format": cfg.gt_format,
             "gt_frame": "vicon",
             "start_time_ns": EPOCH_NS,
+            "profile": rig.profile,
             "topics": rig.topics(),
             "frames": rig.frames(),
             "sim": dataclasses.asdict(cfg),

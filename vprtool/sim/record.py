@@ -10,6 +10,7 @@ Vicon world frame offset from ``map``.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -56,15 +57,21 @@ class Rig:
     base_frame: str = "base_link"
     laser_frame: str = "laser"
     camera_frame: str = "camera"
+    # More Odometry topics carrying the same poses (an EKF's /odometry/filtered beside /odom).
+    extra_odom_topics: tuple[str, ...] = ()
+    profile: str = "default"
 
     def topics(self) -> dict[str, str]:
-        return {
+        out = {
             "scan": self.scan_topic,
             "odom": self.odom_topic,
             "image": self.image_topic,
             "tf": "/tf",
             "tf_static": "/tf_static",
         }
+        for i, t in enumerate(self.extra_odom_topics):
+            out[f"odom_extra_{i}"] = t
+        return out
 
     def frames(self) -> dict[str, str]:
         return {
@@ -74,6 +81,35 @@ class Rig:
             "laser": self.laser_frame,
             "camera": self.camera_frame,
         }
+
+
+#: Robot setups ``vprtool sim --profile`` can record.
+PROFILES: tuple[str, ...] = ("default", "nav2")
+
+
+def rig_for_profile(profile: str) -> Rig:
+    """The rig of a profile: ``default`` (our own frames) or ``nav2``.
+
+    ``nav2`` records the way a TurtleBot under Nav2 does: base frame ``base_footprint``, the
+    lidar on ``base_scan`` turned by pi (facing backwards) and offset from the base, the camera
+    on ``/oak/rgb/image_raw/compressed`` in ``oak_rgb_camera_frame`` yawed 0.35 rad to the
+    left, and the odometry on both ``/odom`` and an EKF's ``/odometry/filtered``.
+    """
+    if profile == "default":
+        return Rig()
+    if profile == "nav2":
+        return Rig(
+            laser=(-0.064, 0.012, math.pi, 0.38),
+            camera=(0.09, -0.03, 0.35, 0.30),
+            image_topic="/oak/rgb/image_raw/compressed",
+            raw_image_topic="/oak/rgb/image_raw",
+            base_frame="base_footprint",
+            laser_frame="base_scan",
+            camera_frame="oak_rgb_camera_frame",
+            extra_odom_topics=("/odometry/filtered",),
+            profile="nav2",
+        )
+    raise ValueError(f"unknown rig profile {profile!r}; choose one of {', '.join(PROFILES)}")
 
 
 @dataclass
@@ -232,20 +268,19 @@ def record_run(
             kind, i, t = int(ev_k[e]), int(ev_i[e]), int(ev_t[e])
             if kind == 0:
                 x, y, yaw = odo.poses[i]
-                bag.write_odometry(
-                    rig.odom_topic,
-                    Odometry(
-                        t,
-                        rig.odom_frame,
-                        rig.base_frame,
-                        float(x),
-                        float(y),
-                        float(yaw),
-                        float(odo.vx[i]),
-                        0.0,
-                        float(odo.wz[i]),
-                    ),
+                odom_msg = Odometry(
+                    t,
+                    rig.odom_frame,
+                    rig.base_frame,
+                    float(x),
+                    float(y),
+                    float(yaw),
+                    float(odo.vx[i]),
+                    0.0,
+                    float(odo.wz[i]),
                 )
+                for odom_topic in (rig.odom_topic, *rig.extra_odom_topics):
+                    bag.write_odometry(odom_topic, odom_msg)
                 tfs = [Transform(t, rig.odom_frame, rig.base_frame, float(x), float(y), float(yaw))]
                 if m2o is not None:
                     mx, my, myaw = m2o[i]

@@ -1,0 +1,207 @@
+"""``vprtool check BAG [--map MAP] [--db DB]``: a preflight before build-db, relocalize, detect.
+
+It resolves what every command would use — topics, frames, sensor mounts, odometry — and
+reports, for each of build-db, relocalize and detect, whether the bag can serve it. Each
+problem is one line that says what is wrong and how to fix it. With ``--map`` and ``--db`` it
+also checks that the database's poses lie in the map's free space (a database built in another
+building, or in another map frame, is an error).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vprtool.config import Config
+from vprtool.core.spin import find_spins
+from vprtool.errors import BagError, ConfigError, DatabaseError, MapError, TfError
+from vprtool.io.bags import open_bag
+from vprtool.io.mounts import Mount, camera_yaw, laser_mount, mount_tf_from_bag
+from vprtool.io.odometry import OdomTrack, read_odometry
+from vprtool.io.roles import Frames, Topics, resolve_frames, resolve_topics, tf_tree
+
+COMMANDS = ("build-db", "relocalize", "detect")
+#: Share of database poses that must fall on free map cells (SLAM maps leave some poses on
+#: unknown or inflated cells near walls; a database of another building has almost none).
+DB_FREE_SHARE = 0.8
+
+
+@dataclass
+class CheckResult:
+    """What ``check`` found. ``info``: ``(label, value)`` rows; ``problems``: one line each,
+    with the fix; ``serves``: command → whether the bag can serve it."""
+
+    bag: Path
+    info: list[tuple[str, str]] = field(default_factory=list)
+    problems: list[str] = field(default_factory=list)
+    serves: dict[str, bool] = field(default_factory=dict)
+
+    @property
+    def usable(self) -> bool:
+        """The bag serves at least one command and nothing given alongside it (map, db) is wrong."""
+        return any(self.serves.values()) and not any(
+            p.startswith(("map:", "database:")) for p in self.problems
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "bag": str(self.bag),
+            "usable": self.usable,
+            "serves": dict(self.serves),
+            "info": [list(r) for r in self.info],
+            "problems": list(self.problems),
+        }
+
+
+def _role(bag: Any, cfg: Config, role: str, res: CheckResult) -> Topics | None:
+    try:
+        return resolve_topics(bag, cfg.topics, need=(role,))
+    except BagError as e:
+        res.problems.append(f"{role}: {e}")
+        return None
+
+
+def check(
+    bag_path: str | os.PathLike[str],
+    cfg: Config,
+    map_yaml: str | os.PathLike[str] | None = None,
+    db_dir: str | os.PathLike[str] | None = None,
+) -> CheckResult:
+    """Preflight one bag (and optionally a map and a database); never raises for a problem in
+    the bag's content, only for a bag that cannot be opened at all (BagError)."""
+    res = CheckResult(Path(bag_path))
+    with open_bag(bag_path) as bag:
+        res.info.append(("bag", f"{bag.path} ({bag.storage}, {bag.duration_s:.1f} s)"))
+        scan_t, odom_t, image_t = (_role(bag, cfg, r, res) for r in ("scan", "odom", "image"))
+        topics = Topics(
+            scan_t.scan if scan_t else None,
+            odom_t.odom if odom_t else None,
+            image_t.image if image_t else None,
+            bool(odom_t and odom_t.odom_from_tf),
+        )
+        res.info.append(("scan topic", topics.scan or "-"))
+        res.info.append(("odometry", (odom_t.odom or "TF odom→base") if odom_t else "-"))
+        res.info.append(("image topic", topics.image or "-"))
+        mtf = mount_tf_from_bag(bag)
+        frames: Frames | None = None
+        try:
+            frames = resolve_frames(bag, cfg.frames, topics, mtf.buf)
+        except (BagError, ConfigError) as e:
+            res.problems.append(f"frames: {e}")
+        for row in tf_tree(bag, mtf.buf):
+            res.info.append(("tf", row))
+        track: OdomTrack | None = None
+        mount: Mount | None = None
+        if frames is not None:
+            for role in ("map", "odom", "base", "laser", "camera"):
+                res.info.append((f"{role} frame", getattr(frames, role) or "-"))
+            if odom_t is not None:
+                try:
+                    track = read_odometry(
+                        bag, topics.odom, frames.odom, frames.base, cfg.frames.time_source, mtf.buf
+                    )
+                    res.info.append(("odometry samples", f"{len(track)} ({track.source})"))
+                    if track.report():
+                        res.problems.append(f"odometry: {track.report()}")
+                except (BagError, ConfigError) as e:
+                    res.problems.append(f"odometry: {e}")
+            if topics.scan is not None:
+                first = next(iter(bag.messages([topics.scan])), None)
+                if first is None:
+                    res.problems.append(f"scan: topic {topics.scan} has no messages; record the lidar")
+                else:
+                    try:
+                        mount = laser_mount(
+                            mtf, frames.base, frames.laser, first[2].t_ns, cfg.frames.laser_pose
+                        )
+                        res.info.append(("laser mount", mount.describe()))
+                    except (TfError, ConfigError) as e:
+                        res.problems.append(f"laser mount: {e}")
+            if topics.image is not None:
+                first_img = next(iter(bag.messages([topics.image], decode_images=False)), None)
+                if first_img is not None:
+                    try:
+                        yaw = camera_yaw(
+                            mtf, frames.base, frames.camera, first_img[2].t_ns, cfg.frames.camera_pose
+                        )
+                        res.info.append(("camera yaw", f"{math.degrees(yaw):+.1f}°"))
+                    except (TfError, ConfigError) as e:
+                        res.problems.append(f"camera mount: {e}")
+        spin_ok = False
+        if track is not None:
+            q = cfg.query
+            p = track.poses
+            spins = find_spins(track.t_ns, p[:, 0], p[:, 1], p[:, 2], q.spin_min_rate, q.spin_max_speed)
+            if spins:
+                s0 = spins[0]
+                t0 = (s0.start_ns - bag.start_ns) * 1e-9
+                t1 = (s0.end_ns - bag.start_ns) * 1e-9
+                res.info.append(("spin", f"{len(spins)} found; first {t0:.1f}…{t1:.1f} s"))
+                spin_ok = True
+            else:
+                res.info.append(("spin", "none"))
+                res.problems.append(
+                    "spin: no in-place turn found in the odometry; relocalize --mode vpr needs one, or give "
+                    "the query window with --start and --end"
+                )
+        # build-db needs the pose of the base in the map at the images
+        pose_ok = False
+        if frames is not None and topics.image is not None:
+            first_img = next(iter(bag.messages([topics.image], decode_images=False)), None)
+            if first_img is not None:
+                try:
+                    mtf.buf.tolerance_ns = int(cfg.database.pose_tolerance_s * 1e9)
+                    mtf.buf.lookup(frames.map, frames.base, first_img[2].t_ns or first_img[1])
+                    pose_ok = True
+                except TfError as e:
+                    if cfg.database.pose_source != "tf":
+                        pose_ok = cfg.database.pose_source in bag.topics
+                    else:
+                        res.problems.append(
+                            f"build-db poses: {e}; record map→odom (SLAM/AMCL), or use --pose-source TOPIC"
+                        )
+        moving = track is not None and mount is not None
+        res.serves["build-db"] = topics.image is not None and pose_ok
+        res.serves["relocalize"] = moving  # --mode global needs only scans, odometry and the mount
+        res.serves["detect"] = moving
+        if res.serves["relocalize"] and not (topics.image is not None and spin_ok):
+            res.info.append(("relocalize", "--mode global only (no images or no spin for --mode vpr)"))
+    if map_yaml is not None:
+        _check_map_db(res, Path(map_yaml), Path(db_dir) if db_dir is not None else None)
+    elif db_dir is not None:
+        res.problems.append("database: --db needs --map to check where its poses lie; add --map MAP")
+    return res
+
+
+def _check_map_db(res: CheckResult, map_yaml: Path, db_dir: Path | None) -> None:
+    from vprtool.io.database import load_database
+    from vprtool.io.maps import load_map
+
+    try:
+        grid = load_map(map_yaml)
+    except MapError as e:
+        res.problems.append(f"map: {e}")
+        return
+    w, h = grid.size_m
+    res.info.append(("map", f"{map_yaml} ({w:.1f} x {h:.1f} m, {grid.resolution:g} m/cell)"))
+    if db_dir is None:
+        return
+    try:
+        db = load_database(db_dir, mmap=True)
+    except DatabaseError as e:
+        res.problems.append(f"database: {e}")
+        return
+    xy = np.asarray(db.poses[:, :2], dtype=np.float64)
+    free = float(np.mean(grid.is_free(xy))) if len(xy) else 0.0
+    res.info.append(("database", f"{db_dir} ({db.n} images, {100 * free:.0f} % on free map cells)"))
+    if free < DB_FREE_SHARE:
+        res.problems.append(
+            f"database: only {100 * free:.0f} % of the {db.n} poses of {db_dir} lie in the free space of "
+            f"{map_yaml} (need {100 * DB_FREE_SHARE:.0f} %): the database was built in another building or "
+            "another map frame; rebuild it with build-db from a mapping bag of this map"
+        )
