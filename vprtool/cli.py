@@ -194,7 +194,7 @@ def bag_info(
         table.add_row(t.name, t.msgtype, str(t.count), f"{t.rate_hz:.2f}")
     out.print(table)
     for line in roles:
-        out.print(line, markup=False)
+        out.print(line, markup=False, soft_wrap=True)
 
 
 @app.command(
@@ -226,7 +226,7 @@ def check_cmd(
     for c in COMMANDS:
         out.print(f"{c:<11} {'yes' if res.serves.get(c) else 'no'}", markup=False)
     for p in res.problems:
-        out.print(f"problem: {p}", markup=False)
+        out.print(f"problem: {p}", markup=False, soft_wrap=True)
     out.print("usable" if res.usable else "not usable", markup=False)
     raise typer.Exit(0 if res.usable else 1)
 

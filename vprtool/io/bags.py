@@ -205,6 +205,15 @@ def _find_bag(path: Path) -> tuple[Path, Storage | None]:
     return path, _sniff(path)
 
 
+_ROLE_FLAGS = {
+    "laser scan": "--scan-topic",
+    "scan": "--scan-topic",
+    "odometry": "--odom-topic",
+    "odom": "--odom-topic",
+    "image": "--image-topic",
+}
+
+
 def _rate(count: int, duration_ns: int) -> float:
     if count < 2 or duration_ns <= 0:
         return 0.0
@@ -329,13 +338,14 @@ class BagReader:
         return [t.name for t in self.topics.values() if t.msgtype in want]
 
     def resolve_topic(self, topic: str | None, msgtypes: tuple[str, ...], what: str) -> str:
-        """The topic to read for ``what`` (e.g. "image", used in messages and ``--what-topic``).
+        """The topic to read for ``what`` ("laser scan", "odometry", "image": in messages, and picks the flag).
 
         Given ``topic``: it must exist with one of ``msgtypes``. None: the single topic of those
         types. Otherwise BagError listing the candidates.
         """
         cands = self.topics_of_type(*msgtypes)
-        flag = f"--{what.replace(' ', '-')}-topic"
+        # the flags every bag-reading command has (vprtool.io.roles); never a made-up one
+        flag = _ROLE_FLAGS.get(what, "--set topics.ROLE=TOPIC")
         types = ", ".join(msgtypes)
         if topic is not None:
             info = self.topics.get(topic)

@@ -29,6 +29,16 @@ ODOM_FROM_TF = "tf"
 TIME_SOURCES = ("header", "receive")
 
 
+class AmbiguousTopicError(BagError):
+    """Several topics fit a role; ``candidates`` (sorted) and ``flag`` pick one."""
+
+    def __init__(self, message: str, role: str, candidates: list[str], flag: str) -> None:
+        super().__init__(message)
+        self.role = role
+        self.candidates = candidates
+        self.flag = flag
+
+
 @dataclass(frozen=True)
 class Topics:
     """The chosen topics. ``odom`` is None when odometry comes from TF (``odom_from_tf``).
@@ -86,9 +96,12 @@ def _pick(path: str, table: dict[str, str], role: str, given: str | None) -> tup
     if not cands:
         others = ", ".join(f"{t} ({ty})" for t, ty in sorted(table.items())) or "none"
         raise BagError(f"no {what} topic in {path}: needs a {type_list} topic; topics in this bag: {others}")
-    raise BagError(
+    raise AmbiguousTopicError(
         f"several {what} topics in {path}: {', '.join(cands)}; choose one with {flag} {cands[0]}"
-        + (f" (or {flag} {cands[1]})" if len(cands) > 1 else "")
+        + (f" (or {flag} {cands[1]})" if len(cands) > 1 else ""),
+        role,
+        cands,
+        flag,
     )
 
 
@@ -205,11 +218,12 @@ def resolve_frames(bag: Any, frames: FramesConfig, topics: Topics, tf: TfBuffer 
     map_f = pick("map", None, "", "map")
     odom_f = pick("odom", o_frame, f"header of {topics.odom}", "odom")
     assert map_f is not None and odom_f is not None
-    if topics.odom_from_tf and not b_frame:
-        b_frame = _child_of(tf, odom_f)
-        how = f"TF {odom_f}→child"
-    else:
-        how = f"child_frame_id of {topics.odom}"
+    how = f"child_frame_id of {topics.odom}"
+    if not b_frame:
+        b_frame = auto_base_frame(bag, odom_f, tf)
+        how = f"TF {odom_f}→child" if topics.odom_from_tf or topics.odom is None else how
+        if topics.odom is None and not topics.odom_from_tf:
+            how = "child_frame_id of every odometry topic, or TF"
     base_f = pick("base", b_frame, how)
     if base_f is None:
         raise BagError(

@@ -9,6 +9,7 @@ building, or in another map frame, is an error).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from dataclasses import dataclass, field
@@ -23,7 +24,7 @@ from vprtool.errors import BagError, ConfigError, DatabaseError, MapError, TfErr
 from vprtool.io.bags import open_bag
 from vprtool.io.mounts import Mount, camera_yaw, laser_mount, mount_tf_from_bag
 from vprtool.io.odometry import OdomTrack, read_odometry
-from vprtool.io.roles import Frames, Topics, resolve_frames, resolve_topics, tf_tree
+from vprtool.io.roles import AmbiguousTopicError, Frames, Topics, resolve_frames, resolve_topics, tf_tree
 
 COMMANDS = ("build-db", "relocalize", "detect")
 #: Share of database poses that must fall on free map cells (SLAM maps leave some poses on
@@ -40,18 +41,20 @@ class CheckResult:
     info: list[tuple[str, str]] = field(default_factory=list)
     problems: list[str] = field(default_factory=list)
     serves: dict[str, bool] = field(default_factory=dict)
+    needs_choice: bool = False  # several topics fit a role: a flag must pick one
 
     @property
     def usable(self) -> bool:
-        """The bag serves at least one command and nothing given alongside it (map, db) is wrong."""
-        return any(self.serves.values()) and not any(
-            p.startswith(("map:", "database:")) for p in self.problems
-        )
+        """The bag serves at least one command as it stands (no choice left to a flag) and
+        nothing given alongside it (map, database) is wrong."""
+        bad_inputs = any(p.startswith(("map:", "database:")) for p in self.problems)
+        return any(self.serves.values()) and not self.needs_choice and not bad_inputs
 
     def to_dict(self) -> dict[str, Any]:
         return {
             "bag": str(self.bag),
             "usable": self.usable,
+            "needs_choice": self.needs_choice,
             "serves": dict(self.serves),
             "info": [list(r) for r in self.info],
             "problems": list(self.problems),
@@ -61,6 +64,12 @@ class CheckResult:
 def _role(bag: Any, cfg: Config, role: str, res: CheckResult) -> Topics | None:
     try:
         return resolve_topics(bag, cfg.topics, need=(role,))
+    except AmbiguousTopicError as e:
+        # Go on with the first candidate so the rest of the bag is checked too; the problem
+        # line says which flag makes the choice for real.
+        res.problems.append(f"{role}: {e}")
+        res.needs_choice = True
+        return resolve_topics(bag, dataclasses.replace(cfg.topics, **{role: e.candidates[0]}), need=(role,))
     except BagError as e:
         res.problems.append(f"{role}: {e}")
         return None
