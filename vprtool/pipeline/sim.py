@@ -158,7 +158,9 @@ def simulate(
     if out_dir.exists() and not out_dir.is_dir():
         raise SimError(f"{out_dir} exists and is not a folder; choose another output folder")
     if out_dir.exists() and any(out_dir.iterdir()) and not overwrite:
-        raise SimError(f"{out_dir} already exists and is not empty; remove it or choose another output folder")
+        raise SimError(
+            f"{out_dir} already exists and is not empty; remove it or choose another output folder"
+        )
     if out_dir.exists() and not any(out_dir.iterdir()):
         out_dir.rmdir()
     raw = cfg.raw_images if raw_images is None else raw_images
