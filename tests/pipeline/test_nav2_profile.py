@@ -1,0 +1,110 @@
+"""`vprtool sim --profile nav2`: bags shaped like a TurtleBot under Nav2 (base_footprint, a
+lidar facing backwards and offset, a yawed camera on another topic, /odom and
+/odometry/filtered) go through build-db and relocalize as well as our own profile's."""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.pipeline.conftest import small_cfg
+from tests.pipeline.test_build_db import Tiny
+from vprtool.config import SimConfig, load_config
+from vprtool.core.geometry import angle_diff
+from vprtool.io.bags import open_bag
+from vprtool.io.database import load_database
+from vprtool.io.groundtruth import read_trajectory
+from vprtool.models import BACKBONES
+from vprtool.pipeline.build_db import build_db
+from vprtool.pipeline.sim import simulate
+from vprtool.sim.world import RouteParams
+
+CAMERA_YAW = 0.35  # rad, the nav2 rig's camera (vprtool.sim.record.rig_for_profile)
+
+
+@pytest.fixture(scope="module")
+def small_nav2(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("nav2s") / "sim"
+    cfg = SimConfig(world="lab", trials=1, env="static", image_width=64, image_height=48, profile="nav2")
+    simulate(out, cfg, seed=5, route=RouteParams(spacing=4.0, spin_every=2, max_waypoints=3))
+    return out
+
+
+@pytest.fixture()
+def tiny() -> Iterator[None]:
+    BACKBONES["tiny"] = Tiny
+    yield
+    BACKBONES.pop("tiny", None)
+
+
+def test_nav2_bags_look_like_a_turtlebot(small_nav2: Path) -> None:
+    manifest = json.loads((small_nav2 / "manifest.json").read_text())
+    assert manifest["profile"] == "nav2" and manifest["frames"]["base"] == "base_footprint"
+    with open_bag(small_nav2 / "bags" / "mapping") as bag:
+        assert {"/odom", "/odometry/filtered", "/scan", "/oak/rgb/image_raw/compressed"} <= set(bag.topics)
+        tf = bag.read_tf()
+        laser = tf.lookup("base_footprint", "base_scan", bag.start_ns)
+        cam = tf.lookup("base_footprint", "oak_rgb_camera_frame", bag.start_ns)
+        a = [m for _, _, m in bag.messages("/odom")]
+        b = [m for _, _, m in bag.messages("/odometry/filtered")]
+    np.testing.assert_allclose(laser, [-0.064, 0.012, math.pi], atol=1e-9)
+    assert cam[2] == pytest.approx(CAMERA_YAW)
+    assert len(a) == len(b) and a[5].x == b[5].x and a[5].child_frame_id == "base_footprint"
+
+
+def test_build_db_headings_are_where_the_camera_looked(small_nav2: Path, tmp_path: Path, tiny: None) -> None:
+    # base_footprint is found from the odometry's child frame; no --base-frame needed
+    res = build_db(
+        small_nav2 / "bags" / "mapping", tmp_path / "db", load_config("default", ["model.backbone=tiny"])
+    )
+    assert res.base_frame == "base_footprint" and res.camera_yaw == pytest.approx(CAMERA_YAW)
+    db = load_database(tmp_path / "db")
+    assert db.meta["camera_yaw"] == pytest.approx(CAMERA_YAW) and db.meta["heading"] == "camera"
+    truth = read_trajectory(small_nav2 / "truth" / "trajectories" / "mapping.csv")
+    true_yaw = truth.interpolate(db.t_ns, tolerance_ns=int(1e8))[:, 2]
+    # every database heading is the true base heading turned by the camera's yaw (+ SLAM error)
+    off = angle_diff(db.poses[:, 2], true_yaw)
+    assert np.median(off) == pytest.approx(CAMERA_YAW, abs=0.03)
+    assert np.percentile(np.abs(off - CAMERA_YAW), 90) < 0.06
+
+
+# --- end to end: needs relocalize to use vprtool.io.roles / mounts / odometry -----------------
+
+
+@pytest.fixture(scope="module")
+def nav2_lab(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The lab of tests/pipeline/conftest.py (same seed, route and config), nav2 profile."""
+    out = tmp_path_factory.mktemp("nav2lab") / "sim"
+    simulate(
+        out, small_cfg(**{"sim.profile": "nav2"}).sim, seed=11, route=RouteParams(spacing=2.5, spin_every=1)
+    )
+    return out
+
+
+def test_nav2_relocalizes_as_well_as_the_default_profile(nav2_lab: Path, tmp_path: Path) -> None:
+    from tests.pipeline.test_relocalize import _truth_at
+    from vprtool.pipeline.relocalize import relocalize
+
+    db = tmp_path / "db"
+    build_db(nav2_lab / "bags" / "mapping", db, small_cfg())
+    cfg = small_cfg(**{"topics.odom": "/odom"})
+    results = relocalize(
+        [nav2_lab / "manifest.json"], nav2_lab / "map.yaml", tmp_path / "runs", db, "vpr", cfg, plots=False
+    )
+    assert len(results) == 4
+    good = []
+    for r in results:
+        ok = False
+        if r.converged:
+            t = _truth_at(nav2_lab, r.name, r.final_pose["t_s"], r.bag_start_ns)
+            err = math.hypot(r.final_pose["x"] - t[0], r.final_pose["y"] - t[1])
+            yaw = abs(math.remainder(r.final_pose["yaw"] - t[2], 2 * math.pi))
+            ok = err < 0.3 and yaw < math.radians(15)
+        good.append(ok)
+    # the same bar as test_relocalize.test_vpr_mode_converges_close_to_the_truth
+    assert all(good), [(r.name, r.converged, r.final_pose) for r in results]
