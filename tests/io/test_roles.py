@@ -95,3 +95,21 @@ def test_no_odometry_topic_falls_back_to_tf_and_says_so(tmp_path: Path) -> None:
             resolve_topics(bag, TopicsConfig())
         with pytest.raises(BagError, match="no laser scan topic|no /tf topic"):
             resolve_topics(bag, TopicsConfig(odom="tf"))
+
+
+def test_bag_info_prints_the_tf_tree_and_roles(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from vprtool.cli import main
+
+    path = _write(tmp_path / "b", odom_topics=("/odom", "/odometry/filtered"))
+    assert main(["bag", "info", str(path)]) == 0
+    text = capsys.readouterr().out
+    assert "base_footprint → laser  static" in text
+    assert "odom → base_footprint  dynamic 10.0 Hz" in text
+    assert "choose one with --odom-topic /odom" in text  # the odometry role needs a choice
+    assert (
+        main(["bag", "info", str(path), "--odom-topic", "/odometry/filtered", "--base-frame", "base_link"])
+        == 0
+    )
+    text = capsys.readouterr().out
+    assert "odom   topic  /odometry/filtered" in text
+    assert "base   frame  base_link  (given)" in text and "laser  frame  laser  (header of /scan)" in text
