@@ -42,6 +42,8 @@ def test_interpolates_and_refuses_gaps_and_ends() -> None:
     np.testing.assert_allclose(tr.at_or_none(1_100_000_000 + ODOM_TOLERANCE_NS), [4, 0, -3.1])
     with pytest.raises(BagError, match="no odometry .*within 0.2 s"):
         tr.at([100_000_000, 600_000_000])
+    with pytest.raises(ValueError):  # what deskew catches
+        tr.at(600_000_000)
 
 
 def test_topic_and_tf_give_the_same_track(tmp_path: Path) -> None:

@@ -36,6 +36,11 @@ from vprtool.io.bag_types import TF_TYPES, fill_scan_timing
 ODOM_TOLERANCE_NS = 200_000_000
 
 
+class OdometryGapError(BagError, ValueError):
+    """A time without odometry within the tolerance. A ValueError too, so code written for
+    :meth:`vprtool.core.trajectory.Trajectory.interpolate` (deskew) catches it unchanged."""
+
+
 def message_time(t_rec: int, msg: Any, time_source: str) -> int:
     """The time (ns) a message counts at: its header stamp, or the record time ``t_rec``.
 
@@ -89,12 +94,13 @@ class OdomTrack:
         return np.asarray(np.minimum(left, right) <= self.tolerance_ns)
 
     def at(self, t_ns: ArrayLike) -> NDArray[np.float64]:
-        """Poses ``(m, 3)`` at the times ``t_ns`` (ns). Raises BagError for an uncovered time."""
+        """Poses ``(m, 3)`` at the times ``t_ns`` (ns). Raises OdometryGapError (a BagError and a
+        ValueError) for an uncovered time."""
         t = np.atleast_1d(np.asarray(t_ns, dtype=np.int64))
         ok = self.covered(t)
         if not np.all(ok):
             bad = int(t[np.argmin(ok)])
-            raise BagError(
+            raise OdometryGapError(
                 f"no odometry ({self.source}) within {self.tolerance_ns * 1e-9:g} s of "
                 f"t={bad * 1e-9:.3f} s ({int(np.count_nonzero(~ok))} of {t.size} times; odometry covers "
                 f"{self.start_ns * 1e-9:.3f}…{self.end_ns * 1e-9:.3f} s)"

@@ -219,11 +219,10 @@ def resolve_frames(bag: Any, frames: FramesConfig, topics: Topics, tf: TfBuffer 
     odom_f = pick("odom", o_frame, f"header of {topics.odom}", "odom")
     assert map_f is not None and odom_f is not None
     how = f"child_frame_id of {topics.odom}"
-    if not b_frame:
+    if not b_frame and not frames.base:
+        # TF odometry, or no odometry topic chosen: what all Odometry topics agree on, else TF
         b_frame = auto_base_frame(bag, odom_f, tf)
-        how = f"TF {odom_f}→child" if topics.odom_from_tf or topics.odom is None else how
-        if topics.odom is None and not topics.odom_from_tf:
-            how = "child_frame_id of every odometry topic, or TF"
+        how = f"TF {odom_f}→child" if topics.odom_from_tf else "odometry child frame / TF"
     base_f = pick("base", b_frame, how)
     if base_f is None:
         raise BagError(

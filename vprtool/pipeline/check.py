@@ -160,7 +160,14 @@ def check(
                 )
         # build-db needs the pose of the base in the map at the images
         pose_ok = False
-        if frames is not None and topics.image is not None:
+        if cfg.database.pose_source != "tf":
+            pose_ok = cfg.database.pose_source in bag.topics
+            if not pose_ok:
+                res.problems.append(
+                    f"build-db poses: pose topic {cfg.database.pose_source} is not in the bag; "
+                    "use --pose-source tf or a pose topic of this bag"
+                )
+        elif frames is not None and topics.image is not None:
             first_img = next(iter(bag.messages([topics.image], decode_images=False)), None)
             if first_img is not None:
                 try:
@@ -168,12 +175,9 @@ def check(
                     mtf.buf.lookup(frames.map, frames.base, first_img[2].t_ns or first_img[1])
                     pose_ok = True
                 except TfError as e:
-                    if cfg.database.pose_source != "tf":
-                        pose_ok = cfg.database.pose_source in bag.topics
-                    else:
-                        res.problems.append(
-                            f"build-db poses: {e}; record map→odom (SLAM/AMCL), or use --pose-source TOPIC"
-                        )
+                    res.problems.append(
+                        f"build-db poses: {e}; record map→odom (SLAM/AMCL), or use --pose-source TOPIC"
+                    )
         moving = track is not None and mount is not None
         res.serves["build-db"] = topics.image is not None and pose_ok
         res.serves["relocalize"] = moving  # --mode global needs only scans, odometry and the mount
