@@ -26,7 +26,7 @@ def _mapping_bag(path: Path, encoding_bad: bool = False) -> Path:
             if encoding_bad:
                 yuv = np.zeros(8 * 8 * 2, np.uint8)
                 w.write_message(
-                    "/cam", IMAGE, t, w.ros.raw_image_bytes("/cam", t, "cam", yuv, 8, 8, "yuv422", 16)
+                    "/cam", IMAGE, t, w.ros.raw_image_bytes("/cam", t, "cam", yuv, 8, 8, "16UC1", 16)
                 )
             else:
                 w.write_image("/cam", Image(t, "cam", np.full((8, 8, 3), 40 * i, np.uint8)))
@@ -45,7 +45,7 @@ def test_build_db_missing_topic(tmp_path: Path, capsys: pytest.CaptureFixture[st
 def test_build_db_unknown_encoding(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     bag = _mapping_bag(tmp_path / "m", encoding_bad=True)
     code, _, err = run(["build-db", str(bag), "--out", str(tmp_path / "db"), "-c", "default"], capsys)
-    assert_one_line_error(code, err, "yuv422")
+    assert_one_line_error(code, err, "16UC1")  # yuv422 is supported now; depth images are not
     assert not (tmp_path / "db").exists()
 
 
