@@ -57,6 +57,14 @@ def test_nav2_bags_look_like_a_turtlebot(small_nav2: Path) -> None:
     assert len(a) == len(b) and a[5].x == b[5].x and a[5].child_frame_id == "base_footprint"
 
 
+def test_unknown_profile_is_refused(tmp_path: Path) -> None:
+    from vprtool.errors import SimError
+
+    with pytest.raises(SimError, match="sim.profile must be one of default, nav2"):
+        simulate(tmp_path / "x", SimConfig(profile="turtlebot"), seed=1)
+    assert not (tmp_path / "x").exists()
+
+
 def test_build_db_headings_are_where_the_camera_looked(small_nav2: Path, tmp_path: Path, tiny: None) -> None:
     # base_footprint is found from the odometry's child frame; no --base-frame needed
     res = build_db(
