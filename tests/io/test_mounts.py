@@ -116,3 +116,14 @@ def test_missing_transform_is_an_error_naming_both_frames_and_the_override(tmp_p
         parse_pose("1,2", "laser_pose")
     # a scan in the base frame itself needs no mount
     assert laser_mount(None, "base_link", "/base_link", T0, None).source == "same frame"
+
+
+def test_prepare_scan_cleans_and_mounts() -> None:
+    from vprtool.io.mounts import prepare_scan
+
+    r = np.array([1.0, 0.0, np.inf, 0.05, 2.0], np.float32)
+    scan = LaserScan(T0, "laser", 1.0, -0.5, 0.0, 10.0, r, -1.0)  # range_min 0: a 0 is still no return
+    out = prepare_scan(scan, Mount(0.2, 0.0, math.pi, True))
+    np.testing.assert_array_equal(np.isnan(out.ranges), [False, True, True, False, False])
+    np.testing.assert_allclose(out.angles(), math.pi - scan.angles())
+    assert out.ranges.dtype == np.float32 and scan.ranges[1] == 0.0  # the input is not changed

@@ -251,3 +251,13 @@ def apply_laser_mount(scan: LaserScan, mount: Mount) -> LaserScan:
 def filter_laser_pose(mount: Mount) -> NDArray[np.float64]:
     """Laser pose ``[x, y, 0]`` to pair with a scan passed through :func:`apply_laser_mount`."""
     return np.array([mount.x, mount.y, 0.0], dtype=np.float64)
+
+
+def prepare_scan(scan: LaserScan, mount: Mount) -> LaserScan:
+    """What the filter should see of a driver's scan: every "no return" (NaN, inf, 0, outside
+    ``[range_min, range_max]``) as NaN, and the beam angles in the base frame's orientation
+    (:func:`apply_laser_mount`). Pair it with :func:`filter_laser_pose` ``(mount)``."""
+    from vprtool.io.bag_types import scan_ranges
+
+    clean = dataclasses.replace(scan, ranges=scan_ranges(scan).astype(np.float32))
+    return apply_laser_mount(clean, mount)
