@@ -272,7 +272,9 @@ def sim_cmd(
     gt_format: Annotated[str | None, typer.Option(help="timestamped | vicon-tracker.")] = None,
     profile: Annotated[
         str | None,
-        typer.Option(help="default | nav2 (base_footprint, reversed lidar, yawed camera, 2 odom topics)."),
+        typer.Option(
+            help="default | nav2 (base_footprint, reversed lidar, yawed camera, 2 odom topics) | nav2-flipped."
+        ),
     ] = None,
     seed: SeedOpt = None,
     config: ConfigOpt = None,

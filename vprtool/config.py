@@ -157,7 +157,7 @@ class SimConfig:
     raw_images: bool = False  # also write raw sensor_msgs/Image next to the JPEGs
     mapping_spacing: float | None = None  # m between mapping-tour waypoints (None: the world's own)
     mapping_spin_every: int | None = None  # a 360-degree turn at every k-th waypoint (0: never)
-    profile: str = "default"  # default | nav2 (TurtleBot/Nav2 frames, topics and mounts)
+    profile: str = "default"  # default | nav2 (TurtleBot/Nav2 frames, topics, mounts) | nav2-flipped
 
 
 @dataclass

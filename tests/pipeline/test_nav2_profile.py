@@ -57,10 +57,32 @@ def test_nav2_bags_look_like_a_turtlebot(small_nav2: Path) -> None:
     assert len(a) == len(b) and a[5].x == b[5].x and a[5].child_frame_id == "base_footprint"
 
 
+def test_upside_down_lidar_gives_the_same_beams_once_mounted(small_nav2: Path, tmp_path: Path) -> None:
+    from vprtool.io.mounts import laser_mount, mount_tf_from_bag, prepare_scan
+
+    cfg = SimConfig(
+        world="lab", trials=1, env="static", image_width=64, image_height=48, profile="nav2-flipped"
+    )
+    simulate(tmp_path / "f", cfg, seed=5, route=RouteParams(spacing=4.0, spin_every=2, max_waypoints=3))
+    seen = []
+    for root in (small_nav2, tmp_path / "f"):
+        with open_bag(root / "bags" / "trial_01_static") as bag:
+            mount = laser_mount(mount_tf_from_bag(bag), "base_footprint", "base_scan", bag.start_ns, None)
+            _, _, scan = next(iter(bag.messages("/scan")))
+            seen.append((mount, scan, prepare_scan(scan, mount)))
+    (m_up, s_up, p_up), (m_fl, s_fl, p_fl) = seen
+    assert not m_up.flipped and m_fl.flipped
+    assert s_fl.angle_increment == pytest.approx(-s_up.angle_increment)  # published mirrored
+    np.testing.assert_array_equal(s_fl.ranges, s_up.ranges)
+    # in the base frame the beams point the same way
+    np.testing.assert_allclose(np.cos(p_fl.angles()), np.cos(p_up.angles()), atol=1e-9)
+    np.testing.assert_allclose(np.sin(p_fl.angles()), np.sin(p_up.angles()), atol=1e-9)
+
+
 def test_unknown_profile_is_refused(tmp_path: Path) -> None:
     from vprtool.errors import SimError
 
-    with pytest.raises(SimError, match="sim.profile must be one of default, nav2"):
+    with pytest.raises(SimError, match="sim.profile must be one of default, nav2, nav2-flipped"):
         simulate(tmp_path / "x", SimConfig(profile="turtlebot"), seed=1)
     assert not (tmp_path / "x").exists()
 

@@ -59,6 +59,8 @@ class Rig:
     camera_frame: str = "camera"
     # More Odometry topics carrying the same poses (an EKF's /odometry/filtered beside /odom).
     extra_odom_topics: tuple[str, ...] = ()
+    # Lidar mounted upside down (roll pi): same beams, published with mirrored angles.
+    laser_flipped: bool = False
     profile: str = "default"
 
     def topics(self) -> dict[str, str]:
@@ -84,7 +86,7 @@ class Rig:
 
 
 #: Robot setups ``vprtool sim --profile`` can record.
-PROFILES: tuple[str, ...] = ("default", "nav2")
+PROFILES: tuple[str, ...] = ("default", "nav2", "nav2-flipped")
 
 
 def rig_for_profile(profile: str) -> Rig:
@@ -94,10 +96,12 @@ def rig_for_profile(profile: str) -> Rig:
     lidar on ``base_scan`` turned by pi (facing backwards) and offset from the base, the camera
     on ``/oak/rgb/image_raw/compressed`` in ``oak_rgb_camera_frame`` yawed 0.35 rad to the
     left, and the odometry on both ``/odom`` and an EKF's ``/odometry/filtered``.
+    ``nav2-flipped``: the same, with the lidar hung upside down (roll pi) — the same beams as
+    ``nav2``, published mirrored (negative ``angle_increment``).
     """
     if profile == "default":
         return Rig()
-    if profile == "nav2":
+    if profile in ("nav2", "nav2-flipped"):
         return Rig(
             laser=(-0.064, 0.012, math.pi, 0.38),
             camera=(0.09, -0.03, 0.35, 0.30),
@@ -107,7 +111,8 @@ def rig_for_profile(profile: str) -> Rig:
             laser_frame="base_scan",
             camera_frame="oak_rgb_camera_frame",
             extra_odom_topics=("/odometry/filtered",),
-            profile="nav2",
+            laser_flipped=profile == "nav2-flipped",
+            profile=profile,
         )
     raise ValueError(f"unknown rig profile {profile!r}; choose one of {', '.join(PROFILES)}")
 
@@ -241,6 +246,8 @@ def record_run(
     cam_walls = camera.cast_walls(scene, cam_poses)
     last_kf: F64 | None = None
     total = int(order.size)
+    # An upside-down lidar sees beam angle a where an upright one at the same yaw sees -a.
+    sign = -1.0 if rig.laser_flipped else 1.0
 
     with BagWriter(bag_path, fmt) as bag:
         static = [
@@ -252,6 +259,7 @@ def record_run(
                 float(rig.laser[1]),
                 float(rig.laser[2]),
                 float(rig.laser[3]),
+                flipped=rig.laser_flipped,
             ),
             Transform(
                 int(t0),
@@ -301,12 +309,12 @@ def record_run(
                     LaserScan(
                         t_ns=t,
                         frame_id=rig.laser_frame,
-                        angle_min=float(lidar.angle_min),
-                        angle_increment=float(lidar.angle_increment),
+                        angle_min=sign * float(lidar.angle_min),
+                        angle_increment=sign * float(lidar.angle_increment),
                         range_min=float(lidar.range_min),
                         range_max=float(lidar.range_max),
                         ranges=ranges,
-                        angle_max=float(lidar.angle_min + lidar.angle_increment * (lidar.beams - 1)),
+                        angle_max=sign * float(lidar.angle_min + lidar.angle_increment * (lidar.beams - 1)),
                         scan_time=float(lidar.scan_time),
                         time_increment=float(lidar.time_increment),
                     ),
