@@ -211,6 +211,39 @@ class SimConfig:
     raw_images: bool = False  # also write raw sensor_msgs/Image next to the JPEGs
     mapping_spacing: float | None = None  # m between mapping-tour waypoints (None: the world's own)
     mapping_spin_every: int | None = None  # a 360-degree turn at every k-th waypoint (0: never)
+    profile: str = "default"  # default | nav2 (TurtleBot/Nav2 frames, topics, mounts) | nav2-flipped
+
+
+@dataclass
+class TopicsConfig:
+    """Topic of each sensor role, for every command that reads a bag; None = auto-detect by type.
+
+    CLI: ``--scan-topic``, ``--odom-topic`` (a topic, or ``tf`` for TF odom→base), ``--image-topic``.
+    """
+
+    scan: str | None = None  # sensor_msgs/LaserScan
+    odom: str | None = None  # nav_msgs/Odometry, or "tf": TF odom→base (auto when the bag has none)
+    image: str | None = None  # sensor_msgs/Image or CompressedImage
+
+
+@dataclass
+class FramesConfig:
+    """Frame names (None = from the message headers / TF tree) and hand-given sensor mounts.
+
+    ``laser_pose`` / ``camera_pose``: ``"x,y,yaw"`` (m, m, rad) of the sensor in the base frame,
+    used instead of TF (for bags without the mount in ``/tf_static``). ``time_source``:
+    ``header`` (message header stamps count) or ``receive`` (the bag's record times).
+    CLI: ``--base-frame``; the rest with ``--set frames.KEY=VALUE``.
+    """
+
+    map: str | None = None  # None: "map"
+    odom: str | None = None  # None: the odometry's header frame, else "odom"
+    base: str | None = None  # None: the odometry's child frame, else the TF root below odom
+    laser: str | None = None  # None: the scans' header frame
+    camera: str | None = None  # None: the images' header frame
+    laser_pose: str | None = None
+    camera_pose: str | None = None
+    time_source: str = "header"  # header | receive
 
 
 @dataclass
@@ -225,6 +258,8 @@ class Config:
     eval: EvalConfig = field(default_factory=EvalConfig)
     detect: DetectConfig = field(default_factory=DetectConfig)
     sim: SimConfig = field(default_factory=SimConfig)
+    topics: TopicsConfig = field(default_factory=TopicsConfig)
+    frames: FramesConfig = field(default_factory=FramesConfig)
     seed: int = 0
 
     def to_dict(self) -> dict[str, Any]:

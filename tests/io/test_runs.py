@@ -31,7 +31,6 @@ from vprtool.io.runs import (
     read_result,
     read_run,
     read_trace,
-    result_to_json,
     run_labels,
     write_calibration,
     write_events,

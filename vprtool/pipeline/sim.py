@@ -41,12 +41,13 @@ from vprtool.sim.lidar import LidarModel
 from vprtool.sim.mapbuild import OccupancyMapper
 from vprtool.sim.odometry import SlamError
 from vprtool.sim.record import (
-    Rig,
+    PROFILES,
     RunContent,
     RunStreams,
     ViconSetup,
     ground_truth,
     record_run,
+    rig_for_profile,
     write_ground_truth,
 )
 from vprtool.sim.robot import (
@@ -126,6 +127,8 @@ def _check(cfg: SimConfig) -> None:
         raise SimError(f"sim.camera_rate_hz must be within 0.1 .. 30 Hz, got {cfg.camera_rate_hz}")
     if len(cfg.odom_alphas) != 4 or any(not (0.0 <= a <= 1.0) for a in cfg.odom_alphas):
         raise SimError(f"sim.odom_alphas must be four numbers in [0, 1], got {cfg.odom_alphas}")
+    if cfg.profile not in PROFILES:
+        raise SimError(f"sim.profile must be one of {', '.join(PROFILES)}, got {cfg.profile!r}")
 
 
 def _bag_name(name: str, fmt: str) -> str:
@@ -156,7 +159,9 @@ def simulate(
     if out_dir.exists() and not out_dir.is_dir():
         raise SimError(f"{out_dir} exists and is not a folder; choose another output folder")
     if out_dir.exists() and any(out_dir.iterdir()) and not overwrite:
-        raise SimError(f"{out_dir} already exists and is not empty; remove it or use --overwrite")
+        raise SimError(
+            f"{out_dir} already exists and is not empty; remove it or choose another output folder"
+        )
     if out_dir.exists() and not any(out_dir.iterdir()):
         out_dir.rmdir()
     raw = cfg.raw_images if raw_images is None else raw_images
@@ -214,7 +219,7 @@ def simulate(
     timings["world_s"] = time.perf_counter() - t
     report("world", 1, 1)
 
-    rig = Rig()
+    rig = rig_for_profile(cfg.profile)
     lidar = LidarModel(z=rig.laser[3])
     camera = CameraModel(cfg.image_width, cfg.image_height, z=rig.camera[3])
     alphas = [float(a) for a in cfg.odom_alphas]
@@ -384,6 +389,7 @@ def simulate(
             topics=dict(rig.topics()),
             frames=dict(rig.frames()),
             sim=dataclasses.asdict(cfg),
+            extra={"profile": rig.profile},
         )
         write_manifest(tmp / "manifest.json", manifest)
         atomic_write_json(
