@@ -54,8 +54,8 @@ from vprtool.core.particle_filter import ParticleFilter  # noqa: E402
 from vprtool.core.sensor import LikelihoodField  # noqa: E402
 from vprtool.io.bags import open_bag  # noqa: E402
 from vprtool.io.maps import load_map  # noqa: E402
+from vprtool.io.odometry import read_odometry, scans_with_odometry  # noqa: E402
 from vprtool.pipeline.carmen import import_carmen  # noqa: E402
-from vprtool.pipeline.detect import scans_with_odometry  # noqa: E402
 
 LOGS = {"intel": "intel-corrected.log.gz", "freiburg079": "freiburg-079-corrected.log.gz"}
 
@@ -81,7 +81,8 @@ def load_run(folder: Path) -> dict[str, object]:
         gt = {t: m.pose for _, t, m in bag.messages("/ground_truth")}
         angles = None
         range_min = range_max = 0.0
-        for t, odom, scan in scans_with_odometry(bag, "/scan", "/odom", None):
+        track = read_odometry(bag, "/odom", "odom", "base_link")
+        for t, odom, scan in scans_with_odometry(bag, "/scan", track):
             if odom is None:
                 continue
             if angles is None:

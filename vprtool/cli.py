@@ -392,6 +392,10 @@ def relocalize_cmd(
         typer.Option(help="events.json from vprtool detect: relocalize at the spin after its first kidnap."),
     ] = None,
     plots: Annotated[bool, typer.Option("--plots/--no-plots", help="Write the per-run PNGs.")] = True,
+    scan_topic: ScanTopicOpt = None,
+    odom_topic: OdomTopicOpt = None,
+    image_topic: ImageTopicOpt = None,
+    base_frame: BaseFrameOpt = None,
     force: ForceOpt = False,
     seed: SeedOpt = None,
     config: ConfigOpt = None,
@@ -402,7 +406,14 @@ def relocalize_cmd(
 
     if after_event is not None:
         start = event_start_s(after_event)
-    cfg = _config(config, sets, seed, query__start_s=start, query__end_s=end)
+    cfg = _config(
+        config,
+        sets,
+        seed,
+        query__start_s=start,
+        query__end_s=end,
+        **_roles(scan_topic, odom_topic, image_topic, base_frame),
+    )
     with RichProgress() as progress:
         results = relocalize(
             bags,
@@ -552,6 +563,9 @@ def detect_cmd(
         str | None,
         typer.Option(help="True kidnap times (s from bag start), comma-separated, to score detection."),
     ] = None,
+    scan_topic: ScanTopicOpt = None,
+    odom_topic: OdomTopicOpt = None,
+    base_frame: BaseFrameOpt = None,
     force: ForceOpt = False,
     seed: SeedOpt = None,
     config: ConfigOpt = None,
@@ -559,7 +573,14 @@ def detect_cmd(
 ) -> None:
     from vprtool.pipeline.detect import detect
 
-    cfg = _config(config, sets, seed, detect__detector=detector, detect__threshold=threshold)
+    cfg = _config(
+        config,
+        sets,
+        seed,
+        detect__detector=detector,
+        detect__threshold=threshold,
+        **_roles(scan_topic, odom_topic, None, base_frame),
+    )
     times = None
     if truth is not None:
         try:

@@ -19,7 +19,6 @@ from vprtool.pipeline.detect import (
     TrackTrace,
     detect,
     events_from_trace,
-    scans_with_odometry,
     score_detection,
     track,
 )
@@ -133,7 +132,7 @@ def test_detect_writes_outputs(kset: KidnapSet, tmp_path: Path) -> None:
     img = cv2.imread(str(res.plot))
     assert img is not None and img.shape[1] > 600
     assert (res.out_dir / "config.yaml").exists()
-    with pytest.raises(RunError, match="not empty"):
+    with pytest.raises(RunError, match="already holds files"):
         detect(run.bag, kset.map_yaml, tmp_path / "det", cfg)
     cfg.detect.detector = "nope"
     with pytest.raises(ConfigError, match="unknown detector"):
@@ -143,7 +142,12 @@ def test_detect_writes_outputs(kset: KidnapSet, tmp_path: Path) -> None:
 def test_wrong_initial_pose_is_never_armed(kset: KidnapSet, tmp_path: Path) -> None:
     run = kset.run("nokidnap-static")
     cfg = _cfg(200)
-    far = (run.start_pose[0] + 3.0, run.start_pose[1], run.start_pose[2] + 2.0)
+    from vprtool.io.maps import load_map
+
+    free = load_map(kset.map_yaml).free_cells_world()
+    d = np.hypot(free[:, 0] - run.start_pose[0], free[:, 1] - run.start_pose[1])
+    x, y = free[int(np.argmin(np.abs(d - 3.0)))]  # a free place 3 m from the truth
+    far = (float(x), float(y), run.start_pose[2] + 2.0)
     tr, info = track(run.bag, kset.map_yaml, cfg, initial_pose=far)
     assert info["initial_pose"] == far
     ev, _, _, _, armed = events_from_trace(tr, "scan-fit")
@@ -152,6 +156,12 @@ def test_wrong_initial_pose_is_never_armed(kset: KidnapSet, tmp_path: Path) -> N
         assert ev == []
     else:
         assert armed > 0.0
+
+
+def test_an_initial_pose_off_the_map_is_an_error(kset: KidnapSet) -> None:
+    run = kset.run("nokidnap-static")
+    with pytest.raises(RunError, match="--initial-pose 500,500,0 is not in the map's free space"):
+        track(run.bag, kset.map_yaml, _cfg(50), initial_pose=(500.0, 500.0, 0.0))
 
 
 def test_threshold_override_keeps_hysteresis() -> None:
@@ -190,8 +200,11 @@ def test_scan_odometry_interpolation(tmp_path: Path) -> None:
             bw.write_odometry("/odom", Odometry(t, "odom", "base_link", 0.1 * k, 0.0, 0.0))
             scan = LaserScan(t + 50_000_000, "laser", 0.0, 0.1, 0.1, 10.0, np.ones(3, dtype=np.float32))
             bw.write_scan("/scan", scan)
+    from vprtool.io.odometry import read_odometry, scans_with_odometry
+
     with open_bag(bag) as b:
-        out = list(scans_with_odometry(b, "/scan", "/odom", None))
+        track = read_odometry(b, "/odom", "odom", "base_link")
+        out = list(scans_with_odometry(b, "/scan", track))
     assert len(out) == 5
     for k, (t, odom, _) in enumerate(out[:4]):
         assert t == 1_050_000_000 + k * 100_000_000

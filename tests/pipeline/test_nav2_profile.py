@@ -131,9 +131,9 @@ def test_nav2_relocalizes_as_well_as_the_default_profile(nav2_lab: Path, tmp_pat
     for r in results:
         ok = False
         if r.converged:
-            t = _truth_at(nav2_lab, r.name, r.final_pose["t_s"], r.bag_start_ns)
-            err = math.hypot(r.final_pose["x"] - t[0], r.final_pose["y"] - t[1])
-            yaw = abs(math.remainder(r.final_pose["yaw"] - t[2], 2 * math.pi))
+            t = _truth_at(nav2_lab, r.name, r.final_pose.t_s, r.bag_start_ns)
+            err = math.hypot(r.final_pose.x - t[0], r.final_pose.y - t[1])
+            yaw = abs(math.remainder(r.final_pose.yaw - t[2], 2 * math.pi))
             ok = err < 0.3 and yaw < math.radians(15)
         good.append(ok)
     # the same bar as test_relocalize.test_vpr_mode_converges_close_to_the_truth

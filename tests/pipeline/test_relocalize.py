@@ -153,8 +153,8 @@ def test_deskew_undoes_the_rotation_during_a_sweep() -> None:
     from vprtool.core.grid import OccupancyGrid
     from vprtool.core.raycast import raycast
     from vprtool.core.scan import deskew
-    from vprtool.core.trajectory import OdomTrack
     from vprtool.core.types import LaserScan
+    from vprtool.io.odometry import OdomTrack
 
     d = np.zeros((100, 100), dtype=np.int16)
     d[0, :] = d[-1, :] = d[:, 0] = d[:, -1] = 100
@@ -163,7 +163,11 @@ def test_deskew_undoes_the_rotation_during_a_sweep() -> None:
     w, t0, ti = 1.0, 1_000_000_000, 0.0005  # rad/s, stamp (ns), s per beam
     odom_t = np.arange(0, 2_000_000_000, 10_000_000, dtype=np.int64) + 500_000_000
     odom = OdomTrack(
-        odom_t, np.column_stack([np.zeros(odom_t.size), np.zeros(odom_t.size), (odom_t - t0) * 1e-9 * w])
+        odom_t,
+        np.column_stack([np.zeros(odom_t.size), np.zeros(odom_t.size), (odom_t - t0) * 1e-9 * w]),
+        "test",
+        "odom",
+        "base_link",
     )
     centre, laser = np.array([2.5, 2.5]), np.array([0.1, 0.0, 0.0])
     angles = -np.pi + np.arange(360) * np.pi / 180

@@ -15,8 +15,8 @@ from vprtool.core.geometry import angle_diff, se2_between
 from vprtool.core.raycast import raycast
 from vprtool.core.scan import scan_beams
 from vprtool.core.scanmatch import refine_hypotheses
-from vprtool.core.trajectory import OdomTrack
 from vprtool.core.types import LaserScan
+from vprtool.io.odometry import OdomTrack
 from vprtool.pipeline.filtering import make_filter
 from vprtool.pipeline.relocalize import scan_check_params
 
@@ -30,7 +30,11 @@ def _setup(truth_at_scan: np.ndarray, scan_delay_s: float = 0.1):
     pf = make_filter(grid, cfg.filter, (0.0, 0.0, 0.0))
     t = np.arange(0, 20_000_000_001, 50_000_000, dtype=np.int64)
     odom = OdomTrack(
-        t, np.column_stack([np.zeros(t.size), np.zeros(t.size), np.asarray(angle_diff(SPIN * t * 1e-9, 0.0))])
+        t,
+        np.column_stack([np.zeros(t.size), np.zeros(t.size), np.asarray(angle_diff(SPIN * t * 1e-9, 0.0))]),
+        "test",
+        "odom",
+        "base_link",
     )
     ranges = raycast(grid, truth_at_scan, ANGLES, 10.0) + np.random.default_rng(0).normal(
         0, 0.01, ANGLES.size

@@ -70,22 +70,3 @@ class Trajectory:
         xy = p0[:, :2] + f[:, None] * (p1[:, :2] - p0[:, :2])
         yaw = wrap_angle(p0[:, 2] + f * angle_diff(p1[:, 2], p0[:, 2]))
         return np.column_stack([xy, yaw])
-
-
-#: How far (ns) a sensor stamp may lie outside the odometry it is aligned with; beyond it
-#: the stamp has no odometry (never extrapolated).
-ODOM_TOLERANCE_NS = 200_000_000
-
-
-class OdomTrack(Trajectory):
-    """Odometry poses of the base in the ``odom`` frame, looked up at sensor stamps."""
-
-    def __init__(self, t_ns: ArrayLike, poses: ArrayLike, tolerance_ns: int = ODOM_TOLERANCE_NS) -> None:
-        super().__init__(np.asarray(t_ns, dtype=np.int64), np.asarray(poses, dtype=np.float64), "odom")
-        self.tolerance_ns = int(tolerance_ns)
-
-    def at(self, t_ns: ArrayLike) -> NDArray[np.float64]:
-        """(n, 3) poses at the times ``t_ns`` (int ns); TrajectoryRangeError outside."""
-        return self.interpolate(
-            np.atleast_1d(np.asarray(t_ns, dtype=np.int64)), tolerance_ns=self.tolerance_ns
-        )

@@ -13,9 +13,12 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+from numpy.typing import NDArray
+
 from vprtool.config import FramesConfig, TopicsConfig
 from vprtool.core.tf import TfBuffer
-from vprtool.errors import BagError, ConfigError
+from vprtool.errors import BagError, ConfigError, TfError
 from vprtool.io.bag_types import IMAGE_TYPES, ODOM_TYPES, SCAN_TYPES, TF_TYPES, normalize_msgtype
 
 #: role → (accepted message types, CLI flag, words used in messages)
@@ -295,3 +298,55 @@ def describe_roles(bag: Any, cfg: Any) -> list[str]:
         how = f.sources.get(role, "")
         lines.append(f"  {role:<6} frame  {name or '-'}" + (f"  ({how})" if how and name else ""))
     return lines
+
+
+@dataclass
+class RobotBag:
+    """Everything a command needs to read a robot's bag the same way: the chosen topics and
+    frames, the TF buffer for mounts, the odometry track, the laser mount (from TF at the first
+    scan, or ``frames.laser_pose``) and the camera's yaw relative to the base."""
+
+    topics: Topics
+    frames: Frames
+    tf: Any
+    odom: Any
+    mount: Any
+    laser_pose: NDArray[np.float64]  # (x, y, 0) of the laser in base, after prepare_scan
+    camera_yaw: float
+    first_scan_ns: int
+    notes: list[str]
+
+
+def open_robot(bag: Any, cfg: Any, need: Iterable[str] = ("scan", "odom")) -> RobotBag:
+    """Resolve topics, frames, odometry and sensor mounts of ``bag`` from the ``topics`` and
+    ``frames`` config sections (one rule for relocalize, detect and check). Raises BagError /
+    TfError with the flag that fixes the problem."""
+    from vprtool.io.mounts import camera_yaw, filter_laser_pose, laser_mount, mount_tf_from_bag
+    from vprtool.io.odometry import read_odometry
+
+    need = tuple(need)
+    topics = resolve_topics(bag, cfg.topics, need=need)
+    mtf = mount_tf_from_bag(bag)
+    frames = resolve_frames(bag, cfg.frames, topics, mtf.buf)
+    odom = read_odometry(bag, topics.odom, frames.odom, frames.base, cfg.frames.time_source, mtf.buf)
+    assert topics.scan is not None
+    first = next(iter(bag.messages([topics.scan])), None)
+    if first is None:
+        raise BagError(f"{bag.path}: scan topic {topics.scan} is empty; choose another with --scan-topic")
+    t0 = int(first[2].t_ns)
+    mount = laser_mount(mtf, frames.base, frames.laser or first[2].frame_id, t0, cfg.frames.laser_pose)
+    cam = 0.0
+    notes = list(topics.notes)
+    if "image" in need and topics.image is not None:
+        try:
+            cam = camera_yaw(mtf, frames.base, frames.camera, t0, cfg.frames.camera_pose)
+        except TfError:
+            # as build-db: without a camera transform the camera looks along the base
+            notes.append(
+                f"no TF {frames.base}→{frames.camera}: camera assumed to look forward "
+                "(give it with --set frames.camera_pose=x,y,yaw)"
+            )
+    rep = odom.report() if hasattr(odom, "report") else ""
+    if rep:
+        notes.append(rep)
+    return RobotBag(topics, frames, mtf, odom, mount, filter_laser_pose(mount), cam, t0, notes)

@@ -25,6 +25,7 @@ the chosen detector's), ``score.png`` (like thesis Fig. 3.4), ``events.json`` an
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
@@ -44,23 +45,22 @@ from vprtool.core.detectors import (
     score_detection,
     wfast_wslow,
 )
-from vprtool.core.geometry import interpolate_pose
 from vprtool.core.particle_filter import ScanSample, run_updates
 from vprtool.core.tf import TfBuffer
-from vprtool.core.types import LaserScan
 from vprtool.errors import ConfigError, RunError, TfError
-from vprtool.io.bag_types import ODOM_TYPES, SCAN_TYPES
-from vprtool.io.bags import BagReader, open_bag
-from vprtool.io.files import atomic_dir, atomic_write_json, atomic_write_text
+from vprtool.io.bags import open_bag
+from vprtool.io.files import atomic_write_text, staged_output
 from vprtool.io.maps import load_map
+from vprtool.io.mounts import prepare_scan
+from vprtool.io.odometry import scans_with_odometry
+from vprtool.io.roles import open_robot
+from vprtool.io.runs import EventsFile, KidnapEvent, write_events
 from vprtool.pipeline.filtering import make_filter
 
 Progress = Callable[[str, int, "int | None"], None]
 
 __all__ = ["DetectResult", "detect", "score_detection", "track", "TrackTrace"]
 
-#: Scans whose nearest odometry sample is farther than this in time are skipped (ns).
-ODOM_TOLERANCE_NS = 500_000_000
 CSV_HEADER = (
     "t_s,score,max_weight,entropy,wfast_wslow,scan_fit,thesis_max_weight,ess,particles,x,y,yaw,spread"
 )
@@ -95,64 +95,6 @@ class DetectResult:
 
 
 # ============================================================================ bag input
-
-
-def _interp_odom(
-    t: int, a: tuple[int, NDArray[np.float64]], b: tuple[int, NDArray[np.float64]]
-) -> NDArray[np.float64]:
-    (ta, pa), (tb, pb) = a, b
-    if tb <= ta:
-        return pb
-    f = min(max((t - ta) / (tb - ta), 0.0), 1.0)
-    return interpolate_pose(pa, pb, f)
-
-
-def scans_with_odometry(
-    bag: BagReader,
-    scan_topic: str,
-    odom_topic: str | None,
-    tf: TfBuffer | None,
-    odom_frame: str = "odom",
-    base_frame: str = "base_link",
-    start_ns: int | None = None,
-) -> Iterator[tuple[int, NDArray[np.float64] | None, LaserScan]]:
-    """Stream ``(t_ns, odom_pose, scan)``: each scan with the odometry pose (``base_link`` in
-    ``odom``) interpolated at its stamp — from the Odometry topic when given, else from TF.
-    ``odom_pose`` is None when no odometry lies within :data:`ODOM_TOLERANCE_NS`."""
-    if odom_topic is None:
-        assert tf is not None
-        for _, t, scan in bag.messages(scan_topic, start_ns=start_ns):
-            try:
-                yield t, tf.lookup(odom_frame, base_frame, scan.t_ns), scan
-            except TfError:
-                yield t, None, scan
-        return
-    prev: tuple[int, NDArray[np.float64]] | None = None
-    pending: list[tuple[int, LaserScan]] = []
-    for topic, t, msg in bag.messages([scan_topic, odom_topic], start_ns=start_ns):
-        if topic == scan_topic:
-            pending.append((t, msg))
-            continue
-        cur = (int(msg.t_ns), np.array([msg.x, msg.y, msg.yaw], dtype=np.float64))
-        keep: list[tuple[int, LaserScan]] = []
-        for ts, scan in pending:
-            st = scan.t_ns
-            if st > cur[0]:
-                keep.append((ts, scan))
-            elif prev is None:
-                yield ts, (cur[1] if cur[0] - st <= ODOM_TOLERANCE_NS else None), scan
-            elif (
-                cur[0] - prev[0] > 2 * ODOM_TOLERANCE_NS
-                and min(st - prev[0], cur[0] - st) > ODOM_TOLERANCE_NS
-            ):
-                yield ts, None, scan
-            else:
-                yield ts, _interp_odom(st, prev, cur), scan
-        pending = keep
-        prev = cur
-    for ts, scan in pending:
-        ok = prev is not None and scan.t_ns - prev[0] <= ODOM_TOLERANCE_NS
-        yield ts, (prev[1] if ok and prev is not None else None), scan
 
 
 def _initial_pose_from_tf(
@@ -209,42 +151,37 @@ def track(
     sy = init_sigma_yaw if init_sigma_yaw is not None else float(getattr(d, "init_sigma_yaw", 0.1))
     rng = rng if rng is not None else np.random.default_rng(cfg.seed)
     grid = load_map(Path(map_yaml))
-    map_frame = cfg.database.map_frame
-    base_frame = cfg.database.base_frame
+    if scan_topic is not None or odom_topic is not None:
+        cfg = dataclasses.replace(
+            cfg,
+            topics=dataclasses.replace(
+                cfg.topics, scan=scan_topic or cfg.topics.scan, odom=odom_topic or cfg.topics.odom
+            ),
+        )
     notes: list[str] = []
     with open_bag(bag_path) as bag:
-        st = bag.resolve_topic(scan_topic, SCAN_TYPES, "scan")
-        ot: str | None
-        if odom_topic is not None or bag.topics_of_type(*ODOM_TYPES):
-            ot = bag.resolve_topic(odom_topic, ODOM_TYPES, "odom")
-        else:
-            ot = None
-        tf = bag.read_tf(tolerance_ns=50_000_000)
-        first = None
-        for item in bag.messages(st):
-            first = item
-            break
-        if first is None:
-            raise RunError(f"bag {bag_path} has no scans on {st}; nothing to track")
-        _, t_first, scan0 = first
+        robot = open_robot(bag, cfg, ("scan", "odom"))
+        st = str(robot.topics.scan)
+        map_frame, base_frame = robot.frames.map, robot.frames.base
+        tf = robot.tf.buf
+        notes += robot.notes
+        t0 = robot.first_scan_ns
         start_ns: int | None = None
         if initial_pose is None:
-            pose0, t_init = _initial_pose_from_tf(tf, scan0.t_ns, map_frame, base_frame)
-            if t_init != scan0.t_ns:
+            pose0, t_init = _initial_pose_from_tf(tf, t0, map_frame, base_frame)
+            if t_init != t0:
                 start_ns = t_init
                 notes.append(
                     f"tracking starts at the first {map_frame}→odom stamp, {(t_init - bag.start_ns) * 1e-9:.3f} s"
                 )
         else:
             pose0 = (float(initial_pose[0]), float(initial_pose[1]), float(initial_pose[2]))
-        if ot is None:
-            notes.append(f"no Odometry topic: odometry from TF odom→{base_frame}")
-        try:
-            lp = tf.lookup(base_frame, scan0.frame_id, scan0.t_ns)
-            laser_pose = (float(lp[0]), float(lp[1]), float(lp[2]))
-        except TfError:
-            laser_pose = (0.0, 0.0, 0.0)
-            notes.append(f"no TF {base_frame}→{scan0.frame_id}: laser assumed at the robot centre")
+            if not bool(grid.near_free(np.array([pose0[:2]]), 0.5)[0]):
+                raise RunError(
+                    f"--initial-pose {pose0[0]:g},{pose0[1]:g},{pose0[2]:g} is not in the map's free space "
+                    f"({map_yaml}); give the robot's pose at the first scan in the map frame"
+                )
+        laser_pose = tuple(float(v) for v in robot.laser_pose)
         pf = make_filter(grid, f, laser_pose)
         sensor = pf.sensor
         pf.init_gaussian([(pose0[0], pose0[1], pose0[2], 1.0)], sx, sy, f.particles, rng)
@@ -264,9 +201,8 @@ def track(
 
         def samples() -> Iterator[ScanSample]:
             angles: NDArray[np.float64] | None = None
-            for t, odom, scan in scans_with_odometry(
-                bag, st, ot, tf if ot is None else None, "odom", base_frame, start_ns
-            ):
+            for t, odom, raw in scans_with_odometry(bag, st, robot.odom, cfg.frames.time_source, start_ns):
+                scan = prepare_scan(raw, robot.mount)
                 counts["scans"] += 1
                 if progress is not None and counts["scans"] % 25 == 0:
                     progress("detect", counts["scans"], total)
@@ -302,7 +238,7 @@ def track(
             progress("detect", n_scans, total)
         info = {
             "scan_topic": st,
-            "odom_topic": ot,
+            "odom_topic": robot.topics.odom,
             "initial_pose": pose0,
             "laser_pose": laser_pose,
             "bag_start_ns": bag.start_ns,
@@ -330,7 +266,7 @@ def track(
     )
     if skipped:
         notes.append(
-            f"{skipped} scans had no odometry within {ODOM_TOLERANCE_NS * 1e-9:g} s and were skipped"
+            f"{skipped} scans had no odometry within {robot.odom.tolerance_ns * 1e-9:g} s and were skipped"
         )
     return trace, info
 
@@ -378,28 +314,28 @@ def detect(
     if d.min_duration_s < 0:
         raise ConfigError(f"detect.min_duration_s must be >= 0, got {d.min_duration_s}")
     out = Path(out_dir)
-    if out.exists() and not overwrite and (not out.is_dir() or any(out.iterdir())):
-        raise RunError(
-            f"output folder {out} already exists and is not empty; remove it or choose another --out"
+    with staged_output(out, overwrite, "kidnap detection", inputs=[Path(bag), Path(map_yaml)]) as tmp:
+        trace, info = track(
+            bag, map_yaml, cfg, initial_pose, progress, scan_topic=scan_topic, odom_topic=odom_topic
         )
-    trace, info = track(
-        bag, map_yaml, cfg, initial_pose, progress, scan_topic=scan_topic, odom_topic=odom_topic
-    )
-    if trace.t_s.size == 0:
-        raise RunError(
-            f"the filter never updated on {bag}: the robot did not move more than "
-            f"{cfg.filter.update_min_d} m / {cfg.filter.update_min_a} rad, or no scan had odometry"
+        if trace.t_s.size == 0:
+            raise RunError(
+                f"the filter never updated on {bag}: the robot did not move more than "
+                f"{cfg.filter.update_min_d} m / {cfg.filter.update_min_a} rad, or no scan had odometry"
+            )
+        events, thr, rel, below, armed = events_from_trace(
+            trace, d.detector, d.threshold, None, d.min_duration_s
         )
-    events, thr, rel, below, armed = events_from_trace(trace, d.detector, d.threshold, None, d.min_duration_s)
-    notes = list(info["notes"])
-    if armed is None:
-        notes.append("the filter was never localised (score never reached the release level): no detection")
-    duration = float(info["duration_s"])
-    evaluation = None
-    if true_kidnap_times_s is not None:
-        evaluation = score_detection(events, true_kidnap_times_s, duration, tolerance_s)
-    score = trace.series(d.detector)
-    with atomic_dir(out, overwrite=True) as tmp:
+        notes = list(info["notes"])
+        if armed is None:
+            notes.append(
+                "the filter was never localised (score never reached the release level): no detection"
+            )
+        duration = float(info["duration_s"])
+        evaluation = None
+        if true_kidnap_times_s is not None:
+            evaluation = score_detection(events, true_kidnap_times_s, duration, tolerance_s)
+        score = trace.series(d.detector)
         atomic_write_text(tmp / "score.csv", _csv(trace, score))
         title = f"{Path(bag).name}: {d.detector} ({len(events)} event{'s' if len(events) != 1 else ''})"
         from vprtool.io.files import atomic_write_bytes
@@ -408,38 +344,27 @@ def detect(
         atomic_write_bytes(
             tmp / "score.png", plot_score(trace, d.detector, thr, events, title, true_kidnap_times_s)
         )
-        atomic_write_json(
+        p0 = info["initial_pose"]
+        write_events(
             tmp / "events.json",
-            {
-                "bag": str(Path(bag)),
-                "map": str(Path(map_yaml)),
-                "detector": d.detector,
-                "threshold": thr,
-                "release": rel,
-                "fires": "below" if below else "above",
-                "min_duration_s": d.min_duration_s,
-                "armed_at_s": armed,
-                "bag_start_ns": int(info["bag_start_ns"]),
-                "duration_s": duration,
-                "initial_pose": {
-                    "x": info["initial_pose"][0],
-                    "y": info["initial_pose"][1],
-                    "yaw": info["initial_pose"][2],
-                },
-                "updates": int(trace.t_s.size),
-                "scans": trace.scans,
-                "events": [
-                    {
-                        "t_s": e.t_detect,
-                        "score": e.peak,
-                        "t_start_s": e.t_start,
-                        "t_end_s": e.t_end,
-                    }
-                    for e in events
-                ],
-                "evaluation": evaluation,
-                "notes": notes,
-            },
+            EventsFile(
+                events=[KidnapEvent(e.t_detect, e.peak, e.t_start, e.t_end) for e in events],
+                bag=str(Path(bag)),
+                map=str(Path(map_yaml)),
+                detector=d.detector,
+                threshold=thr,
+                release=rel,
+                fires="below" if below else "above",
+                min_duration_s=d.min_duration_s,
+                armed_at_s=armed,
+                bag_start_ns=int(info["bag_start_ns"]),
+                duration_s=duration,
+                initial_pose=(float(p0[0]), float(p0[1]), float(p0[2])),
+                updates=int(trace.t_s.size),
+                scans=trace.scans,
+                evaluation=evaluation,
+                notes=notes,
+            ),
         )
         write_effective_config(cfg, tmp)
     final = out.resolve()

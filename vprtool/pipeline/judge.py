@@ -22,7 +22,7 @@ from vprtool.core.geometry import angle_diff, se2_between, se2_compose
 from vprtool.core.outcome import Candidate, Outcome, decide
 from vprtool.core.particle_filter import ParticleFilter
 from vprtool.core.scanmatch import fit_poses
-from vprtool.core.trajectory import OdomTrack
+from vprtool.io.odometry import OdomTrack
 
 
 def _mass_near(pf: ParticleFilter, poses: np.ndarray, sep_m: float, sep_rad: float) -> np.ndarray:

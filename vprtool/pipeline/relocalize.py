@@ -28,12 +28,13 @@ from vprtool.core.particle_filter import ConvergenceRule, ParticleFilter, ScanSa
 from vprtool.core.scan import scan_beams
 from vprtool.core.scanmatch import ScanCheckParams, refine_hypotheses
 from vprtool.core.spin import find_spins
-from vprtool.core.trajectory import OdomTrack
-from vprtool.errors import BagError, ConfigError, RunError, TfError, VprError
-from vprtool.io.bag_types import IMAGE_TYPES, ODOM, SCAN
+from vprtool.errors import BagError, ConfigError, RunError, VprError
 from vprtool.io.bags import open_bag
 from vprtool.io.files import atomic_dir, atomic_write_json, staged_output
 from vprtool.io.maps import load_map
+from vprtool.io.mounts import prepare_scan
+from vprtool.io.odometry import OdomTrack, scans
+from vprtool.io.roles import RobotBag, open_robot
 from vprtool.io.runs import Candidate as RunCandidate
 from vprtool.io.runs import (
     RunResult,
@@ -92,34 +93,6 @@ def expand_jobs(inputs: list[Path]) -> list[BagJob]:
     if not jobs:
         raise RunError("no bags given")
     return jobs
-
-
-def read_odometry(bag: Any, topic: str) -> OdomTrack:
-    """The odometry topic as a track (stamps that do not increase are dropped)."""
-    ts, ps = [], []
-    last = None
-    for _, t, msg in bag.messages([topic]):
-        if last is not None and t <= last:
-            continue
-        ts.append(t)
-        ps.append((msg.x, msg.y, msg.yaw))
-        last = t
-    if len(ts) < 2:
-        raise BagError(
-            f"{bag.path}: odometry topic {topic} has fewer than 2 messages; the filter needs odometry"
-        )
-    return OdomTrack(np.asarray(ts, dtype=np.int64), np.asarray(ps, dtype=np.float64))
-
-
-def laser_mount(bag: Any, base_frame: str, laser_frame: str, t_ns: int) -> np.ndarray:
-    """Pose of the laser in base_link from TF (static or not); zero when the bag has no TF for it."""
-    if not laser_frame or laser_frame == base_frame:
-        return np.zeros(3)
-    try:
-        tf = bag.read_tf(tolerance_ns=int(1e9))
-        return np.asarray(tf.lookup(base_frame, laser_frame, t_ns), dtype=np.float64)
-    except (TfError, BagError):
-        return np.zeros(3)
 
 
 def query_window(
@@ -188,29 +161,30 @@ def scan_check_params(c: ClusterConfig) -> ScanCheckParams:
     )
 
 
-def _scan_at(bag: Any, scan_topic: str, t_ref: int) -> Any:
-    """The first scan at or after ``t_ref`` (within 0.5 s), else the last one before it."""
+def _scan_at(bag: Any, robot: RobotBag, time_source: str, t_ref: int) -> Any:
+    """The first scan at or after ``t_ref`` (within 0.5 s), else the last one before it, as
+    the filter sees it (:func:`vprtool.io.mounts.prepare_scan`)."""
     scan = None
-    for _, t, s in bag.messages([scan_topic], start_ns=t_ref - int(0.5e9), end_ns=t_ref + int(0.5e9)):
+    assert robot.topics.scan is not None
+    for t, s in scans(bag, robot.topics.scan, time_source, t_ref - int(0.5e9), t_ref + int(0.5e9)):
         scan = s
         if t >= t_ref:
             break
-    return scan
+    return prepare_scan(scan, robot.mount) if scan is not None else None
 
 
 def check_with_scan(
     pf: ParticleFilter,
     hyps: list[Hypothesis],
     bag: Any,
-    scan_topic: str,
-    odom: OdomTrack,
-    laser: np.ndarray,
+    robot: RobotBag,
     cfg: Config,
     t_ref: int,
     matched_xy: np.ndarray | None,
 ) -> list[Hypothesis]:
     """The scan check on the scan nearest ``t_ref`` (deskewed when the filter deskews)."""
-    scan = _scan_at(bag, scan_topic, t_ref)
+    odom, laser = robot.odom, robot.laser_pose
+    scan = _scan_at(bag, robot, cfg.frames.time_source, t_ref)
     if scan is None:
         return hyps
     ranges, angles = scan_beams(scan, odom.at, laser, cfg.filter.deskew)
@@ -247,29 +221,32 @@ class FilterRun:
 def run_filter(
     pf: ParticleFilter,
     bag: Any,
-    scan_topic: str,
-    odom: OdomTrack,
+    robot: RobotBag,
     t0_ns: int,
     bag_start_ns: int,
-    f: FilterConfig,
+    cfg: Config,
     rng: np.random.Generator,
-    laser_pose: np.ndarray,
 ) -> FilterRun:
     """Feed the scans after ``t0_ns`` with odometry until the convergence rule holds or the
     time limit. The particles describe the robot at t0, so the odometry is anchored there;
     like AMCL, the whole motion since the last update goes into one motion-model step."""
+    f, odom, laser_pose = cfg.filter, robot.odom, robot.laser_pose
     end_ns = min(t0_ns + int(f.time_limit_s * 1e9), int(odom.t_ns[-1]))
     weighed: list[tuple[Any, Any, float, float]] = []  # the last scan as weighed, for the plot
+    topic = str(robot.topics.scan)
 
     def samples() -> Iterator[ScanSample]:
-        for _, t, scan in bag.messages([scan_topic], start_ns=t0_ns + 1, end_ns=end_ns):
+        for t, raw in scans(bag, topic, cfg.frames.time_source, t0_ns + 1, end_ns):
+            if t > end_ns:
+                break
 
-            def beams(scan: Any = scan) -> tuple[Any, Any, float, float]:
+            def beams(raw: Any = raw) -> tuple[Any, Any, float, float]:
+                scan = prepare_scan(raw, robot.mount)
                 r, a = scan_beams(scan, odom.at, laser_pose, f.deskew)
                 weighed[:] = [(r, a, scan.range_min, scan.range_max)]
                 return weighed[0]
 
-            yield t, odom.at(t)[0], beams
+            yield t, odom.at_or_none(t), beams
 
     pf.anchor(odom.at(t0_ns)[0])
     rule = ConvergenceRule(f.converge_score, f.converge_spread, f.converge_updates)
@@ -334,13 +311,8 @@ def relocalize_bag(
     f = cfg.filter
     with open_bag(job.bag) as bag:
         bag_start = int(bag.start_ns)
-        scan_topic = bag.resolve_topic(None, (SCAN,), "laser scan")
-        odom_topic = bag.resolve_topic(None, (ODOM,), "odometry")
-        odom = read_odometry(bag, odom_topic)
-        first_scan = next(iter(bag.messages([scan_topic])), None)
-        if first_scan is None:
-            raise BagError(f"{job.bag}: scan topic {scan_topic} is empty")
-        laser = laser_mount(bag, "base_link", first_scan[2].frame_id, first_scan[1])
+        robot = open_robot(bag, cfg, ("scan", "odom", "image") if mode == "vpr" else ("scan", "odom"))
+        odom, laser = robot.odom, robot.laser_pose
         timings["read_s"] = time.perf_counter() - t_start
         win_start, win_end, spin_info = query_window(odom, bag_start, cfg.query, mode, job.bag)
 
@@ -351,17 +323,17 @@ def relocalize_bag(
         t1 = time.perf_counter()
         if mode == "vpr":
             assert vpr is not None
-            image_topic = bag.resolve_topic(cfg.query.image_topic, IMAGE_TYPES, "image")
-            stage = vpr_stage(vpr, bag, image_topic, win_start, win_end, odom.at, cfg)
+            assert robot.topics.image is not None
+            # a database of camera headings: the base looks camera_yaw to the right of them
+            cam = robot.camera_yaw if vpr.db.meta.get("heading") == "camera" else 0.0
+            stage = vpr_stage(vpr, bag, robot.topics.image, win_start, win_end, odom.at, cfg, cam)
             timings.update(stage.timings)
             hyps = stage.hypotheses
             timings["vpr_s"] = time.perf_counter() - t1
             t_ref = win_end
             if cfg.cluster.scan_check and hyps:
                 t_sc = time.perf_counter()
-                hyps = check_with_scan(
-                    pf, hyps, bag, scan_topic, odom, laser, cfg, t_ref, stage.matched[:, :2]
-                )
+                hyps = check_with_scan(pf, hyps, bag, robot, cfg, t_ref, stage.matched[:, :2])
                 timings["scan_check_s"] = time.perf_counter() - t_sc
             seeds = [h for h in hyps if h.kept] or hyps
             # the reported VPR estimate: the best-scoring hypothesis against the scan, else the most voted
@@ -373,7 +345,7 @@ def relocalize_bag(
             pf.init_uniform(f.particles, rng)
         init_particles = pf.particles.copy()
         t2 = time.perf_counter()
-        run = run_filter(pf, bag, scan_topic, odom, t_ref, bag_start, f, rng, laser)
+        run = run_filter(pf, bag, robot, t_ref, bag_start, cfg, rng)
         timings["filter_s"] = time.perf_counter() - t2
 
     trigger = win_start if mode == "vpr" else t_ref

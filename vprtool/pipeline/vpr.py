@@ -90,11 +90,19 @@ def query_images(
 
 
 def vpr_stage(
-    ctx: VprContext, bag: Any, image_topic: str, spin_start: int, t_ref: int, odom_at: OdomAt, cfg: Config
+    ctx: VprContext,
+    bag: Any,
+    image_topic: str,
+    spin_start: int,
+    t_ref: int,
+    odom_at: OdomAt,
+    cfg: Config,
+    camera_yaw: float = 0.0,
 ) -> VprStage:
     """Query images of the spin → embeddings → top-N matches → DBSCAN → hypotheses at
     ``t_ref``; the seconds of each stage in ``timings`` (query_images_s, embed_s,
-    retrieval_s, cluster_s)."""
+    retrieval_s, cluster_s). ``camera_yaw`` (rad): the query camera's heading relative to
+    the base, for a database of camera headings (the hypotheses are base poses)."""
     timings: dict[str, float] = {}
     clock = time.perf_counter()
 
@@ -126,7 +134,8 @@ def vpr_stage(
         hyps = [h] if h is not None else []
     else:
         odom_q = odom_at(q_t_arr[matches.query_idx])[:, 2]
-        odom_ref = float(odom_at(np.array([t_ref], dtype=np.int64))[0, 2])
+        # yaw from the rotation gives the camera's heading at t_ref; the base is camera_yaw less
+        odom_ref = float(odom_at(np.array([t_ref], dtype=np.int64))[0, 2]) - camera_yaw
         members = {cl.label: cl.members for cl in result}
         hyps = []
         for h in hypotheses_default(result, matched, odom_q, odom_ref, c.top_k):
