@@ -1,9 +1,12 @@
 # Best settings: what `vprtool` uses when no --config is given.
 model:
   backbone: efficientnet-lite0   # real ImageNet weights that work offline (pip extra offline-weights)
+  runtime: onnx                  # ONNX Runtime: ~2.5x torch eager on 2 cores, same descriptors
 retrieval:
   metric: cosine
   top_n: 5
+  backend: auto                  # exact numpy search; faiss (if installed) from faiss_min_rows rows
+  faiss_min_rows: 200000
 cluster:
   mode: default      # votes ranking, yaw from the rotation, top-K hypotheses, scan check
   eps: 0.9

@@ -49,6 +49,7 @@ class ModelConfig:
     device: str = "auto"  # auto | cpu | cuda
     batch_size: int = 16
     dtype: str = "float32"  # descriptor storage: float32 | float16
+    runtime: str = "onnx"  # torch (eager) | onnx (ONNX Runtime, measured fastest) | openvino
 
 
 @dataclass
@@ -67,6 +68,8 @@ class QueryConfig:
 class RetrievalConfig:
     metric: str = "euclidean"  # euclidean (thesis) | cosine
     top_n: int = 5
+    backend: str = "auto"  # auto (by database size) | numpy | faiss (pip extra faiss)
+    faiss_min_rows: int = 200_000  # auto: faiss (when installed) from this many database rows
 
 
 @dataclass
@@ -292,6 +295,8 @@ def load_config(
 # backbone and the simulated world are checked where they are looked up: their lists grow.)
 CHOICES: dict[tuple[str, str], tuple[str, ...]] = {
     ("model", "dtype"): ("float32", "float16"),
+    ("model", "runtime"): ("torch", "onnx", "openvino"),
+    ("retrieval", "backend"): ("auto", "numpy", "faiss"),
     ("retrieval", "metric"): ("euclidean", "cosine"),
     ("cluster", "mode"): ("thesis", "default"),
     ("filter", "score_model"): ("field", "occlusion"),

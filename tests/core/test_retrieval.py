@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from vprtool.core.retrieval import Index, Matches, overlap, top_n
+from vprtool.core.retrieval import Index, Matches, choose_backend, make_index, overlap, top_n
 from vprtool.errors import ConfigError, DatabaseError
 
 
@@ -40,59 +40,109 @@ def test_top_n_matches_brute_force(metric):
 
 
 @pytest.mark.parametrize("metric", ["euclidean", "cosine"])
-@pytest.mark.parametrize("dim", [8, 32, None])
-def test_exact_index_equals_brute_force_on_random_data(metric, dim):
-    # Isotropic random data is the worst case for the PCA bound: many rows need checking,
-    # yet the exact mode must still give exactly the brute-force result.
+def test_index_equals_brute_force_on_random_and_structured_data(metric):
+    # Isotropic random data: distances crowd together, so the rounding check has to compute
+    # extra rows exactly; descriptor-like data: far apart neighbours, the bound proves it.
     rng = np.random.default_rng(1)
-    db = rng.standard_normal((3000, 96)).astype(np.float32)
-    q = rng.standard_normal((18, 96)).astype(np.float32)
-    idx = Index(db, metric=metric, dim=dim, exact=True)
-    m = idx.search(q, 10)
-    ref_idx, ref_d = brute_force(q, db, 10, metric)
-    assert np.array_equal(m.as_table(), ref_idx)
-    np.testing.assert_allclose(m.distance.reshape(18, 10), ref_d, rtol=1e-9, atol=1e-12)
+    for db in (rng.standard_normal((3000, 96)).astype(np.float32), low_rank(rng, 3000)):
+        q = (db[rng.integers(0, 3000, 18)] + 0.3 * rng.standard_normal((18, db.shape[1]))).astype(np.float32)
+        m = Index(db, metric=metric).search(q, 10)
+        ref_idx, ref_d = brute_force(q, db, 10, metric)
+        assert np.array_equal(m.as_table(), ref_idx)
+        np.testing.assert_allclose(m.distance.reshape(18, 10), ref_d, rtol=1e-9, atol=1e-12)
 
 
-def test_exact_index_on_structured_data_and_float16_storage():
+def test_rounding_check_catches_near_ties():
+    # Rows whose distances differ by less than float32 can resolve: the float32 keys alone
+    # cannot order them, the float64 check must (without its allowance the answer is wrong).
+    rng = np.random.default_rng(7)
+    d = 512
+    base = np.abs(rng.standard_normal(d)) + 10.0
+    db = np.repeat(base[None, :], 40, axis=0).astype(np.float64)
+    # Row j differs from base by (39 - j)·1e-4 in one coordinate: the distance to base
+    # shrinks with j, by steps far below float32's resolution at these norms.
+    db[np.arange(40), rng.permutation(d)[:40]] += np.linspace(4e-3, 0.0, 40)
+    db = np.vstack([db, base[None, :] + 5.0])
+    q = base[None, :]
+    ref_idx, _ = brute_force(q, db, 5)
+    assert ref_idx[0].tolist() == [39, 38, 37, 36, 35]
+    idx = Index(db)
+    assert np.array_equal(idx.search(q, 5).as_table(), ref_idx)
+    idx._eps = 0.0  # no rounding allowance: the float32 order is trusted, and it is wrong
+    assert not np.array_equal(idx.search(q, 5).as_table(), ref_idx)
+
+
+def test_ties_go_to_the_lower_index():
+    rng = np.random.default_rng(8)
+    rows = rng.standard_normal((50, 32)).astype(np.float32)
+    db = np.repeat(rows, 4, axis=0)  # every row four times: 4 exact ties each
+    for metric in ("euclidean", "cosine"):
+        t = Index(db, metric=metric).search(rows[[3, 10]], 6).as_table()
+        assert t[0, :4].tolist() == [12, 13, 14, 15]
+        assert t[1, :4].tolist() == [40, 41, 42, 43]
+        # The next group is also taken in index order.
+        assert t[0, 4] + 1 == t[0, 5] and t[0, 4] % 4 == 0
+
+
+def test_float16_storage_and_large_database_blocks(monkeypatch):
+    import vprtool.core.retrieval as retrieval
+
     rng = np.random.default_rng(2)
     db = low_rank(rng, 5000, dtype=np.float16)
     q = (db[rng.integers(0, 5000, 18)].astype(np.float32) + 0.3 * rng.standard_normal((18, 256))).astype(
         np.float32
     )
-    idx = Index(db, dim=32, exact=True)
-    assert idx.dim == 32
-    assert 0.5 < idx.explained_variance <= 1.0
-    ref_idx, _ = brute_force(q, db, 5)
-    assert np.array_equal(idx.search(q, 5).as_table(), ref_idx)
+    ref_idx, ref_d = brute_force(q, db, 5)
+    monkeypatch.setattr(retrieval, "_BLOCK", 1024)  # five row blocks
+    idx = Index(db)
+    m = idx.search(q, 5)
+    assert np.array_equal(m.as_table(), ref_idx)
+    np.testing.assert_allclose(m.distance.reshape(18, 5), ref_d, rtol=1e-9)
+    # float16 storage is multiplied from one float32 copy; float32 storage is not copied.
+    assert idx.nbytes >= db.size * 4
+    assert Index(db.astype(np.float32)).nbytes < 5000 * 16 + 1
 
 
-def test_approximate_index_keeps_recall():
+def test_backend_choice_by_size(monkeypatch):
+    import vprtool.core.retrieval as retrieval
+
+    assert choose_backend(1000) == "numpy"
+    assert choose_backend(10_000, "numpy") == "numpy"
+    monkeypatch.setattr(retrieval, "faiss_available", lambda: True)
+    assert choose_backend(999, faiss_min_rows=1000) == "numpy"
+    assert choose_backend(1000, faiss_min_rows=1000) == "faiss"
+    monkeypatch.setattr(retrieval, "faiss_available", lambda: False)
+    assert choose_backend(10**7) == "numpy"  # not installed: the exact search
+    with pytest.raises(ConfigError, match="auto, numpy, faiss"):
+        choose_backend(10, "annoy")
     rng = np.random.default_rng(3)
-    db = low_rank(rng, 6000)
-    src = rng.integers(0, 6000, 30)
-    q = db[src] + 0.2 * rng.standard_normal((30, 256)).astype(np.float32)
-    exact = top_n(q, db, 5)
-    approx = Index(db, dim=32, exact=False, shortlist=4).search(q, 5)
-    assert overlap(approx, exact) >= 0.99
-    # The shortlist is re-ranked with the full descriptors: distances are the exact ones.
-    same = approx.db_idx == exact.db_idx
-    np.testing.assert_allclose(approx.distance[same], exact.distance[same], rtol=1e-9)
+    db = rng.standard_normal((300, 16)).astype(np.float32)
+    idx = make_index(db, "cosine", "auto")
+    assert idx.backend == "numpy" and idx.metric == "cosine"
 
 
-def test_auto_dim_small_database_uses_full_descriptors_and_large_uses_pca():
+def test_faiss_backend_reranks_exactly():
+    pytest.importorskip("faiss")
     rng = np.random.default_rng(4)
-    small = Index(low_rank(rng, 500), dim="auto")
-    assert small.dim is None
-    big_db = low_rank(rng, 4200, d=384, r=16, noise=0.01)
-    big = Index(big_db, dim="auto")
-    assert big.dim in (64, 128, 256)  # candidates below d = 384
-    assert big.explained_variance >= 0.9
-    q = big_db[:5] + 0.01
-    ref_idx, _ = brute_force(q, big_db, 5)
-    assert np.array_equal(big.search(q, 5).as_table(), ref_idx)
-    # The index is much smaller than the descriptors it refers to.
-    assert big.nbytes < big.db_nbytes
+    db = low_rank(rng, 4000, d=64)
+    src = rng.integers(0, 4000, 20)
+    q = db[src] + 0.05 * rng.standard_normal((20, 64)).astype(np.float32)
+    exact = top_n(q, db, 5)
+    for metric in ("euclidean", "cosine"):
+        idx = make_index(db, metric, "faiss")
+        assert idx.backend == "faiss"
+        got = idx.search(q, 5)
+        assert overlap(got, top_n(q, db, 5, metric)) >= 0.9
+        # Whatever faiss shortlisted is re-ranked with exact float64 distances.
+        ref_idx, ref_d = brute_force(q, db, 4000, metric)
+        pos = np.argsort(ref_idx, axis=1)
+        rows = got.db_idx.reshape(20, 5)
+        np.testing.assert_allclose(
+            got.distance.reshape(20, 5),
+            np.take_along_axis(ref_d, np.take_along_axis(pos, rows, 1), 1),
+            rtol=1e-9,
+        )
+    assert top_n(q, db, 5).as_table().shape == exact.as_table().shape
 
 
 def test_search_clips_n_and_handles_one_query():

@@ -1,17 +1,19 @@
 """Top-N retrieval of database descriptors for query descriptors (thesis section 3.3).
 
-Two entry points:
+Entry points:
 
-- :func:`top_n` — exact top-N for a one-off search (builds a throw-away :class:`Index`).
-- :class:`Index` — built once when a database is loaded, then searched many times. It keeps
-  a PCA projection of the database (float32, ``dim`` columns) plus, per row, the norm of the
-  part PCA throws away. From those two it gets, for every database row, a *lower bound* on
-  the true distance with one small matrix product (``||q-x||² ≥ ||P(q-x)||² + (|r_q|-|r_x|)²``,
-  minus a margin that covers float32 rounding). The rows with the smallest bounds are then
-  re-ranked with the full descriptors in float64. In ``exact`` mode every row whose bound
-  does not exceed the N-th exact distance is also checked, which makes the result provably
-  the same as brute force (up to float64 rounding); with ``exact=False`` only the shortlist
-  is re-ranked (near-exact, measured by :func:`overlap`).
+- :func:`make_index` — what the product calls at database load: picks the backend by
+  database size (``backend="auto"``) and returns an :class:`Index`.
+- :class:`Index` — built once, searched per relocalization. Exact: one float32 matrix
+  product of the queries with the database gives every row's approximate distance, an
+  ``argpartition`` keeps the ``n`` best, those are re-ranked in float64, and a rigorous
+  bound on the float32 rounding error proves no other row can enter the top ``n`` (rows the
+  bound cannot rule out are computed in float64 too). The result is brute force's, with ties
+  broken by the lower database index.
+- ``backend="faiss"`` (optional extra ``vprtool[faiss]``): an inverted-file index (faiss
+  ``IndexIVFFlat``) for very large databases; it shortlists candidates approximately (recall
+  measured in ``benchmarks/bench_retrieval.py``), which are then re-ranked exactly.
+- :func:`top_n` — exact top-N for a one-off search.
 
 Distances: ``euclidean`` is the L2 distance between descriptors (thesis Eq. 3.12);
 ``cosine`` is ``1 - cos`` (Eq. 3.14 turned into a distance). Every match is kept with its
@@ -23,7 +25,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -32,13 +34,18 @@ from vprtool.errors import ConfigError, DatabaseError
 
 Metric = Literal["euclidean", "cosine"]
 METRICS: tuple[str, ...] = ("euclidean", "cosine")
+BACKENDS: tuple[str, ...] = ("auto", "numpy", "faiss")
+# auto: faiss (when installed) from this many rows; below it the exact product is faster,
+# its index build included (benchmarks/bench_retrieval.py, 2026-12-15).
+FAISS_MIN_ROWS = 2_000_000
 
-# Unit roundoff of float32: the margin on the lower bounds is a multiple of it.
+# Unit roundoff of float32.
 _U32 = float(np.finfo(np.float32).eps) / 2.0
-# The PCA is fitted on at most this many evenly spaced database rows (keeps build time flat).
-_PCA_FIT_ROWS = 4096
-_DB_CHUNK = 8192
-_COARSE_BLOCK = 2048
+# faiss: candidates re-ranked in float64 beyond the n asked for.
+_EXTRA = 8
+# Databases with more rows are multiplied in row blocks (bounded temporaries, float16 storage
+# converted block by block).
+_BLOCK = 65_536
 
 
 @dataclass
@@ -96,246 +103,151 @@ def _as_2d(a: ArrayLike, what: str) -> NDArray[np.floating]:
 
 
 def _row_norms_sq(x: NDArray[np.floating]) -> NDArray[np.float64]:
-    """Squared L2 norm of every row, in float64, in chunks (no full float64 copy)."""
+    """Squared L2 norm of every row, in float64, in blocks (no full float64 copy)."""
     out = np.empty(x.shape[0], dtype=np.float64)
-    for s in range(0, x.shape[0], _DB_CHUNK):
-        c = x[s : s + _DB_CHUNK].astype(np.float64)
-        out[s : s + _DB_CHUNK] = np.einsum("ij,ij->i", c, c)
+    for s in range(0, x.shape[0], 8192):
+        c = x[s : s + 8192].astype(np.float64)
+        out[s : s + 8192] = np.einsum("ij,ij->i", c, c)
     return out
 
 
-def _orthonormal(y: NDArray[np.floating]) -> NDArray[np.floating]:
-    """Columns of ``y`` made orthonormal through the eigen-decomposition of their Gram matrix
-    (matrix products only; apply twice in float64 for orthonormality to rounding level)."""
-    g = (y.T @ y).astype(np.float64)
-    w, v = np.linalg.eigh(g)
-    w = np.maximum(w, max(float(w.max()), 1e-300) * 1e-14)
-    return np.asarray(y @ (v / np.sqrt(w)).astype(y.dtype))
+def faiss_available() -> bool:
+    """Whether the optional faiss backend can be used (``pip install 'vprtool[faiss]'``)."""
+    try:
+        import faiss  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def choose_backend(rows: int, backend: str = "auto", faiss_min_rows: int = FAISS_MIN_ROWS) -> str:
+    """The backend :func:`make_index` uses for a database of ``rows`` rows: ``numpy`` or ``faiss``.
+
+    ``auto``: faiss from ``faiss_min_rows`` rows when it is installed, else numpy (exact).
+    """
+    if backend not in BACKENDS:
+        raise ConfigError(f"unknown retrieval backend '{backend}': use one of {', '.join(BACKENDS)}")
+    if backend == "auto":
+        return "faiss" if rows >= faiss_min_rows and faiss_available() else "numpy"
+    return backend
+
+
+def make_index(
+    db: ArrayLike,
+    metric: Metric | str = "euclidean",
+    backend: str = "auto",
+    faiss_min_rows: int = FAISS_MIN_ROWS,
+) -> Index:
+    """The product's index for database descriptors ``db`` (n, d), backend chosen by size."""
+    x = _as_2d(db, "database descriptors")
+    return Index(x, metric=metric, backend=choose_backend(int(x.shape[0]), backend, faiss_min_rows))
 
 
 class Index:
     """A searchable descriptor database (built once, searched per relocalization).
 
     Args:
-        db: (n, d) database descriptors (float16/32/64). Kept by reference (the re-rank
-            reads its rows), not copied.
+        db: (n, d) database descriptors (float16/32/64). Kept by reference when float32 and
+            C-contiguous (else one float32 copy for the product).
         metric: ``euclidean`` (thesis) or ``cosine``.
-        dim: PCA dimension of the coarse stage; ``None`` = no PCA (the coarse stage is a
-            float32 product with the full descriptors); ``"auto"`` = no PCA for small
-            databases (< 4096 rows), else the smallest of 64, 128, 256 that explains
-            >= ``auto_variance`` of the variance *and* whose shortlist keeps
-            >= ``auto_recall`` recall@``auto_n`` with database rows used as queries (that
-            recall alone is optimistic: a database row's neighbours are its own trajectory).
-        exact: if True, results equal brute force (bound-checked); else shortlist only.
-        shortlist: candidates re-ranked per query = ``shortlist * n`` (times
-            ``ceil(sqrt(rows / 10 000))`` for databases larger than 10 000 rows).
-        auto_n, auto_recall, auto_variance: what ``dim="auto"`` must keep.
-        rng: only seeds the randomized PCA (results are exact whatever the basis);
-            default ``numpy.random.default_rng(0)``.
+        backend: ``numpy`` (exact) or ``faiss`` (IVF shortlist, exact re-rank; approximate).
+        nprobe: faiss only: inverted lists visited per query (more: better recall, slower).
 
-    The index itself (:attr:`nbytes`) holds a float32 coarse table — (n, k+3) with PCA:
-    projection, residual norm and two bookkeeping columns; (n, d+2) without, i.e. a copy of
-    the descriptors, so prefer PCA for large databases — plus the PCA mean and basis
-    (float64) and one float64 norm per row.
+    Memory (:attr:`nbytes`): one float64 and one float32 norm per row (plus the float32
+    copy for non-float32 storage, or the faiss index's own copy of the vectors).
     """
 
     def __init__(
         self,
         db: ArrayLike,
         metric: Metric | str = "euclidean",
-        dim: int | Literal["auto"] | None = "auto",
-        exact: bool = True,
-        shortlist: int = 4,
-        auto_n: int = 5,
-        auto_recall: float = 0.99,
-        auto_variance: float = 0.9,
-        rng: np.random.Generator | None = None,
+        backend: str = "numpy",
+        nprobe: int = 16,
     ) -> None:
         _check_metric(metric)
+        if backend not in ("numpy", "faiss"):
+            raise ConfigError(f"unknown retrieval backend '{backend}': use numpy or faiss")
         x = _as_2d(db, "database descriptors")
         if x.shape[0] == 0:
             raise DatabaseError("the database holds no descriptors: rebuild it with build-db")
         if not np.all(np.isfinite(x[:: max(1, x.shape[0] // 1000)])):
             raise DatabaseError("database descriptors contain NaN or inf: rebuild the database")
-        if shortlist < 1:
-            raise ValueError("shortlist must be >= 1")
         self.metric: str = metric
-        self.exact = bool(exact)
-        self.shortlist = int(shortlist)
-        self._db = x
+        self.backend = backend
         self.size = int(x.shape[0])
         self.dim_in = int(x.shape[1])
-        self.explained_variance = 1.0
-        self._rng = rng if rng is not None else np.random.default_rng(0)
+        self._db = x
+        self._db32: NDArray[np.float32] = (
+            x if x.dtype == np.float32 and x.flags.c_contiguous else np.ascontiguousarray(x, dtype=np.float32)
+        )
         xn2 = _row_norms_sq(x)
         if metric == "cosine":
             if np.any(xn2 <= 0.0):
                 raise DatabaseError("a database descriptor is all zeros: cosine distance is undefined")
             self._inv_norm: NDArray[np.float64] | None = 1.0 / np.sqrt(xn2)
+            self._inv32: NDArray[np.float32] | None = self._inv_norm.astype(np.float32)
             self._xn2 = np.ones_like(xn2)
         else:
             self._inv_norm = None
+            self._inv32 = None
             self._xn2 = xn2
-        self.dim: int | None = None
-        self._basis: NDArray[np.float64] | None = None
-        self._mean = np.zeros(self.dim_in, dtype=np.float64)
-        self._coarse: NDArray[np.float32] = np.zeros((0, 0), dtype=np.float32)
-        self._k_cols = 0
-        self._eps = 0.0
-        if dim == "auto":
-            cands = [k for k in (64, 128, 256) if k < self.dim_in]
-            if self.size < 4096 or not cands:
-                self._set_full()
-            else:
-                self._auto(cands, auto_n, auto_recall, auto_variance)
-        elif dim is None or dim >= self.dim_in:
-            self._set_full()
-        else:
-            if dim < 1:
-                raise ValueError("dim must be >= 1 (or None / 'auto')")
-            self._pca(int(dim))
-            self._set_pca(int(dim))
-            self._drop_pca_work()
+        self._xn2_32 = self._xn2.astype(np.float32)
+        # Cosine keys leave out ||x||² (= 1): add it back to turn a key into a distance.
+        self._key_offset = 1.0 if metric == "cosine" else 0.0
+        self._xn2_max = float(self._xn2.max())
+        # Rigorous bound on the float32 error of a row's key, relative to ||x||² + ||q||²:
+        # a d-term dot product summed in any order errs by at most d·u·sum|q_i x_i| <=
+        # d·u·|q||x| (u = 2^-24); the -2 scaling is exact; rounding q (and a non-float32 x)
+        # to float32, the stored norm and the final addition add a few u more. 10 % slack.
+        self._eps = 1.1 * (self.dim_in + 8) * _U32
+        self._faiss: Any = None
+        self.nprobe = int(nprobe)
+        if backend == "faiss":
+            self._build_faiss()
 
-    # --- building -----------------------------------------------------------------------
-    def _rows64(self, s: int, e: int) -> NDArray[np.float64]:
-        """Database rows s..e in float64, normalised for the cosine metric."""
-        c = self._db[s:e].astype(np.float64)
-        if self._inv_norm is not None:
-            c *= self._inv_norm[s:e, None]
-        return c
+    # --- faiss ----------------------------------------------------------------------------
+    def _build_faiss(self) -> None:
+        try:
+            import faiss
+        except ImportError:
+            raise ConfigError(
+                "retrieval.backend=faiss needs faiss: pip install 'vprtool[faiss]', or use retrieval.backend=numpy"
+            ) from None
+        d = self.dim_in
+        data = self._db32 if self._inv32 is None else self._db32 * self._inv32[:, None]
+        nlist = max(1, min(self.size // 39, int(4 * math.sqrt(self.size))))
+        quant = faiss.IndexFlatL2(d)
+        ivf = faiss.IndexIVFFlat(quant, d, nlist, faiss.METRIC_L2)
+        # k-means on an evenly spaced sample (faiss' own advice: 30-256 points per list).
+        step = max(1, self.size // (64 * nlist))
+        ivf.train(np.ascontiguousarray(data[::step]))
+        ivf.add(np.ascontiguousarray(data))
+        ivf.nprobe = min(self.nprobe, nlist)
+        self._faiss = ivf
 
-    def _set_full(self) -> None:
-        """No PCA: the coarse stage is a float32 product with the centred (normalised) rows.
-
-        Centring keeps ||x - mu||² small next to the distances, and with it the margin.
-        """
-        n, d = self.size, self.dim_in
-        self.dim = None
-        self._basis = None
-        mean = np.zeros(d, dtype=np.float64)
-        for s in range(0, n, _DB_CHUNK):
-            mean += self._rows64(s, s + _DB_CHUNK).sum(axis=0)
-        mean /= n
-        self._mean = mean
-        coarse = np.empty((n, d + 2), dtype=np.float32)
-        a = np.empty(n, dtype=np.float64)
-        for s in range(0, n, _DB_CHUNK):
-            c = self._rows64(s, s + _DB_CHUNK) - mean
-            coarse[s : s + _DB_CHUNK, :d] = c
-            a[s : s + _DB_CHUNK] = np.einsum("ij,ij->i", c, c)
-        self._set_coarse(coarse, a, d)
-
-    def _set_coarse(self, coarse: NDArray[np.float32], a: NDArray[np.float64], k: int) -> None:
-        """Fill the last two columns of the coarse table ``[y, a', 1]`` (``y`` has k columns).
-
-        With the query row ``[-2 y_q, 1, b']`` one float32 product then gives every bound.
-        """
-        # Generous bound of that product's float32 error (k + 2 terms, each stored with one
-        # rounding), relative to ||x-mu||² + ||q-mu||², which bounds the sum of |terms| / 2.
-        self._eps = 4.0 * (k + 8) * _U32
-        coarse[:, k] = ((1.0 - self._eps) * a).astype(np.float32)
-        coarse[:, k + 1] = 1.0
-        self._coarse = coarse
-        self._k_cols = k
-
-    def _pca(self, kmax: int) -> None:
-        """Top-``kmax`` principal directions (orthonormal in float64) and projections."""
-        n, d = self.size, self.dim_in
-        step = max(1, n // _PCA_FIT_ROWS)
-        idx = np.arange(0, n, step)[:_PCA_FIT_ROWS]
-        fit = self._db[idx].astype(np.float64)
-        if self._inv_norm is not None:
-            fit *= self._inv_norm[idx, None]
-        mean = fit.mean(axis=0)
-        fc = (fit - mean).astype(np.float32)
-        # Randomized subspace iteration on the centred rows (float32, no covariance matrix),
-        # then float64 orthonormalisation: the basis only has to be orthonormal for the
-        # bound to hold; how well it fits the data affects speed only.
-        kk = min(d, kmax + 16)
-        y = fc.T @ (fc @ self._rng.standard_normal((d, kk)).astype(np.float32))
-        for _ in range(2):
-            y = fc.T @ (fc @ _orthonormal(y))
-        qd = _orthonormal(_orthonormal(y.astype(np.float64)))
-        bq = fc.astype(np.float64) @ qd
-        evals, evecs = np.linalg.eigh(bq.T @ bq)
-        basis = np.ascontiguousarray((qd @ evecs[:, ::-1])[:, :kmax])
-        total = float(np.einsum("ij,ij->", fc, fc, dtype=np.float64))
-        self._ev_cum = np.cumsum(evals[::-1][:kmax]) / max(total, 1e-300)
-        self._mean = mean
-        self._basis_full = basis
-        proj = np.empty((n, kmax), dtype=np.float32)
-        cn2 = np.empty(n, dtype=np.float64)
-        ycum = np.empty((n, kmax), dtype=np.float32)
-        for s in range(0, n, _DB_CHUNK):
-            c = self._rows64(s, s + _DB_CHUNK) - mean
-            y64 = c @ basis
-            proj[s : s + _DB_CHUNK] = y64
-            cn2[s : s + _DB_CHUNK] = np.einsum("ij,ij->i", c, c)
-            # Residual norms for every k need the cumulative energy; keep the float64
-            # remainder (not the energy) so small residuals do not cancel out.
-            ycum[s : s + _DB_CHUNK] = np.maximum(
-                cn2[s : s + _DB_CHUNK, None] - np.cumsum(y64 * y64, axis=1), 0.0
-            )
-        self._proj = proj
-        self._cn2 = cn2
-        self._res2 = ycum
-
-    def _set_pca(self, k: int) -> None:
-        coarse = np.empty((self.size, k + 3), dtype=np.float32)
-        coarse[:, :k] = self._proj[:, :k]
-        coarse[:, k] = np.sqrt(self._res2[:, k - 1])
-        self._basis = self._basis_full[:, :k]
-        self.dim = k
-        self.explained_variance = float(self._ev_cum[k - 1])
-        # The residual norm is one more "coordinate": its product with |r_q| enters the bound.
-        self._set_coarse(coarse, self._cn2, k + 1)
-
-    def _drop_pca_work(self) -> None:
-        for name in ("_proj", "_res2", "_basis_full"):
-            if hasattr(self, name):
-                delattr(self, name)
-
-    def _auto(self, cands: list[int], n: int, target: float, variance: float) -> None:
-        self._pca(max(cands))
-        rows = np.linspace(0, self.size - 1, min(200, self.size)).astype(np.int64)
-        q = np.asarray(self._db[rows], dtype=np.float64)
-        ref: Matches | None = None
-        chosen = max(cands)
-        for k in cands:
-            if self._ev_cum[k - 1] < variance:
-                continue
-            if ref is None:
-                self._set_pca(max(cands))
-                ref = self._search(q, n, exact=True)
-            self._set_pca(k)
-            if overlap(self._search(q, n, exact=False), ref) >= target:
-                chosen = k
-                break
-        self._set_pca(chosen)
-        self._drop_pca_work()
-
-    # --- searching ----------------------------------------------------------------------
+    # --- searching ------------------------------------------------------------------------
     @property
     def nbytes(self) -> int:
-        """Bytes held by the index itself (coarse table, norms, basis; not the database)."""
-        b = self._coarse.nbytes + self._xn2.nbytes + self._mean.nbytes
-        if self._basis is not None:
-            b += self._basis.nbytes
-        if self._inv_norm is not None:
-            b += self._inv_norm.nbytes
+        """Bytes held by the index itself (norms, float32 copy or faiss vectors; not ``db``)."""
+        b = self._xn2.nbytes + self._xn2_32.nbytes
+        if self._db32 is not self._db:
+            b += self._db32.nbytes
+        if self._inv_norm is not None and self._inv32 is not None:
+            b += self._inv_norm.nbytes + self._inv32.nbytes
+        if self._faiss is not None:
+            b += int(self._faiss.ntotal) * self.dim_in * 4
         return int(b)
 
     @property
     def db_nbytes(self) -> int:
-        """Bytes of the database descriptors the index refers to (used for re-ranking)."""
+        """Bytes of the database descriptors the index refers to."""
         return int(self._db.nbytes)
 
     def search(self, query: ArrayLike, n: int) -> Matches:
         """Top-``n`` database rows for each query row (q, d) → :class:`Matches` (q·n rows).
 
-        ``n`` is clipped to the database size. Exact when the index was built with
-        ``exact=True``.
+        ``n`` is clipped to the database size. Exact for the numpy backend; ties go to the
+        lower database index.
         """
         q = _as_2d(query, "query descriptors")
         if q.shape[1] != self.dim_in:
@@ -345,83 +257,22 @@ class Index:
             )
         if n < 1:
             raise ValueError("n must be >= 1")
-        return self._search(q.astype(np.float64), n, exact=self.exact)
-
-    def _search(self, q: NDArray[np.float64], n: int, exact: bool) -> Matches:
-        nq = q.shape[0]
+        q64 = np.asarray(q, dtype=np.float64)
+        nq = q64.shape[0]
         n = min(int(n), self.size)
         if nq == 0:
             e = np.zeros(0, dtype=np.int64)
             return Matches(e, e.copy(), np.zeros(0), e.copy())
-        qn2 = np.einsum("ij,ij->i", q, q)
+        qn2 = np.einsum("ij,ij->i", q64, q64)
         if self._inv_norm is not None:
             if np.any(qn2 <= 0.0):
                 raise DatabaseError("a query descriptor is all zeros: cosine distance is undefined")
-            qs = q / np.sqrt(qn2)[:, None]
+            q64 = q64 / np.sqrt(qn2)[:, None]
+            qn2 = np.ones(nq)
+        if self._faiss is not None:
+            top_idx, top_d = self._search_faiss(q64, qn2, n)
         else:
-            qs = q
-        qc = qs - self._mean
-        b = np.einsum("ij,ij->i", qc, qc)
-        k = self._k_cols
-        qa = np.empty((nq, k + 2), dtype=np.float32)
-        if self._basis is None:
-            qa[:, :k] = -2.0 * qc
-        else:
-            yq = qc @ self._basis
-            rq = np.sqrt(np.maximum(b - np.einsum("ij,ij->i", yq, yq), 0.0))
-            qa[:, : k - 1] = -2.0 * yq
-            qa[:, k - 1] = -2.0 * rq
-        qa[:, k] = 1.0
-        qa[:, k + 1] = (1.0 - self._eps) * b
-        # One product gives a lower bound on the squared distance to every database row,
-        # ||x-mu||² + ||q-mu||² - 2 (y_x·y_q + |r_x||r_q|), shrunk by the rounding margin.
-        # (n_db, q) then transposed: the row-major table streams once through the product.
-        # In blocks of rows: on a busy 2-core machine one big threaded product stalls.
-        lbt = np.empty((self.size, nq), dtype=np.float32)
-        qat = np.ascontiguousarray(qa.T)
-        for s in range(0, self.size, _COARSE_BLOCK):
-            np.matmul(self._coarse[s : s + _COARSE_BLOCK], qat, out=lbt[s : s + _COARSE_BLOCK])
-        lb = np.ascontiguousarray(lbt.T)
-
-        # Larger databases hold more near-misses of the bound: grow the shortlist with
-        # sqrt(size) past 10 000 rows (measured: 4 x n keeps recall 1.0 at 10k, not at 100k).
-        grow = max(1, math.ceil(math.sqrt(self.size / 10_000)))
-        m = min(self.size, max(n + 1 if exact else n, self.shortlist * n * grow))
-        if m < self.size:
-            part = np.argpartition(lb, m - 1, axis=1)[:, :m]
-        else:
-            part = np.broadcast_to(np.arange(self.size), (nq, self.size)).copy()
-        cand_d = self._exact_sq(qs, qn2, part)
-        order = np.argsort(cand_d, axis=1, kind="stable")[:, :n]
-        top_idx = np.take_along_axis(part, order, axis=1)
-        top_d = np.take_along_axis(cand_d, order, axis=1)
-        if exact and m < self.size:
-            # Rows outside the shortlist have bounds >= the m-th smallest bound; if that is
-            # not above the n-th exact distance some of them might be closer: check them all.
-            dn = top_d[:, -1]
-            bound_m = np.max(np.take_along_axis(lb, part, axis=1), axis=1).astype(np.float64)
-            unsafe = np.nonzero(bound_m <= dn)[0]
-            if unsafe.size:
-                ub = lb[unsafe]
-                dn_u = dn[unsafe].copy()
-                counts = np.count_nonzero(ub <= dn_u[:, None].astype(np.float32), axis=1)
-                # Where the PCA bound is loose (little variance captured) and would leave
-                # many rows to check, a float32 bound from the full descriptors (one
-                # product over the database) is far tighter. Re-pick the shortlist from it
-                # first, so the n-th distance, and with it the check, is tight too.
-                loose = np.nonzero(counts > max(8 * m, self.size // 8))[0]
-                if loose.size and self._basis is not None:
-                    ql = unsafe[loose]
-                    full = self._full_bound(qs[ql], qn2[ql])
-                    p2 = np.argpartition(full, m - 1, axis=1)[:, :m]
-                    d2 = self._exact_sq(qs[ql], qn2[ql], p2)
-                    dn_u[loose] = np.minimum(dn_u[loose], np.partition(d2, n - 1, axis=1)[:, n - 1])
-                    ub[loose] = full
-                # Every row whose bound does not exceed the n-th distance found so far.
-                qi, rows = np.nonzero(ub.astype(np.float64) <= dn_u[:, None])
-                ids_u, d_u = self._pairs_top_n(qs[unsafe], qn2[unsafe], qi, rows, n)
-                top_idx[unsafe] = ids_u
-                top_d[unsafe] = d_u
+            top_idx, top_d = self._search_exact(q64, qn2, n)
         sq = top_d.ravel()
         dist = sq / 2.0 if self.metric == "cosine" else np.sqrt(sq)
         return Matches(
@@ -431,91 +282,104 @@ class Index:
             rank=np.tile(np.arange(n, dtype=np.int64), nq),
         )
 
-    def _full_bound(self, qs: NDArray[np.float64], qn2: NDArray[np.float64]) -> NDArray[np.float32]:
-        """Lower bounds (q, n_db) on the squared distance from one float32 product with the
-        full descriptors, shrunk by a margin that covers its rounding."""
-        d = self.dim_in
-        eps = 4.0 * (d + 8) * _U32
-        q32 = qs.astype(np.float32)
-        out = np.empty((qs.shape[0], self.size), dtype=np.float32)
-        for s in range(0, self.size, _DB_CHUNK):
-            dots = (np.asarray(self._db[s : s + _DB_CHUNK], dtype=np.float32) @ q32.T).T.astype(np.float64)
-            if self._inv_norm is not None:
-                dots *= self._inv_norm[None, s : s + _DB_CHUNK]
-                xn2 = np.ones(dots.shape[1])
-                qq = np.ones(qs.shape[0])
-            else:
-                xn2 = self._xn2[s : s + _DB_CHUNK]
-                qq = qn2
-            tot = xn2[None, :] + qq[:, None]
-            out[:, s : s + _DB_CHUNK] = tot - 2.0 * dots - eps * tot
+    def _keys_t(self, q64: NDArray[np.float64], s: int = 0, e: int | None = None) -> NDArray[np.float32]:
+        """float32 ``||x||² - 2 q·x`` (euclidean) or ``-2 q·x/|x|`` (cosine) of rows s..e, (rows, q).
+
+        Adding ``||q||²`` (and 1 for cosine) gives the squared distance; ranking does not
+        need it. (rows, q) because BLAS streams the row-major database faster that way
+        (about 1.4x ``q @ db.T`` on one thread).
+        """
+        # -2q is exact in binary floating point: the product gives -2 q·x directly.
+        qt = np.ascontiguousarray((-2.0 * q64).astype(np.float32).T)
+        keys: NDArray[np.float32] = self._db32[s:e] @ qt
+        if self._inv32 is None:
+            keys += self._xn2_32[s:e, None]
+        else:
+            keys *= self._inv32[s:e, None]
+        return keys
+
+    def _all_keys(self, q64: NDArray[np.float64]) -> NDArray[np.float32]:
+        """Keys of every row, (q, rows) C-contiguous; in row blocks for large databases."""
+        if self.size <= _BLOCK:
+            return np.ascontiguousarray(self._keys_t(q64).T)
+        out = np.empty((q64.shape[0], self.size), dtype=np.float32)
+        for s in range(0, self.size, _BLOCK):
+            out[:, s : s + _BLOCK] = self._keys_t(q64, s, s + _BLOCK).T
         return out
 
-    def _pairs_top_n(
-        self,
-        qs: NDArray[np.float64],
-        qn2: NDArray[np.float64],
-        qi: NDArray[np.intp],
-        rows: NDArray[np.intp],
-        n: int,
+    def _search_exact(
+        self, q64: NDArray[np.float64], qn2: NDArray[np.float64], n: int
     ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
-        """Exact top-``n`` among (query, row) candidate pairs, (q, n) ids and distances.
+        keys = self._all_keys(q64)
+        if n == self.size:
+            return self._rerank(q64, qn2, np.broadcast_to(np.arange(self.size), keys.shape), n)
+        part = np.argpartition(keys, n, axis=1)
+        top_idx, top_d = self._rerank(q64, qn2, part[:, :n], n)
+        # Every row but the n candidates has a key >= the (n+1)-th smallest; its squared
+        # distance is at least that key + ||q||² (+ 1 for cosine) - err. Where that cannot
+        # reach the n-th exact distance (ties included) the answer is proven; else every row
+        # the bound keeps is computed in float64 as well.
+        kth = np.take_along_axis(keys, part[:, n : n + 1], axis=1)[:, 0].astype(np.float64)
+        err = self._eps * (self._xn2_max + qn2)
+        base = qn2 + self._key_offset
+        dn = top_d[:, -1]
+        unsafe = np.nonzero(kth + base - err <= dn)[0]
+        if unsafe.size:
+            limit = (dn[unsafe] - base[unsafe] + err[unsafe]).astype(np.float32)
+            sub = keys[unsafe]
+            # The rows under each query's limit are among its ``most`` smallest keys; one
+            # more partition takes them, and the extra rows cost nothing but a re-rank.
+            most = int(np.count_nonzero(sub <= limit[:, None], axis=1).max())
+            most = min(self.size, max(most, n))
+            cand = np.argpartition(sub, most - 1, axis=1)[:, :most] if most < self.size else None
+            if cand is None:
+                cand = np.broadcast_to(np.arange(self.size), sub.shape)
+            ids, d = self._rerank(q64[unsafe], qn2[unsafe], cand, n)
+            top_idx[unsafe], top_d[unsafe] = ids, d
+        return top_idx, top_d
 
-        ``qi`` must be ascending (as ``np.nonzero`` gives it) and every query must have at
-        least ``n`` pairs. A float32 pass with a rigorous error bound first drops the pairs
-        that cannot reach the top n; only the others are computed in float64.
-        """
-        nq = qs.shape[0]
-        starts = np.searchsorted(qi, np.arange(nq + 1))
-        q32 = qs.astype(np.float32)
-        out_i = np.empty((nq, n), dtype=np.int64)
-        out_d = np.empty((nq, n), dtype=np.float64)
-        slack = 4.0 * (self.dim_in + 8) * _U32
-        for i in range(nq):
-            r = rows[starts[i] : starts[i + 1]]
-            dots = (np.asarray(self._db[r], dtype=np.float32) @ q32[i]).astype(np.float64)
-            if self._inv_norm is not None:
-                approx = 2.0 - 2.0 * dots * self._inv_norm[r]
-                err = np.full(r.size, slack)
-            else:
-                approx = self._xn2[r] + qn2[i] - 2.0 * dots
-                err = slack * np.sqrt(self._xn2[r] * qn2[i])
-            # The n-th smallest upper bound caps the n-th distance: drop what lies above it.
-            kth = np.partition(approx + err, n - 1)[n - 1]
-            rk = r[approx - err <= kth]
-            d64 = np.asarray(self._db[rk], dtype=np.float64) @ qs[i]
-            if self._inv_norm is not None:
-                d64 = np.maximum(2.0 - 2.0 * d64 * self._inv_norm[rk], 0.0)
-            else:
-                d64 = np.maximum(self._xn2[rk] + qn2[i] - 2.0 * d64, 0.0)
-            o = np.argsort(d64, kind="stable")[:n]
-            out_i[i] = rk[o]
-            out_d[i] = d64[o]
+    def _search_faiss(
+        self, q64: NDArray[np.float64], qn2: NDArray[np.float64], n: int
+    ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+        m = min(self.size, n + _EXTRA)
+        _, ids = self._faiss.search(np.ascontiguousarray(q64, dtype=np.float32), m)
+        out_i = np.empty((q64.shape[0], n), dtype=np.int64)
+        out_d = np.empty((q64.shape[0], n), dtype=np.float64)
+        for i in range(q64.shape[0]):
+            cand = ids[i][ids[i] >= 0]
+            if cand.size < n:  # the probed lists hold too few rows: search exactly
+                a, b = self._search_exact(q64[i : i + 1], qn2[i : i + 1], n)
+                out_i[i], out_d[i] = a[0], b[0]
+                continue
+            a, b = self._rerank(q64[i : i + 1], qn2[i : i + 1], cand[None, :], n)
+            out_i[i], out_d[i] = a[0], b[0]
         return out_i, out_d
 
-    def _exact_sq(
-        self, qs: NDArray[np.float64], qn2: NDArray[np.float64], ids: NDArray[np.intp]
-    ) -> NDArray[np.float64]:
-        """Exact squared distances (float64) of queries to their candidate rows (q, m).
+    def _rerank(
+        self, q64: NDArray[np.float64], qn2: NDArray[np.float64], cand: NDArray[np.intp], n: int
+    ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+        """Exact float64 squared distances of each query to its candidate rows, best ``n``.
 
-        For ``cosine`` this is ``2 (1 - cos)``, the squared distance of unit vectors.
+        For ``cosine`` the squared distance of unit vectors, ``2 (1 - cos)``. Candidates are
+        sorted by index first, so the stable sort breaks ties by the lower index.
         """
-        rows = self._db[ids.ravel()].astype(np.float64).reshape(ids.shape[0], ids.shape[1], -1)
-        dots = np.einsum("qmd,qd->qm", rows, qs)
+        ids = np.sort(cand, axis=1)
+        rows = self._db[ids].astype(np.float64)
+        dots = np.matmul(rows, q64[:, :, None])[:, :, 0]
         if self._inv_norm is not None:
-            out = np.maximum(2.0 - 2.0 * dots * self._inv_norm[ids], 0.0)
+            d2 = np.maximum(2.0 - 2.0 * dots * self._inv_norm[ids], 0.0)
         else:
-            out = np.maximum(self._xn2[ids] + qn2[:, None] - 2.0 * dots, 0.0)
-        return np.asarray(out, dtype=np.float64)
+            d2 = np.maximum(self._xn2[ids] + qn2[:, None] - 2.0 * dots, 0.0)
+        order = np.argsort(d2, axis=1, kind="stable")[:, :n]
+        return np.take_along_axis(ids, order, axis=1).astype(np.int64), np.take_along_axis(d2, order, axis=1)
 
 
 def top_n(query: ArrayLike, db: ArrayLike, n: int, metric: Metric | str = "euclidean") -> Matches:
     """Exact top-``n`` database rows (n_db, d) for every query row (q, d).
 
-    Vectorised (one float32 product plus an exact float64 re-rank); for repeated searches
-    against the same database build an :class:`Index` once instead.
+    For repeated searches against the same database build an :class:`Index` once instead.
     """
-    return Index(db, metric=metric, dim=None, exact=True).search(query, n)
+    return Index(db, metric=metric).search(query, n)
 
 
 def overlap(a: Matches, b: Matches) -> float:

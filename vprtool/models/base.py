@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -20,8 +21,9 @@ from vprtool.errors import ModelError
 from vprtool.models.efficientnet import EfficientNetLite0
 from vprtool.models.embed import RANDOM_WEIGHTS, Preprocessing
 from vprtool.models.resnet import ResNet50
+from vprtool.models.runtime import RUNTIMES, compile_backbone
 
-__all__ = ["BACKBONES", "RANDOM_WEIGHTS", "Backbone", "Preprocessing", "load_backbone"]
+__all__ = ["BACKBONES", "RANDOM_WEIGHTS", "RUNTIMES", "Backbone", "Preprocessing", "load_backbone"]
 
 
 @runtime_checkable
@@ -54,8 +56,18 @@ BACKBONES: dict[str, type] = {
 }
 
 
-def load_backbone(name: str, weights: str | os.PathLike[str] | None = None, device: str = "auto") -> Backbone:
+def load_backbone(
+    name: str,
+    weights: str | os.PathLike[str] | None = None,
+    device: str = "auto",
+    runtime: str = "torch",
+    cache: str | os.PathLike[str] | None = None,
+) -> Backbone:
     """Instantiate backbone ``name`` with its weights on ``device`` (``auto`` | ``cpu`` | ``cuda``).
+
+    ``runtime``: ``torch`` (eager), ``onnx`` (ONNX Runtime) or ``openvino``: see
+    :mod:`vprtool.models.runtime`; the compiled ones export the checked torch module once and
+    cache the file under ``cache`` (default :func:`vprtool.models.runtime.cache_dir`).
 
     ``weights``: a weights file; None = the backbone's default source (resnet50: torch hub cache,
     then the torchvision URL; efficientnet-lite0: the packaged offline weights);
@@ -65,5 +77,9 @@ def load_backbone(name: str, weights: str | os.PathLike[str] | None = None, devi
     cls = BACKBONES.get(name)
     if cls is None:
         raise ModelError(f"unknown backbone '{name}'; choose one of: {', '.join(BACKBONES)}")
-    bb: Backbone = cls(weights=weights, device=device)
+    if (runtime or "torch").lower() not in RUNTIMES:
+        raise ModelError(f"unknown model.runtime '{runtime}': use one of {', '.join(RUNTIMES)}")
+    bb: Backbone = compile_backbone(
+        cls(weights=weights, device=device), runtime, Path(cache) if cache is not None else None
+    )
     return bb

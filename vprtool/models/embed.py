@@ -187,6 +187,7 @@ class TorchBackbone:
             "weights_sha256": self.weights_sha256,
             "weights_source": self.weights_source,
             "preprocessing": self.preprocessing.to_dict(),
+            "runtime": "torch",
         }
 
     def to_tensor(self, batch_uint8: NDArray[np.uint8]) -> torch.Tensor:

@@ -386,7 +386,7 @@ def build_db(
             )
 
         t0 = time.perf_counter()
-        backbone = load_backbone(m.backbone, m.weights, m.device)
+        backbone = load_backbone(m.backbone, m.weights, m.device, m.runtime)
         sec["model"] = time.perf_counter() - t0
         res.dim = int(backbone.dim)
 

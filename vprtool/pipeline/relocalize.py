@@ -24,7 +24,7 @@ from vprtool.core.clustering import cluster_matches, hypotheses_default, initial
 from vprtool.core.geometry import angle_diff, se2_between, se2_compose
 from vprtool.core.grid import OccupancyGrid
 from vprtool.core.particle_filter import ParticleFilter
-from vprtool.core.retrieval import Index
+from vprtool.core.retrieval import Index, make_index
 from vprtool.core.spin import find_spins
 from vprtool.core.trajectory import Trajectory
 from vprtool.errors import BagError, ConfigError, RunError, TfError
@@ -311,7 +311,7 @@ def load_vpr(db_dir: Path, cfg: Config) -> VprContext:
     db = load_database(db_dir)
     meta = db.meta
     backbone = load_backbone(
-        meta["backbone"], weights=cfg.model.weights or meta.get("weights_path"), device=cfg.model.device
+        meta["backbone"], cfg.model.weights or meta.get("weights_path"), cfg.model.device, cfg.model.runtime
     )
     want = meta.get("weights_sha256")
     if want and backbone.weights_sha256 != want:
@@ -320,9 +320,8 @@ def load_vpr(db_dir: Path, cfg: Config) -> VprContext:
             f"but the loaded weights are {backbone.weights_sha256[:12]}…: pass the same --set model.weights=FILE "
             "or rebuild the database"
         )
-    index = Index(
-        np.asarray(db.descriptors, dtype=np.float32), metric=cfg.retrieval.metric, dim=None, exact=True
-    )
+    r = cfg.retrieval
+    index = make_index(np.asarray(db.descriptors, dtype=np.float32), r.metric, r.backend, r.faiss_min_rows)
     return VprContext(db=db, index=index, backbone=backbone)
 
 
