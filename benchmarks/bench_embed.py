@@ -1,21 +1,25 @@
-"""Embedding throughput: our batched pipeline vs the raw forward pass vs an image-at-a-time loop.
+"""Embedding throughput per runtime: the compiled runtimes (ONNX Runtime, OpenVINO) vs torch eager.
 
-For each backbone (efficientnet-lite0 with its packaged weights, resnet50 with random weights,
-which cost the same to run) and batch size (1 and 16), on 480x640 RGB uint8 camera-like images:
+For each backbone (efficientnet-lite0 with its packaged weights, the product's default; resnet50
+with random weights, which cost the same to run) and batch size (16 and 1), on 480x640 RGB uint8
+camera-like images, ``backbone.embed(images)`` — everything the product does per batch: resize
+(cv2 INTER_AREA), uint8 stacking, normalisation and the forward pass — timed for every runtime
+``model.runtime`` offers (``torch``: eager, BatchNorm folded, channels-last; ``onnx``;
+``openvino`` when installed). The runtimes are timed in turns, in one process, so load from
+other processes hits them alike; each figure is the best of the repetitions (the least
+disturbed). Every runtime's descriptors are checked against torch's (cosine per image).
+The thesis way (one image at a time, numpy preprocessing, the plain unfolded network) is
+timed too, as a floor for what the batching gives.
 
-- ``pipeline``: ``backbone.embed(images)`` — resize (cv2 INTER_AREA) + uint8 stacking +
-  normalisation on the torch side + forward in ``inference_mode``, everything we do per batch;
-- ``raw``: ``backbone.forward_tensor(x)`` on a ready, normalised tensor of the same batch size
-  (the floor: no preprocessing at all);
-- ``loop``: the thesis way — one image at a time: resize, float conversion and normalisation
-  in numpy, ``unsqueeze(0)``, forward of the plain network (``optimize=False``: BatchNorm not
-  folded, default NCHW layout) under ``torch.no_grad()``.
+Threads: torch uses ``torch.get_num_threads()`` (``--threads`` sets it), the compiled runtimes
+the same number of intra-op threads and one inter-op thread; the RESULT lines say how many.
 
-Goals: pipeline >= 0.8x raw at the same batch size; pipeline (batch 16) >= 1.5x the loop.
-Prints images/s and ends with ``RESULT`` lines; the first is efficientnet-lite0 batch 16,
-pipeline vs raw forward.
+    python benchmarks/bench_embed.py [--quick] [--device cpu|cuda] [--threads N]
 
-    python benchmarks/bench_embed.py [--quick] [--device auto|cpu|cuda]
+RESULT lines (first = headline):
+    embed_b16    ours = fastest compiled runtime, baseline = torch eager, img/s at batch 16
+    embed_b1     the same at batch 1
+    embed_<runtime>_b<n>, resnet50_..._b<n>, ..._vs_loop   the others
 
 ``VPRTOOL_BENCH_SMOKE=1`` shrinks it to batch 2 and one repetition (code paths only).
 """
@@ -29,6 +33,7 @@ import time
 from collections.abc import Callable
 from functools import partial
 from pathlib import Path
+from typing import Any
 
 import cv2
 import numpy as np
@@ -38,8 +43,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _common import machine_line, result_line, smoke  # noqa: E402
 
-from vprtool.models import BACKBONES, load_backbone  # noqa: E402
-from vprtool.models.embed import resize_batch  # noqa: E402
+from vprtool.models import BACKBONES, RUNTIMES, load_backbone  # noqa: E402
 
 
 def _images(n: int, rng: np.random.Generator, h: int = 480, w: int = 640) -> list[np.ndarray]:
@@ -50,19 +54,14 @@ def _images(n: int, rng: np.random.Generator, h: int = 480, w: int = 640) -> lis
     return out
 
 
-def _sync(device: torch.device) -> None:
-    if device.type == "cuda":
+def _sync(device: str) -> None:
+    if device.startswith("cuda"):
         torch.cuda.synchronize()
 
 
-def _rates(
-    fns: dict[str, tuple[Callable[[], object], int]], reps: int, device: torch.device
-) -> dict[str, float]:
-    """Images/s of each ``fn`` (which handles ``n`` images): best of ``reps`` after a warm-up.
-
-    The variants are timed in turns, so that load from other processes hits them alike; the
-    best run is the least disturbed one.
-    """
+def _rates(fns: dict[str, tuple[Callable[[], object], int]], reps: int, device: str) -> dict[str, float]:
+    """Images/s of each ``fn`` (which handles ``n`` images): best of ``reps`` after a warm-up,
+    the variants timed in turns."""
     best = dict.fromkeys(fns, float("inf"))
     for fn, _ in fns.values():
         fn()
@@ -76,11 +75,9 @@ def _rates(
     return {k: fns[k][1] / best[k] for k in fns}
 
 
-def _loop_fn(plain: object, images: list[np.ndarray]) -> Callable[[], object]:
+def _loop_fn(plain: Any, images: list[np.ndarray]) -> Callable[[], object]:
     """The thesis way: image by image, numpy preprocessing, the plain (unfolded, NCHW) network."""
-    net = plain.net  # type: ignore[attr-defined]
-    dev = plain.device  # type: ignore[attr-defined]
-    pre = plain.preprocessing  # type: ignore[attr-defined]
+    net, dev, pre = plain.net, plain.device, plain.preprocessing
     h, w = pre.input_size
     mean = np.asarray(pre.mean, np.float32)
     std = np.asarray(pre.std, np.float32)
@@ -97,57 +94,116 @@ def _loop_fn(plain: object, images: list[np.ndarray]) -> Callable[[], object]:
     return run
 
 
+def _available_runtimes(device: str) -> list[str]:
+    """The runtimes that can run here (compiled ones: CPU only; openvino: when installed)."""
+    out = ["torch"]
+    if device.startswith("cuda"):
+        return out
+    for rt in RUNTIMES[1:]:
+        mod = {"onnx": "onnxruntime", "openvino": "openvino"}[rt]
+        try:
+            __import__(mod)
+        except ImportError:
+            print(f"note: {rt} runtime skipped ({mod} is not installed)")
+            continue
+        out.append(rt)
+    return out
+
+
+def _cos_min(a: np.ndarray, b: np.ndarray) -> float:
+    c = (a * b).sum(1) / (np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1))
+    return float(c.min())
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="fewer repetitions (< 1 min on 2 cores)")
-    ap.add_argument("--device", default="cpu", help="auto | cpu | cuda (default cpu)")
+    ap.add_argument("--quick", action="store_true", help="fewer repetitions (about a minute on 2 cores)")
+    ap.add_argument(
+        "--device", default="cpu", help="cpu | cuda (default cpu; compiled runtimes are CPU only)"
+    )
+    ap.add_argument("--threads", type=int, default=None, help="torch / runtime threads (default: torch's)")
     args = ap.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    threads = torch.get_num_threads()
     tiny = smoke()  # VPRTOOL_BENCH_SMOKE=1: code paths only, numbers meaningless
     quick = args.quick or tiny
     torch.manual_seed(0)
     rng = np.random.default_rng(0)
-    reps = 1 if tiny else (3 if quick else 6)
+    reps = 1 if tiny else (5 if quick else 10)
     big = 2 if tiny else 16
+    runtimes = _available_runtimes(args.device)
+    head: list[str] = []
     results: list[str] = []
-    table: list[tuple[str, int, float, float, float]] = []
+    table: list[tuple[str, int, dict[str, float]]] = []
     for name, weights in (("efficientnet-lite0", None), ("resnet50", "random")):
-        bb = load_backbone(name, weights=weights, device=args.device)
+        # ResNet-50 is 10x the work: under --quick only torch vs onnx, once, without the loop.
+        rts = runtimes[:2] if quick and name == "resnet50" else runtimes
+        with_loop = not (quick and name == "resnet50")
+        bbs = {rt: load_backbone(name, weights=weights, device=args.device, runtime=rt) for rt in rts}
         plain = BACKBONES[name](weights=weights, device=args.device, optimize=False)
-        dev = bb.device  # type: ignore[attr-defined]
         for bs in (big, 1):
-            # The loop always goes image by image; it is timed on as many images as the batch
-            # (a few when bs = 1).
             n_loop = bs if bs > 1 else (1 if tiny else 2 if quick else 8)
             images = _images(max(bs, n_loop), rng)
             batch = images[:bs]
-            x = bb.to_tensor(resize_batch(batch, bb.input_size))  # type: ignore[attr-defined]
-            rates = _rates(
-                {
-                    "pipe": (partial(bb.embed, batch), bs),
-                    "raw": (partial(bb.forward_tensor, x), bs),  # type: ignore[attr-defined]
-                    "loop": (_loop_fn(plain, images[:n_loop]), n_loop),
-                },
-                1 if quick and name == "resnet50" else reps,
-                dev,
-            )
-            r_pipe, r_raw, r_loop = rates["pipe"], rates["raw"], rates["loop"]
-            table.append((name, bs, r_pipe, r_raw, r_loop))
-            for what, base in (("raw", r_raw), ("loop", r_loop)):
+            ref = bbs["torch"].embed(batch)
+            for rt in rts[1:]:
+                c = _cos_min(ref, bbs[rt].embed(batch))
+                print(f"{name} b{bs}: {rt} vs torch descriptors, min cosine {c:.7f}")
+                if c < 0.9999:
+                    raise SystemExit(
+                        f"{name}: {rt} descriptors differ from torch's (cosine {c:.6f} < 0.9999)"
+                    )
+            fns: dict[str, tuple[Callable[[], object], int]] = {
+                rt: (partial(bbs[rt].embed, batch), bs) for rt in rts
+            }
+            if with_loop:
+                fns["loop"] = (_loop_fn(plain, images[:n_loop]), n_loop)
+            rates = _rates(fns, 1 if quick and name == "resnet50" else reps, args.device)
+            table.append((name, bs, rates))
+            compiled = {rt: rates[rt] for rt in rts[1:]}
+            fastest = max(compiled, key=lambda k: compiled[k]) if compiled else "torch"
+            tag = "b1" if bs == 1 else "b16"  # the smoke run (batch 2) keeps the names
+            if name == "efficientnet-lite0":
+                head.append(
+                    result_line(
+                        f"embed_{tag}", rates[fastest], rates["torch"], "img/s", higher_is_better=True
+                    )
+                    + f" threads={threads}"
+                )
+                print(f"{name} b{bs}: fastest runtime {fastest}")
+            for rt in rts[1:]:
                 results.append(
                     result_line(
-                        f"{name}_b{bs}_pipeline_vs_{what}", r_pipe, base, "img/s", higher_is_better=True
+                        f"{name}_{tag}_{rt}_vs_torch",
+                        rates[rt],
+                        rates["torch"],
+                        "img/s",
+                        higher_is_better=True,
                     )
                 )
-        del bb, plain
+            if with_loop:
+                results.append(
+                    result_line(
+                        f"{name}_{tag}_{fastest}_vs_loop",
+                        rates[fastest],
+                        rates["loop"],
+                        "img/s",
+                        higher_is_better=True,
+                    )
+                )
+        del bbs, plain
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(machine_line())
     print(
-        f"device {args.device}; input 480x640 RGB uint8; load average {load:.2f} (other processes share the CPUs)"
+        f"device {args.device}; input 480x640 RGB uint8; {threads} torch/runtime threads; load average "
+        f"{load:.2f} (other processes share the CPUs)"
     )
-    print(f"{'backbone':<20}{'batch':>6}{'pipeline':>12}{'raw fwd':>12}{'loop (b=1)':>12}  img/s")
-    for name, bs, p, rr, lo in table:
-        print(f"{name:<20}{bs:>6}{p:>12.2f}{rr:>12.2f}{lo:>12.2f}")
-    for line in results:
+    cols = runtimes + ["loop"]
+    print(f"{'backbone':<20}{'batch':>6}" + "".join(f"{c:>12}" for c in cols) + "  img/s")
+    for name, bs, rates in table:
+        print(f"{name:<20}{bs:>6}" + "".join(f"{rates.get(c, float('nan')):>12.2f}" for c in cols))
+    for line in head + results:
         print(line)
 
 

@@ -1,4 +1,4 @@
-"""One end-to-end relocalization, model already loaded: wall-clock per stage. Goal ≤ 5 s on 2 cores.
+"""One end-to-end relocalization, model already loaded: the default configuration vs torch eager.
 
 What is timed is ``vprtool.pipeline.relocalize.relocalize_bag`` on one simulated lab trial
 (``configs/default.yaml``): read the bag's odometry and TF, find the spin, take the 18 query
@@ -7,6 +7,11 @@ scan check), then the particle filter on the saved map until it converges. The d
 the backbone are loaded once beforehand (``load_vpr``), as in a long-running process; plots
 are off (they are output, not relocalization). One untimed warm-up call first (the first torch
 forward of a process is several times slower); the cold call's time is reported too.
+
+Ours is the default configuration (``configs/default.yaml``: ``model.runtime=onnx``);
+the baseline is the same relocalization with ``model.runtime=torch`` (the eager backbone),
+its own backbone loaded beside ours. The two are called in turns on the same trial, in one
+process, so load from other processes hits both alike; each side's figure is its median.
 
 The 1000-image database: the simulator's lab mapping run gives about 900 images after the
 thesis' 0.15 m / 10° sparsification (it depends on the tour: 500–900); the rest are
@@ -22,12 +27,15 @@ reading and decoding the query images, ``embed``, ``retrieval``, ``clustering``,
 ``filter``, ``write``); embed, retrieval, clustering and the scan check are also timed by
 wrapping those calls, which is what counts when a result lacks the finer timings.
 
-    python benchmarks/bench_reloc.py           # 3 timed runs
-    python benchmarks/bench_reloc.py --quick   # 1 timed run
+    python benchmarks/bench_reloc.py           # 5 timed runs of each side
+    python benchmarks/bench_reloc.py --quick   # 3 timed runs of each side
 
-RESULT lines (first = headline):
-    reloc_one     ours = median wall-clock of one relocalize_bag call, baseline = the 5 s goal
-    reloc_<stage> value = seconds of that stage in the median run
+RESULT lines (first = headline; ``threads=`` is torch's and the runtimes' thread count):
+    reloc_one     ours = median wall-clock of one relocalize_bag call (default configuration),
+                  baseline = the same with model.runtime=torch
+    reloc_<stage> value = seconds of that stage in our median run
+    reloc_torch_embed  value = the embed stage of the baseline's median run
+    reloc_goal    ours vs the 5 s goal on 2 cores
 """
 
 from __future__ import annotations
@@ -211,8 +219,8 @@ def stage_split(timings: dict[str, float], acc: dict[str, float]) -> dict[str, f
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--quick", action="store_true", help="one timed run instead of three")
-    ap.add_argument("--repeat", type=int, default=None, help="timed runs (default 3, --quick 1)")
+    ap.add_argument("--quick", action="store_true", help="three timed runs of each side instead of five")
+    ap.add_argument("--repeat", type=int, default=None, help="timed runs of each side (default 5, --quick 3)")
     ap.add_argument("--rows", type=int, default=None, help=f"database rows (default {DB_ROWS})")
     ap.add_argument("--world", default="lab", choices=["lab", "office", "willow"])
     ap.add_argument("--config", default="default", help="config name or YAML (default: configs/default.yaml)")
@@ -238,7 +246,7 @@ def main() -> int:
 
     tiny = smoke()
     quick = args.quick or tiny
-    repeat = args.repeat or (1 if quick else 3)
+    repeat = args.repeat or (3 if quick else 5)
     rows = args.rows or (100 if tiny else DB_ROWS)
     overrides = list(args.set or [])
     if tiny:
@@ -262,11 +270,15 @@ def main() -> int:
     t = time.perf_counter()
     vpr = reloc.load_vpr(db_dir, cfg)
     load_s = time.perf_counter() - t
+    # The baseline: the same configuration with the eager torch backbone.
+    cfg_torch = copy.deepcopy(cfg)
+    cfg_torch.model.runtime = "torch"
+    vpr_torch = reloc.load_vpr(db_dir, cfg_torch)
     n_db = int(np.asarray(vpr.db.descriptors).shape[0])
     print(
         f"database: {n_db} rows ({real_rows} real from the mapping run, {n_db - real_rows} replicated with jitter), "
         f"{cfg.model.backbone} {vpr.db.dim}-D, metric {cfg.retrieval.metric}; loaded with the model in {load_s:.2f} s "
-        f"(not timed); torch threads {torch.get_num_threads()}",
+        f"(not timed); model.runtime {cfg.model.runtime} vs torch; {torch.get_num_threads()} torch/runtime threads",
         flush=True,
     )
 
@@ -278,9 +290,9 @@ def main() -> int:
     tmp = Path(tempfile.mkdtemp(prefix="vprtool-bench-reloc-"))
     calls = 0
 
-    def call(trial: dict[str, Any], label: str) -> dict[str, Any]:
+    def call(trial: dict[str, Any], label: str, torch_side: bool = False) -> dict[str, Any]:
         nonlocal calls
-        tcfg = copy.deepcopy(cfg)
+        tcfg = copy.deepcopy(cfg_torch if torch_side else cfg)
         if args.queries and trial.get("spin_start_s") is not None:
             # The thesis takes 18 images per turn; at the simulator's 1 rad/s and 2.5 Hz a
             # turn holds 16, so the window is given explicitly: exactly N frames of a 2.5 Hz
@@ -289,7 +301,7 @@ def main() -> int:
             tcfg.query.end_s = tcfg.query.start_s + args.queries / tcfg.query.rate_hz - 1e-3
         job = reloc.BagJob(str(trial["name"]), (manifest.parent / trial["bag"]).resolve())
         acc: dict[str, float] = {}
-        ctx, patched = instrument(reloc, vpr, acc)
+        ctx, patched = instrument(reloc, vpr_torch if torch_side else vpr, acc)
         try:
             t0 = time.perf_counter()
             res = reloc.relocalize_bag(job, grid, "vpr", tcfg, ctx, tmp / f"call{calls}", plots=False)
@@ -323,6 +335,7 @@ def main() -> int:
         }
 
     runs: list[dict[str, Any]] = []
+    base_runs: list[dict[str, Any]] = []
     try:
         # Warm-up calls (untimed; the first is the cold one) pick the first trial, of at most
         # five, whose filter converges; smoke runs make one call and report it as the timed one.
@@ -333,14 +346,19 @@ def main() -> int:
             if warm[-1]["converged"]:
                 chosen = trial
                 break
+        base_warm = call(chosen, "warm-up (torch)", torch_side=True)
         for i in range(0 if tiny else repeat):
             runs.append(call(chosen, f"run {i + 1}"))
+            base_runs.append(call(chosen, f"run {i + 1} (torch)", torch_side=True))
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
     timed = runs or warm[:1]
     med = statistics.median(r["wall_s"] for r in timed)
     median_run = min(timed, key=lambda r: abs(r["wall_s"] - med))
+    base_timed = base_runs or [base_warm]
+    base_med = statistics.median(r["wall_s"] for r in base_timed)
+    base_median_run = min(base_timed, key=lambda r: abs(r["wall_s"] - base_med))
     if median_run["queries"] != 18:
         print(f"note: {median_run['queries']} query images, not the thesis' 18", flush=True)
     if not median_run["converged"]:
@@ -364,14 +382,21 @@ def main() -> int:
         "trial": median_run["trial"],
         "warmup": warm,
         "runs": runs,
+        "runtime": cfg.model.runtime,
+        "baseline_runtime": "torch",
+        "baseline_median_s": base_med,
+        "baseline_runs": base_runs,
+        "threads": torch.get_num_threads(),
     }
     if args.out:
         write_json(args.out / "bench_reloc.json", doc)
-    print(result_line("reloc_one", med, GOAL_S, "s"))
+    print(result_line("reloc_one", med, base_med, "s") + f" threads={torch.get_num_threads()}")
     print(value_line("reloc_cold", warm[0]["wall_s"], "s"))
     for k in STAGES:
         v = median_run["stages"].get(k, math.nan)
         print(value_line(f"reloc_{k}", v, "s"))
+    print(value_line("reloc_torch_embed", base_median_run["stages"].get("embed", math.nan), "s"))
+    print(result_line("reloc_goal", med, GOAL_S, "s"))
     return 0
 
 

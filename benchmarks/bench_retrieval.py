@@ -1,41 +1,41 @@
-"""Top-N retrieval: 18 queries against 1k / 10k / 100k database descriptors (2048-D).
+"""Top-N retrieval on the product's own path: 18 queries against 1k / 10k / 100k descriptors.
 
-Ours: ``vprtool.core.retrieval.Index`` built once (as at database load; build time and
-memory reported apart), then ``Index.search(queries, 5)`` timed. Default configuration
-(``dim="auto"``, ``exact=True``): a PCA lower bound picks candidates and every row that
-could beat the 5th exact distance is checked, so the result is exactly brute force's (the
-script checks that). ``exact=False`` (shortlist re-rank only) is reported too, with its
-recall against the exact answer.
+Ours is exactly what ``relocalize`` does: ``make_index(descriptors, metric, backend,
+faiss_min_rows)`` with the effective config's ``retrieval`` keys (``configs/default.yaml``
+unless ``--config``; metric cosine, backend auto), built once (as at database load; build time
+and memory reported apart), then ``index.search(queries, top_n)`` timed. The script checks that
+the result is exactly brute force's (float64, ties to the lower index).
 
-Baseline: the thesis' per-row loop, ``for q in queries: for row in db: np.linalg.norm(q -
-row)`` then a sort. It is slow, so it is timed on a subset and scaled linearly: on 3 of the
-18 queries at 1k/10k under ``--quick``, and on the first 10 000 database rows at 100k (the
-output says which). A plain float32 matrix product + argpartition ("the obvious
-vectorisation") is timed as well.
+Baselines, timed in turns with ours in one process (load hits both alike; median of the turns):
 
-Data: descriptors are synthetic but shaped like CNN place descriptors of a mapping run: a
-smooth random path in a 256-D latent space (AR(1), correlation 0.97 between consecutive
-frames), mapped through a random linear layer and a ReLU to 2048-D with a decaying spectrum,
-plus a little noise; queries are revisits of random frames with a different viewpoint
-(latent correlation 0.8 with the frame). How fast the exact mode is depends on how much of
-the variance the PCA captures, so the worst case, isotropic Gaussian data (nothing to
-capture), is reported as well.
+- the thesis' per-row loop, ``for q in queries: for row in db: distance(q, row)`` then a sort;
+  slow, so it is timed on a subset and scaled linearly (3 of the 18 queries under ``--quick``,
+  the first 10 000 rows at 100k; the output says which);
+- the obvious vectorisation: one float32 ``queries @ db.T`` (on normalised rows for cosine,
+  with precomputed squared norms for euclidean) + ``argpartition`` + a sort of the n kept.
 
-    python benchmarks/bench_retrieval.py           # 1k, 10k, 100k
-    python benchmarks/bench_retrieval.py --quick   # 10k and 1k
+Big databases (``--big``: 100k and 1M rows of 1280-D, EfficientNet's size, about 5 GB at 1M):
+our exact path against the faiss backend (``IndexIVFFlat``, sqrt(n) lists, nprobe 16, exact
+re-rank of its shortlist), with each one's build time, memory and faiss' recall@5.
+
+Data: synthetic descriptors shaped like CNN place descriptors of a mapping run: a smooth random
+path in a 256-D latent space (AR(1), correlation 0.97 between consecutive frames), mapped
+through a random linear layer and a ReLU with a decaying spectrum, plus a little noise;
+queries are revisits of random frames from another viewpoint (latent correlation 0.8).
+Isotropic Gaussian data, where every distance is nearly the same, is reported as well.
+
+    python benchmarks/bench_retrieval.py                    # 1k, 10k, 100k (2048-D)
+    python benchmarks/bench_retrieval.py --quick            # 10k and 1k
     python benchmarks/bench_retrieval.py --blas-threads 1   # pin BLAS to one thread
+    python benchmarks/bench_retrieval.py --big              # + exact vs faiss at 100k and 1M
 
-On a 2-core machine shared with other work, multi-threaded BLAS products can stall for
-whole scheduler slices (8-16 ms); ``--blas-threads 1`` gives steadier numbers there.
-
-RESULT lines (first = headline):
-    retrieval_10k            ours = exact Index.search ms, baseline = thesis loop ms
-    retrieval_10k_approx     exact=False, same baseline
-    retrieval_10k_vs_matmul  ours vs plain float32 matmul + argpartition
-    retrieval_10k_random     ours (exact) on isotropic random data vs the loop
-    retrieval_<n>, ...       the other sizes
-    retrieval_index_mb_<n>   value = memory of the index itself (MB; the descriptors are not copied)
-    retrieval_recall_approx_<n>  value = recall@5 of exact=False against the exact result
+RESULT lines (first = headline; each carries ``blas_threads=``):
+    retrieval_10k            ours (product path) ms vs the thesis loop ms
+    retrieval_10k_vs_matmul  ours vs the plain float32 matmul + argpartition
+    retrieval_1k_vs_matmul   the same at 1k (the product's database size)
+    retrieval_1k, retrieval_10k_random, retrieval_100k ...
+    retrieval_faiss_<n>      faiss backend ms vs our exact path ms (--big)
+    retrieval_index_mb_<n>, retrieval_faiss_recall_<n>
 """
 
 from __future__ import annotations
@@ -50,18 +50,32 @@ if "--blas-threads" in sys.argv:  # must be set before numpy loads its BLAS
     for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ[_v] = _n
 
+import statistics
+
 import numpy as np
-from _common import machine_line, result_line, smoke, time_it, value_line
+from _common import machine_line, result_line, smoke, value_line
 
 D = 2048
 N_QUERIES = 18
-TOP_N = 5
 
 
-def make_descriptors(n: int, rng: np.random.Generator, r: int = 256, rho: float = 0.97, view: float = 0.6):
-    """(db (n, D) float32, queries (18, D) float32): see the module docstring."""
+def blas_threads() -> int:
+    """Threads numpy's BLAS uses now (threadpoolctl), or -1 when unknown."""
+    try:
+        from threadpoolctl import threadpool_info
+
+        info = [i for i in threadpool_info() if i.get("user_api") == "blas"]
+        return int(info[0]["num_threads"]) if info else -1
+    except Exception:
+        return -1
+
+
+def make_descriptors(
+    n: int, rng: np.random.Generator, d: int = D, r: int = 256, rho: float = 0.97, view: float = 0.6
+) -> tuple[np.ndarray, np.ndarray]:
+    """(db (n, d) float32, queries (18, d) float32): see the module docstring."""
     scale = np.arange(1, r + 1) ** -0.7
-    w = (rng.standard_normal((r, D)) / np.sqrt(r)).astype(np.float32)
+    w = (rng.standard_normal((r, d)) / np.sqrt(r)).astype(np.float32)
     e = rng.standard_normal((n, r)).astype(np.float32)
     z = np.empty((n, r), dtype=np.float32)
     z[0] = e[0]
@@ -72,7 +86,7 @@ def make_descriptors(n: int, rng: np.random.Generator, r: int = 256, rho: float 
     zq = np.sqrt(1 - view**2) * z[src] + view * rng.standard_normal((N_QUERIES, r))
 
     def feat(zz: np.ndarray) -> np.ndarray:
-        out = np.empty((zz.shape[0], D), dtype=np.float32)
+        out = np.empty((zz.shape[0], d), dtype=np.float32)
         for s in range(0, zz.shape[0], 8192):
             f = (zz[s : s + 8192] * scale).astype(np.float32) @ w
             f += 0.05
@@ -84,54 +98,96 @@ def make_descriptors(n: int, rng: np.random.Generator, r: int = 256, rho: float 
     return feat(z), feat(zq)
 
 
-def thesis_loop(queries: np.ndarray, db: np.ndarray, n: int) -> list[list[int]]:
+def thesis_loop(queries: np.ndarray, db: np.ndarray, n: int, metric: str) -> list[list[int]]:
     """The thesis' retrieval: a distance per database row, then the n smallest."""
     out = []
     for q in queries:
-        d = [np.linalg.norm(q - row) for row in db]
-        out.append(list(np.argsort(d)[:n]))
+        if metric == "cosine":
+            d = [1.0 - float(q @ row) / (np.linalg.norm(q) * np.linalg.norm(row)) for row in db]
+        else:
+            d = [np.linalg.norm(q - row) for row in db]
+        out.append(list(np.argsort(d, kind="stable")[:n]))
     return out
 
 
-def matmul_topn(queries: np.ndarray, db: np.ndarray, db_n2: np.ndarray, n: int) -> np.ndarray:
-    d2 = db_n2[None, :] - 2.0 * (queries @ db.T)
-    idx = np.argpartition(d2, n, axis=1)[:, :n]
-    return np.take_along_axis(idx, np.argsort(np.take_along_axis(d2, idx, axis=1), axis=1), axis=1)
+class Matmul:
+    """The obvious code: float32 product with the (normalised) database + argpartition."""
+
+    def __init__(self, db: np.ndarray, metric: str) -> None:
+        self.metric = metric
+        if metric == "cosine":
+            self.db = db / np.linalg.norm(db, axis=1, keepdims=True)
+        else:
+            self.db = db
+            self.n2 = np.einsum("ij,ij->i", db, db)
+
+    def __call__(self, queries: np.ndarray, n: int) -> np.ndarray:
+        if self.metric == "cosine":
+            d2 = -(queries / np.linalg.norm(queries, axis=1, keepdims=True)) @ self.db.T
+        else:
+            d2 = self.n2[None, :] - 2.0 * (queries @ self.db.T)
+        idx = np.argpartition(d2, n, axis=1)[:, :n]
+        return np.take_along_axis(idx, np.argsort(np.take_along_axis(d2, idx, axis=1), axis=1), axis=1)
 
 
-def bench_size(n: int, quick: bool, tiny: bool, rng: np.random.Generator) -> tuple[list[str], list[str]]:
-    from vprtool.core.retrieval import Index, overlap, top_n
+def interleaved(fns: dict[str, object], reps: int) -> dict[str, float]:
+    """Median seconds of each callable, timed in turns (one warm-up call each)."""
+    runs: dict[str, list[float]] = {k: [] for k in fns}
+    for f in fns.values():
+        f()  # type: ignore[operator]
+    for _ in range(reps):
+        for k, f in fns.items():
+            t = time.perf_counter()
+            f()  # type: ignore[operator]
+            runs[k].append(time.perf_counter() - t)
+    return {k: statistics.median(v) for k, v in runs.items()}
 
+
+def brute_table(q: np.ndarray, db: np.ndarray, n: int, metric: str) -> np.ndarray:
+    """float64 brute force, ties to the lower index (blocks, so 100k rows fit)."""
+    q64 = q.astype(np.float64)
+    if metric == "cosine":
+        q64 = q64 / np.linalg.norm(q64, axis=1, keepdims=True)
+    parts = []
+    for s in range(0, db.shape[0], 8192):
+        x = db[s : s + 8192].astype(np.float64)
+        if metric == "cosine":
+            parts.append(-(q64 @ (x / np.linalg.norm(x, axis=1, keepdims=True)).T))
+        else:
+            parts.append(np.einsum("ij,ij->i", x, x)[None, :] - 2.0 * (q64 @ x.T))
+    d = np.concatenate(parts, axis=1)
+    return np.argsort(d, axis=1, kind="stable")[:, :n]
+
+
+def bench_size(
+    n: int, cfg, quick: bool, tiny: bool, rng: np.random.Generator, threads: int, iso: bool
+) -> list[str]:
+    from vprtool.core.retrieval import make_index
+
+    r = cfg.retrieval
+    metric, top = r.metric, r.top_n
     t = time.perf_counter()
     db, q = make_descriptors(n, rng)
-    print(f"{n // 1000}k: data {db.nbytes / 2**20:.0f} MB made in {time.perf_counter() - t:.1f} s")
-    reps = 3 if tiny else (10 if quick else 30)
+    key = f"{n // 1000}k"
+    print(f"{key}: data {db.nbytes / 2**20:.0f} MB made in {time.perf_counter() - t:.1f} s")
+    reps = 3 if tiny else (15 if quick else 30)
 
     t = time.perf_counter()
-    index = Index(db)
+    index = make_index(db, r.metric, r.backend, r.faiss_min_rows)  # what relocalize.load_vpr does
     build = time.perf_counter() - t
-    ours = time_it(lambda: index.search(q, TOP_N), repeat=reps).median
-    m = index.search(q, TOP_N)
-    ref = top_n(q, db, TOP_N)
-    exact_ok = bool(np.array_equal(m.as_table(), ref.as_table()))
-    # The same index searched without the exactness check (shortlist re-rank only).
-    index.exact = False
-    ours_a = time_it(lambda: index.search(q, TOP_N), repeat=reps).median
-    recall = overlap(index.search(q, TOP_N), ref)
-    index.exact = True
+    mm = Matmul(db, metric)
+    times = interleaved({"ours": lambda: index.search(q, top), "matmul": lambda: mm(q, top)}, reps)
+    ours, plain = times["ours"], times["matmul"]
+    exact_ok = bool(np.array_equal(index.search(q, top).as_table(), brute_table(q, db, top, metric)))
     print(
-        f"  index: dim={index.dim}, explained variance {index.explained_variance:.3f}, built in {build:.2f} s, "
-        f"{index.nbytes / 2**20:.1f} MB (+ the {index.db_nbytes / 2**20:.0f} MB "
-        f"descriptors it refers to)"
+        f"  product path: make_index(metric={metric}, backend={r.backend} -> {index.backend}) built in "
+        f"{build * 1e3:.1f} ms, {index.nbytes / 2**20:.2f} MB of its own (+ the {index.db_nbytes / 2**20:.0f} MB "
+        f"descriptors, not copied); search(top_n={top}) {1e3 * ours:.2f} ms, identical to brute force: {exact_ok}"
     )
-    print(f"  ours exact: {1e3 * ours:.2f} ms, identical to brute force: {exact_ok}")
-    print(f"  ours approx: {1e3 * ours_a:.2f} ms, recall@{TOP_N} vs exact {recall:.3f}")
+    print(f"  plain float32 matmul + argpartition: {1e3 * plain:.2f} ms")
+    if not exact_ok:
+        raise SystemExit(f"{key}: the product's search differs from brute force")
 
-    db_n2 = np.einsum("ij,ij->i", db, db)
-    mm = time_it(lambda: matmul_topn(q, db, db_n2, TOP_N), repeat=reps).median
-    print(f"  plain float32 matmul + argpartition: {1e3 * mm:.2f} ms")
-
-    # Thesis loop: time a subset, scale linearly.
     if n > 10_000:
         rows, nq, note = 10_000, N_QUERIES, f"first 10000 of {n} rows, x{n / 10_000:g}"
     elif quick:
@@ -142,33 +198,69 @@ def bench_size(n: int, quick: bool, tiny: bool, rng: np.random.Generator) -> tup
         rows, nq = min(rows, 2000), 1
         note = f"1 query on {rows} rows, scaled"
     t = time.perf_counter()
-    loop_top = thesis_loop(q[:nq], db[:rows], TOP_N)
+    thesis_loop(q[:nq], db[:rows], top, metric)
     loop = (time.perf_counter() - t) * (N_QUERIES / nq) * (n / rows)
-    if rows == n:
-        assert [list(r) for r in ref.as_table()[:nq]] == [list(map(int, r)) for r in loop_top]
     print(f"  thesis loop: {1e3 * loop:.0f} ms ({note})")
 
-    key = f"{n // 1000}k"  # the smoke run (2k) keeps the names' pattern
+    bt = f" blas_threads={threads}"
     lines = [
-        result_line(f"retrieval_{key}", 1e3 * ours, 1e3 * loop, "ms"),
-        result_line(f"retrieval_{key}_approx", 1e3 * ours_a, 1e3 * loop, "ms"),
-        result_line(f"retrieval_{key}_vs_matmul", 1e3 * ours, 1e3 * mm, "ms"),
-    ]
-    extra = [
+        result_line(f"retrieval_{key}", 1e3 * ours, 1e3 * loop, "ms") + bt,
+        result_line(f"retrieval_{key}_vs_matmul", 1e3 * ours, 1e3 * plain, "ms") + bt,
         value_line(f"retrieval_index_mb_{key}", index.nbytes / 2**20, "MB"),
-        value_line(f"retrieval_recall_approx_{key}", recall),
     ]
-    if n == 10_000 and not tiny:
-        iso = rng.standard_normal((n, D)).astype(np.float32)
+    if iso:
+        x = rng.standard_normal((n, D)).astype(np.float32)
         qi = rng.standard_normal((N_QUERIES, D)).astype(np.float32)
-        iso_index = Index(iso)
-        iso_t = time_it(lambda: iso_index.search(qi, TOP_N), repeat=max(3, reps // 3)).median
-        iso_ok = bool(
-            np.array_equal(iso_index.search(qi, TOP_N).as_table(), top_n(qi, iso, TOP_N).as_table())
+        ix = make_index(x, r.metric, r.backend, r.faiss_min_rows)
+        mi = Matmul(x, metric)
+        ti = interleaved(
+            {"ours": lambda: ix.search(qi, top), "matmul": lambda: mi(qi, top)}, max(3, reps // 3)
         )
-        print(f"  isotropic random data (worst case), exact: {1e3 * iso_t:.2f} ms, identical: {iso_ok}")
-        lines.append(result_line(f"retrieval_{key}_random", 1e3 * iso_t, 1e3 * loop, "ms"))
-    return lines, extra
+        ok = bool(np.array_equal(ix.search(qi, top).as_table(), brute_table(qi, x, top, metric)))
+        print(
+            f"  isotropic random data: ours {1e3 * ti['ours']:.2f} ms, matmul {1e3 * ti['matmul']:.2f} ms, "
+            f"identical: {ok}"
+        )
+        lines.append(
+            result_line(f"retrieval_{key}_random_vs_matmul", 1e3 * ti["ours"], 1e3 * ti["matmul"], "ms") + bt
+        )
+    return lines
+
+
+def bench_big(n: int, metric: str, rng: np.random.Generator, threads: int, d: int = 1280) -> list[str]:
+    """Our exact path vs the faiss backend on ``n`` rows of ``d``-D: build, search, memory, recall."""
+    from _common import rss_mb
+
+    from vprtool.core.retrieval import Index, overlap
+
+    key = f"{n // 1000}k" if n < 1_000_000 else f"{n // 1_000_000}M"
+    t = time.perf_counter()
+    db, q = make_descriptors(n, rng, d=d)
+    print(f"{key} ({d}-D): data {db.nbytes / 2**20:.0f} MB made in {time.perf_counter() - t:.1f} s")
+    m0 = rss_mb()
+    t = time.perf_counter()
+    exact = Index(db, metric, backend="numpy")
+    b_exact = time.perf_counter() - t
+    m1 = rss_mb()
+    t = time.perf_counter()
+    fx = Index(db, metric, backend="faiss")
+    b_faiss = time.perf_counter() - t
+    m2 = rss_mb()
+    times = interleaved({"exact": lambda: exact.search(q, 5), "faiss": lambda: fx.search(q, 5)}, 5)
+    recall = overlap(fx.search(q, 5), exact.search(q, 5))
+    print(
+        f"  exact: built {b_exact:.2f} s, +{m1 - m0:.0f} MB, search {1e3 * times['exact']:.1f} ms; "
+        f"faiss IVF: built {b_faiss:.1f} s, +{m2 - m1:.0f} MB, search {1e3 * times['faiss']:.1f} ms, "
+        f"recall@5 vs exact {recall:.3f}"
+    )
+    bt = f" blas_threads={threads}"
+    return [
+        result_line(f"retrieval_faiss_{key}", 1e3 * times["faiss"], 1e3 * times["exact"], "ms") + bt,
+        value_line(f"retrieval_faiss_recall_{key}", recall),
+        value_line(f"retrieval_faiss_build_s_{key}", b_faiss, "s"),
+        value_line(f"retrieval_exact_mb_{key}", m1 - m0, "MB"),
+        value_line(f"retrieval_faiss_mb_{key}", m2 - m1, "MB"),
+    ]
 
 
 def main() -> None:
@@ -179,21 +271,32 @@ def main() -> None:
     ap.add_argument(
         "--blas-threads", type=int, default=None, help="BLAS threads (default: the library's own)"
     )
+    ap.add_argument(
+        "--config", default="default", help="config whose retrieval keys are used (default: default)"
+    )
+    ap.add_argument(
+        "--big", action="store_true", help="also exact vs faiss at 100k and 1M rows (1280-D, ~12 GB)"
+    )
     args = ap.parse_args()
+    from vprtool.config import load_config
+
+    cfg = load_config(args.config)
     tiny = smoke()
     quick = args.quick or tiny
-    print(machine_line() + (f"; BLAS threads {args.blas_threads}" if args.blas_threads else ""))
+    threads = blas_threads()
+    print(machine_line() + f"; BLAS threads {threads}" + (" (--blas-threads)" if args.blas_threads else ""))
     sizes = [10_000, 1_000] if quick else [10_000, 1_000, 100_000]
     if tiny:
         sizes = [2_000]
     rng = np.random.default_rng(0)
     lines: list[str] = []
-    extra: list[str] = []
     for n in sizes:
-        a, b = bench_size(n, quick, tiny, rng)
-        lines += a
-        extra += b
-    for line in lines + extra:
+        lines += bench_size(n, cfg, quick, tiny, rng, threads, iso=n == 10_000 and not tiny)
+    if args.big:
+        for n in (100_000, 1_000_000):
+            lines += bench_big(n, cfg.retrieval.metric, rng, threads)
+    head = [ln for ln in lines if ln.startswith("RESULT retrieval_10k ")]
+    for line in head + [ln for ln in lines if ln not in head]:
         print(line)
 
 

@@ -81,9 +81,9 @@ def test_benchmark_smoke(name: str, tmp_path: Path, bench_cache: Path) -> None:
         assert (tmp_path / "out" / "results.json").is_file()
     if name == "bench_reloc.py":
         first = results[0]
-        assert first.name == "reloc_one"
-        assert first.fields["baseline"] == (5.0, "s")
-        assert math.isclose(first.value("ratio"), 5.0 / first.value("ours"), rel_tol=0.01)
+        assert first.name == "reloc_one"  # default configuration vs model.runtime=torch
+        assert first.fields["baseline"][1] == "s" and first.value("baseline") > 0.0
+        assert math.isclose(first.value("ratio"), first.value("baseline") / first.value("ours"), rel_tol=0.01)
 
 
 # --------------------------------------------------------------------------- helpers

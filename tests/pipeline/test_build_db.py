@@ -148,6 +148,7 @@ def cfg(**db: object) -> Config:
     c.model.backbone = "tiny"
     c.model.batch_size = 4
     c.model.device = "cpu"
+    c.model.runtime = "torch"  # the tests instrument Tiny.embed, the torch runtime's method
     for k, v in db.items():
         if hasattr(c.database, k):
             setattr(c.database, k, v)

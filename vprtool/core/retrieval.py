@@ -215,11 +215,13 @@ class Index:
             ) from None
         d = self.dim_in
         data = self._db32 if self._inv32 is None else self._db32 * self._inv32[:, None]
-        nlist = max(1, min(self.size // 39, int(4 * math.sqrt(self.size))))
+        # sqrt(n) lists: k-means training stays seconds at 100k rows (4·sqrt(n) took ~50 s on
+        # one core) and nprobe = 16 then scans ~16/sqrt(n) of the rows.
+        nlist = max(1, min(self.size // 39, int(math.sqrt(self.size))))
         quant = faiss.IndexFlatL2(d)
         ivf = faiss.IndexIVFFlat(quant, d, nlist, faiss.METRIC_L2)
-        # k-means on an evenly spaced sample (faiss' own advice: 30-256 points per list).
-        step = max(1, self.size // (64 * nlist))
+        # k-means on an evenly spaced sample (faiss wants at least 39 points per list).
+        step = max(1, self.size // (40 * nlist))
         ivf.train(np.ascontiguousarray(data[::step]))
         ivf.add(np.ascontiguousarray(data))
         ivf.nprobe = min(self.nprobe, nlist)
