@@ -28,6 +28,7 @@ Isotropic Gaussian data, where every distance is nearly the same, is reported as
     python benchmarks/bench_retrieval.py --quick            # 10k and 1k
     python benchmarks/bench_retrieval.py --blas-threads 1   # pin BLAS to one thread
     python benchmarks/bench_retrieval.py --big              # + exact vs faiss at 100k and 1M
+    python benchmarks/bench_retrieval.py --quick --big 100000   # + exact vs faiss at 100k only
 
 RESULT lines (first = headline; each carries ``blas_threads=``):
     retrieval_10k            ours (product path) ms vs the thesis loop ms
@@ -170,7 +171,8 @@ def bench_size(
     db, q = make_descriptors(n, rng)
     key = f"{n // 1000}k"
     print(f"{key}: data {db.nbytes / 2**20:.0f} MB made in {time.perf_counter() - t:.1f} s")
-    reps = 3 if tiny else (15 if quick else 30)
+    # Small sizes take milliseconds: many more turns there, so the median is not one burst of load.
+    reps = 3 if tiny else max(15 if quick else 30, min(200, 100_000 // n))
 
     t = time.perf_counter()
     index = make_index(db, r.metric, r.backend, r.faiss_min_rows)  # what relocalize.load_vpr does
@@ -275,7 +277,12 @@ def main() -> None:
         "--config", default="default", help="config whose retrieval keys are used (default: default)"
     )
     ap.add_argument(
-        "--big", action="store_true", help="also exact vs faiss at 100k and 1M rows (1280-D, ~12 GB)"
+        "--big",
+        nargs="?",
+        const="100000,1000000",
+        default=None,
+        metavar="ROWS,...",
+        help="also exact vs faiss at these sizes (default 100k and 1M rows of 1280-D, ~12 GB at 1M)",
     )
     args = ap.parse_args()
     from vprtool.config import load_config
@@ -293,7 +300,7 @@ def main() -> None:
     for n in sizes:
         lines += bench_size(n, cfg, quick, tiny, rng, threads, iso=n == 10_000 and not tiny)
     if args.big:
-        for n in (100_000, 1_000_000):
+        for n in (int(v) for v in args.big.split(",")):
             lines += bench_big(n, cfg.retrieval.metric, rng, threads)
     head = [ln for ln in lines if ln.startswith("RESULT retrieval_10k ")]
     for line in head + [ln for ln in lines if ln not in head]:

@@ -5,8 +5,8 @@ model:
 retrieval:
   metric: cosine
   top_n: 5
-  backend: auto                  # exact numpy search; faiss (if installed) from faiss_min_rows rows
-  faiss_min_rows: 200000
+  backend: auto                  # exact numpy search; faiss IVF (if installed) from faiss_min_rows
+  faiss_min_rows: 2000000        # below it exact search beats building an IVF index at load
 cluster:
   mode: default      # votes ranking, yaw from the rotation, top-K hypotheses, scan check
   eps: 0.9

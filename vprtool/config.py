@@ -69,7 +69,7 @@ class RetrievalConfig:
     metric: str = "euclidean"  # euclidean (thesis) | cosine
     top_n: int = 5
     backend: str = "auto"  # auto (by database size) | numpy | faiss (pip extra faiss)
-    faiss_min_rows: int = 200_000  # auto: faiss (when installed) from this many database rows
+    faiss_min_rows: int = 2_000_000  # auto: faiss (when installed) from this many database rows
 
 
 @dataclass

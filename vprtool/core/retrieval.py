@@ -35,8 +35,10 @@ from vprtool.errors import ConfigError, DatabaseError
 Metric = Literal["euclidean", "cosine"]
 METRICS: tuple[str, ...] = ("euclidean", "cosine")
 BACKENDS: tuple[str, ...] = ("auto", "numpy", "faiss")
-# auto: faiss (when installed) from this many rows; below it the exact product is faster,
-# its index build included (benchmarks/bench_retrieval.py, 2026-12-15).
+# auto: faiss (when installed) from this many rows. Measured (bench_retrieval.py --big, loaded
+# 2-core machine, 2026-12-15): at 100k × 1280-D the IVF search is 2.7x the exact one (0.37 s
+# vs 0.98 s, recall@5 0.89) but building it at load takes 43 s, so below millions of rows the
+# exact product wins for a process that loads a database and relocalizes a few times.
 FAISS_MIN_ROWS = 2_000_000
 
 # Unit roundoff of float32.
