@@ -21,7 +21,8 @@ RESULT lines (first = headline):
     embed_b1     the same at batch 1
     embed_<runtime>_b<n>, resnet50_..._b<n>, ..._vs_loop   the others
 
-``VPRTOOL_BENCH_SMOKE=1`` shrinks it to batch 2 and one repetition (code paths only).
+``VPRTOOL_BENCH_SMOKE=1`` shrinks it to efficientnet-lite0, torch vs onnx, batch 2 and one
+repetition (code paths only).
 """
 
 from __future__ import annotations
@@ -136,9 +137,13 @@ def main() -> None:
     head: list[str] = []
     results: list[str] = []
     table: list[tuple[str, int, dict[str, float]]] = []
-    for name, weights in (("efficientnet-lite0", None), ("resnet50", "random")):
+    # The smoke run: efficientnet-lite0, torch vs onnx only (every export costs seconds).
+    models = (
+        (("efficientnet-lite0", None),) if tiny else (("efficientnet-lite0", None), ("resnet50", "random"))
+    )
+    for name, weights in models:
         # ResNet-50 is 10x the work: under --quick only torch vs onnx, once, without the loop.
-        rts = runtimes[:2] if quick and name == "resnet50" else runtimes
+        rts = runtimes[:2] if (quick and name == "resnet50") or tiny else runtimes
         with_loop = not (quick and name == "resnet50")
         bbs = {rt: load_backbone(name, weights=weights, device=args.device, runtime=rt) for rt in rts}
         plain = BACKBONES[name](weights=weights, device=args.device, optimize=False)
