@@ -115,3 +115,17 @@ def test_threads_follow_torch(eff_onnx: Backbone) -> None:
     import torch
 
     assert eff_onnx.threads == torch.get_num_threads() == rt.runtime_threads()  # type: ignore[attr-defined]
+
+
+def test_compiled_runtime_on_a_gpu_keeps_torch() -> None:
+    # The CPU wheels of ONNX Runtime / OpenVINO cannot use a CUDA device: the torch backbone
+    # stays (with a warning) instead of silently moving the work to the CPU.
+    import torch
+
+    class OnGpu:
+        device = torch.device("cuda")
+
+    bb = OnGpu()
+    with pytest.warns(UserWarning, match="keeps the torch runtime"):
+        assert rt.compile_backbone(bb, "onnx") is bb  # type: ignore[arg-type]
+    assert rt.compile_backbone(bb, "torch") is bb  # type: ignore[arg-type]
