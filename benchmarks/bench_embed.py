@@ -148,7 +148,8 @@ def main() -> None:
         bbs = {rt: load_backbone(name, weights=weights, device=args.device, runtime=rt) for rt in rts}
         plain = BACKBONES[name](weights=weights, device=args.device, optimize=False)
         for bs in (big, 1):
-            n_loop = bs if bs > 1 else (1 if tiny else 2 if quick else 8)
+            # The loop goes image by image (its rate is per image): a few images under --quick.
+            n_loop = (1 if tiny else 2) if quick else (bs if bs > 1 else 8)
             images = _images(max(bs, n_loop), rng)
             batch = images[:bs]
             ref = bbs["torch"].embed(batch)

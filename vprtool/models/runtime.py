@@ -213,6 +213,9 @@ class OnnxBackbone(CompiledBackbone):
         so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
         so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
         so.log_severity_level = 3
+        # No busy-waiting between kernels: on cores shared with other work (2 cores, several
+        # jobs) spinning threads cost more than they save (b1: 24 vs 38 ms/img, load 10).
+        so.add_session_config_entry("session.intra_op.allow_spinning", "0")
         self._session = ort.InferenceSession(str(self.model_path), so, providers=["CPUExecutionProvider"])
 
     def forward_uint8(self, batch: NDArray[np.uint8]) -> NDArray[np.float32]:
