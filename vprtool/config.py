@@ -26,6 +26,8 @@ from vprtool.core.retrieval import Metric
 from vprtool.errors import ConfigError
 
 DescriptorDtype = Literal["float32", "float16"]
+Runtime = Literal["torch", "onnx", "openvino"]
+RetrievalBackend = Literal["auto", "numpy", "faiss"]
 SimEnv = Literal["static", "dynamic", "both"]
 BagFormat = Literal["mcap", "sqlite3", "ros1"]
 GtFormat = Literal["timestamped", "vicon-tracker"]
@@ -65,6 +67,7 @@ class ModelConfig:
     device: str = "auto"  # auto | cpu | cuda
     batch_size: int = num(16, 1)
     dtype: DescriptorDtype = "float32"  # descriptor storage: float32 | float16
+    runtime: Runtime = "onnx"  # torch (eager) | onnx (ONNX Runtime, measured fastest) | openvino
 
 
 @dataclass
@@ -85,6 +88,8 @@ class QueryConfig:
 class RetrievalConfig:
     metric: Metric = "euclidean"  # euclidean (thesis) | cosine
     top_n: int = num(5, 1)
+    backend: RetrievalBackend = "auto"  # auto (by database size) | numpy | faiss (pip extra faiss)
+    faiss_min_rows: int = num(2_000_000, 1)  # auto: faiss (when installed) from this many database rows
 
 
 @dataclass

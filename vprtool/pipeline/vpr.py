@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from vprtool.config import Config
 from vprtool.core.clustering import Hypothesis, cluster_matches, hypotheses_default, initial_pose_thesis
-from vprtool.core.retrieval import Index, Matches
+from vprtool.core.retrieval import Index, Matches, make_index
 from vprtool.core.scan import OdomAt
 from vprtool.errors import ConfigError, RunError
 
@@ -55,7 +55,7 @@ def load_vpr(db_dir: Path, cfg: Config) -> VprContext:
     db = load_database(db_dir)
     meta = db.meta
     backbone = load_backbone(
-        meta["backbone"], weights=cfg.model.weights or meta.get("weights_path"), device=cfg.model.device
+        meta["backbone"], cfg.model.weights or meta.get("weights_path"), cfg.model.device, cfg.model.runtime
     )
     want = meta.get("weights_sha256")
     if want and backbone.weights_sha256 != want:
@@ -64,9 +64,8 @@ def load_vpr(db_dir: Path, cfg: Config) -> VprContext:
             f"but the loaded weights are {backbone.weights_sha256[:12]}…: pass the same --set model.weights=FILE "
             "or rebuild the database"
         )
-    index = Index(
-        np.asarray(db.descriptors, dtype=np.float32), metric=cfg.retrieval.metric, dim=None, exact=True
-    )
+    r = cfg.retrieval
+    index = make_index(np.asarray(db.descriptors, dtype=np.float32), r.metric, r.backend, r.faiss_min_rows)
     return VprContext(db=db, index=index, backbone=backbone)
 
 
