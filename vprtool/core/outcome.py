@@ -1,0 +1,156 @@
+"""The honest outcome of a global relocalization: converged, ambiguous or failed.
+
+Shared by VPR mode (hypotheses from retrieval + clustering, checked against the scan) and scan
+mode (poses from global scan matching). Both produce *candidates* — poses in ``map`` with a
+scan fit — and the same rule turns them into a status:
+
+1. Candidates closer than ``min_separation_m`` in position **and** ``min_separation_rad`` in
+   yaw to a better one are the same place seen twice (a peak of the score is several
+   neighbouring poses): they are merged into the better one, adding their weight.
+2. ``failed`` when there is no candidate or the best scan fit is below ``min_fit``: the scan
+   does not match the map anywhere well enough to name a pose.
+3. ``ambiguous`` when the best *other* distinct mode fits within ``margin`` of the best: the
+   data cannot tell the places apart (a symmetric corridor, two identical rooms). No answer is
+   named; a guess there is a confident wrong answer half the time.
+4. ``converged`` otherwise: one place fits clearly best.
+
+``scan_score`` is the comparison key (the likelihood-field convergence score in [0, 1] of
+:meth:`vprtool.core.sensor.LikelihoodField.score`), so ``min_fit`` and ``margin`` are in
+score units. The rule is deliberately small: callers with more evidence (VPR's "dominates for
+N filter updates") extend it rather than replace it.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass, replace
+from typing import Literal
+
+Status = Literal["converged", "ambiguous", "failed"]
+
+__all__ = ["Candidate", "Outcome", "Status", "decide", "merge_modes", "normalise_weights"]
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One pose hypothesis of the robot's ``base_link`` in ``map`` (metres, radians).
+
+    ``weight``: its share among the candidates of one outcome (they sum to 1).
+    ``appearance_score``: the VPR evidence (None when there is none, e.g. scan mode).
+    ``scan_score``: how well the scan fits the map there, in [0, 1] (higher is better).
+    ``source``: what produced it (``"vpr"``, ``"scan"``, ``"matches"`` ...).
+    """
+
+    x: float
+    y: float
+    yaw: float
+    weight: float
+    appearance_score: float | None
+    scan_score: float
+    source: str
+
+    def to_dict(self) -> dict[str, float | str | None]:
+        """The result.json form (``x, y, yaw, weight, appearance_score, scan_score, source``)."""
+        return {
+            "x": self.x,
+            "y": self.y,
+            "yaw": self.yaw,
+            "weight": self.weight,
+            "appearance_score": self.appearance_score,
+            "scan_score": self.scan_score,
+            "source": self.source,
+        }
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """The decision: ``status``, the best candidate (None only when there is none), the
+    distinct modes best first (weights summing to 1) and a one-line ``reason``."""
+
+    status: Status
+    best: Candidate | None
+    candidates: tuple[Candidate, ...]
+    reason: str
+
+    @property
+    def converged(self) -> bool:
+        return self.status == "converged"
+
+
+def _yaw_gap(a: float, b: float) -> float:
+    d = (a - b + math.pi) % (2.0 * math.pi) - math.pi
+    return abs(d)
+
+
+def normalise_weights(cands: Iterable[Candidate]) -> tuple[Candidate, ...]:
+    """The same candidates with weights rescaled to sum to 1 (equal shares when all are 0)."""
+    cs = tuple(cands)
+    total = sum(max(c.weight, 0.0) for c in cs)
+    if not cs:
+        return cs
+    if total <= 0.0 or not math.isfinite(total):
+        return tuple(replace(c, weight=1.0 / len(cs)) for c in cs)
+    return tuple(replace(c, weight=max(c.weight, 0.0) / total) for c in cs)
+
+
+def merge_modes(
+    candidates: Iterable[Candidate], min_separation_m: float, min_separation_rad: float
+) -> tuple[Candidate, ...]:
+    """Distinct modes, best scan fit first: each candidate within ``min_separation_m`` (m)
+    *and* ``min_separation_rad`` (rad) of a better one is absorbed by it (weights add)."""
+    ordered = sorted(candidates, key=lambda c: (-c.scan_score, -c.weight))
+    modes: list[Candidate] = []
+    for c in ordered:
+        for i, m in enumerate(modes):
+            if (
+                math.hypot(c.x - m.x, c.y - m.y) < min_separation_m
+                and _yaw_gap(c.yaw, m.yaw) < min_separation_rad
+            ):
+                modes[i] = replace(m, weight=m.weight + c.weight)
+                break
+        else:
+            modes.append(c)
+    return tuple(modes)
+
+
+def decide(
+    candidates: Iterable[Candidate],
+    *,
+    min_fit: float,
+    margin: float,
+    min_separation_m: float = 1.0,
+    min_separation_rad: float = math.radians(30.0),
+) -> Outcome:
+    """Turn candidates into ``converged`` / ``ambiguous`` / ``failed`` (see the module docstring).
+
+    ``min_fit``: the lowest best ``scan_score`` that names a pose. ``margin``: a second distinct
+    mode scoring at least ``best - margin`` makes the outcome ambiguous. Separations in metres
+    and radians. The returned candidates are the distinct modes, best first, weights summing
+    to 1; ``best`` is the first of them (also for ambiguous/failed: for plots, never an answer).
+    """
+    if not math.isfinite(min_fit) or not math.isfinite(margin) or margin < 0:
+        raise ValueError("min_fit must be finite and margin finite and >= 0")
+    modes = normalise_weights(merge_modes(candidates, min_separation_m, min_separation_rad))
+    if not modes:
+        return Outcome("failed", None, (), "no candidate pose")
+    best = modes[0]
+    if best.scan_score < min_fit:
+        return Outcome(
+            "failed",
+            best,
+            modes,
+            f"best scan fit {best.scan_score:.3f} is below min_fit {min_fit:.3f}: the scan matches the map nowhere",
+        )
+    if len(modes) > 1 and modes[1].scan_score >= best.scan_score - margin:
+        r = modes[1]
+        gap = math.hypot(r.x - best.x, r.y - best.y)
+        return Outcome(
+            "ambiguous",
+            best,
+            modes,
+            f"two places fit alike: {best.scan_score:.3f} and {r.scan_score:.3f} (margin {margin:.3f}), "
+            f"{gap:.2f} m and {math.degrees(_yaw_gap(r.yaw, best.yaw)):.0f} deg apart",
+        )
+    second = f"; next distinct place {modes[1].scan_score:.3f}" if len(modes) > 1 else ""
+    return Outcome("converged", best, modes, f"best scan fit {best.scan_score:.3f}{second}")
