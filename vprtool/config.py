@@ -144,6 +144,28 @@ class DetectConfig:
 
 
 @dataclass
+class ScanMatchConfig:
+    """``--mode scan``: lidar-only global relocalization by matching a window's submap against
+    the whole map (branch and bound, :mod:`vprtool.core.globalmatch`)."""
+
+    window_s: float = 10.0  # s of scans from --start when there is neither a spin nor --end
+    max_travel_m: float = 5.0  # drift cap: odometry path (m) from the reference scan fused
+    max_rotation_deg: float = 720.0  # drift cap: odometry rotation (deg) from the reference scan
+    max_range: float = 12.0  # m: longer beams are left out of the submap
+    voxel: float = 0.1  # m: submap downsampling cell
+    max_points: int = 400  # submap points matched at most (evenly spread by bearing)
+    resolution: float = 0.1  # m: search lattice (a whole multiple of the map's cell)
+    yaw_step_deg: float = 1.0  # deg between searched yaws
+    depth: int = 6  # pyramid levels: top blocks of 2^depth lattice cells
+    keep: int = 5  # distinct candidates kept (K)
+    window: float = 0.2  # every lattice pose within this score of the best is considered
+    min_fit: float = 0.6  # best scan fit below this: failed (calibrated on lab/office/willow)
+    margin: float = 0.03  # a second place within this score of the best: ambiguous
+    min_separation_m: float = 1.0  # candidates closer (and within min_separation_deg) are one place
+    min_separation_deg: float = 30.0
+
+
+@dataclass
 class SimConfig:
     world: str = "lab"
     trials: int = 10
@@ -169,6 +191,7 @@ class Config:
     filter: FilterConfig = field(default_factory=FilterConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
     detect: DetectConfig = field(default_factory=DetectConfig)
+    scanmatch: ScanMatchConfig = field(default_factory=ScanMatchConfig)
     sim: SimConfig = field(default_factory=SimConfig)
     seed: int = 0
 

@@ -1,0 +1,107 @@
+"""``--mode scan`` end to end on bags written for the purpose: a spin in a room with one
+answer, a spin in a corridor with two."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tests.core.test_globalmatch import room
+from vprtool.config import load_config
+from vprtool.core.geometry import angle_diff
+from vprtool.core.grid import OccupancyGrid
+from vprtool.core.raycast import raycast
+from vprtool.core.types import LaserScan, Odometry
+from vprtool.errors import ConfigError, RunError
+from vprtool.io.bags import BagWriter
+from vprtool.io.maps import save_map
+from vprtool.pipeline.scanmode import scan_relocalize
+
+T0 = 1_000_000_000_000
+
+
+def corridor() -> OccupancyGrid:
+    """A closed 16 m x 2 m corridor (x 1..17, y 1..3): a half turn about its centre maps it onto itself."""
+    res = 0.05
+    d = np.full((80, 360), -1, dtype=np.int16)
+    d[20:60, 20:340] = 0
+    d[20, 20:340] = d[59, 20:340] = 100
+    d[20:60, 20] = d[20:60, 339] = 100
+    return OccupancyGrid(d, res)
+
+
+def spin_bag(path: Path, grid: OccupancyGrid, at: np.ndarray, seconds: float = 6.5) -> float:
+    """A robot spinning at 1 rad/s at ``at`` (map), odometry from (0, 0, 0) at 20 Hz, a 360-beam
+    180-degree laser at 5 Hz, a static second before and after. Returns the true yaw (map) at
+    the last scan of the spin."""
+    ang = np.linspace(-math.pi / 2, math.pi / 2, 360, endpoint=False)
+    last_yaw = at[2]
+    with BagWriter(path, fmt="mcap") as bw:
+        for k in range(int((seconds + 2) * 20)):
+            t = k / 20.0
+            turn = min(max(t - 1.0, 0.0), seconds)  # rad turned at t
+            t_ns = T0 + int(round(t * 1e9))
+            yaw_odom = float(angle_diff(turn, 0.0))
+            bw.write_odometry("/odom", Odometry(t_ns, "odom", "base_link", 0.0, 0.0, yaw_odom, 0, 0, 1.0))
+            if k % 4 == 0:
+                pose = np.array([at[0], at[1], at[2] + turn])
+                r = raycast(grid, pose, ang, 12.0)
+                scan = LaserScan(
+                    t_ns, "base_link", float(ang[0]), float(ang[1] - ang[0]), 0.05, 12.0, r.astype(np.float32)
+                )
+                bw.write_scan("/scan", scan)
+                if 1.0 < t <= 1.0 + seconds:
+                    last_yaw = float(angle_diff(pose[2], 0.0))
+    return last_yaw
+
+
+def test_a_spin_in_a_unique_room_converges_on_the_true_pose(tmp_path: Path) -> None:
+    grid = room(8.0, 6.0, features=True)
+    save_map(grid, tmp_path / "map.yaml")
+    at = np.array([3.37, 4.21, 0.5])
+    spin_bag(tmp_path / "bag", grid, at)
+    cfg = load_config("default")
+    out, det = scan_relocalize(tmp_path / "bag", tmp_path / "map.yaml", cfg)
+    assert out.status == "converged", out.reason
+    assert det["window"]["chosen_by"] == "spin" and det["scans"] >= 30
+    assert out.best is not None
+    # the answer is the pose at the reference (last) scan of the window
+    k = int(round((det["ref_t_s"] - 1.0) * 1e9)) * 1e-9
+    true_yaw = at[2] + min(max(k, 0.0), 6.5)
+    assert math.hypot(out.best.x - at[0], out.best.y - at[1]) <= 0.1
+    assert abs(float(angle_diff(out.best.yaw, true_yaw))) <= math.radians(2.0)
+    assert len(det["used"]) == det["scans"]  # in-place: no scan is over the drift cap
+
+
+def test_a_spin_in_a_symmetric_corridor_is_ambiguous(tmp_path: Path) -> None:
+    grid = corridor()
+    save_map(grid, tmp_path / "map.yaml")
+    at = np.array([5.0, 2.0, 0.2])
+    spin_bag(tmp_path / "bag", grid, at)
+    out, _ = scan_relocalize(tmp_path / "bag", tmp_path / "map.yaml", load_config("default"))
+    assert out.status == "ambiguous", out.reason
+    xs = sorted(round(c.x) for c in out.candidates[:2])
+    assert xs == [5, 13]  # the true place and its mirror image about the centre, x = 9
+
+
+def test_given_window_and_errors(tmp_path: Path) -> None:
+    grid = room(8.0, 6.0, features=True)
+    save_map(grid, tmp_path / "map.yaml")
+    spin_bag(tmp_path / "bag", grid, np.array([3.37, 4.21, 0.5]))
+    cfg = load_config("default", ["scanmatch.max_travel_m=1.0"])
+    out, det = scan_relocalize(tmp_path / "bag", tmp_path / "map.yaml", cfg, 0.0, 0.5)
+    # half a second standing still: 180 degrees of one room, fewer scans than the spin
+    assert det["window"]["chosen_by"] == "given" and det["scans"] <= 4
+    assert det["rotation_rad"] == 0.0 and len(det["used"]) == det["scans"]
+    assert det["ref_t_s"] <= 0.5 and out.best is not None
+    with pytest.raises(ConfigError, match="--end"):
+        scan_relocalize(tmp_path / "bag", tmp_path / "map.yaml", cfg, 3.0, 1.0)
+    with pytest.raises(ConfigError, match="scanmatch.resolution"):
+        scan_relocalize(
+            tmp_path / "bag", tmp_path / "map.yaml", load_config("default", ["scanmatch.resolution=0"])
+        )
+    with pytest.raises(RunError, match="no laser scan"):
+        scan_relocalize(tmp_path / "bag", tmp_path / "map.yaml", cfg, 100.0, 101.0)

@@ -1,0 +1,241 @@
+"""``--mode scan``: lidar-only global relocalization from one window of a bag.
+
+The window's scans (the query spin, or ``--start``/``--end``) are deskewed, placed by odometry
+and fused into a submap in the frame of the window's last scan (:mod:`vprtool.core.submap`);
+the submap is matched against the whole map by exact branch and bound
+(:mod:`vprtool.core.globalmatch`); the distinct best poses go through the same decision as
+VPR's (:func:`vprtool.core.outcome.decide`): ``converged`` names a pose, ``ambiguous`` (two
+places fit alike) and ``failed`` (nothing fits) do not.
+
+The answer is the pose of ``base_link`` in ``map`` at the stamp of the reference scan
+(``details["ref_t_s"]``, seconds from the bag's first message).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vprtool.config import Config, ScanMatchConfig
+from vprtool.core.globalmatch import MatchPyramid, build_pyramid, match
+from vprtool.core.grid import OccupancyGrid
+from vprtool.core.outcome import Candidate, Outcome, decide
+from vprtool.core.sensor import LikelihoodField
+from vprtool.core.spin import find_spins
+from vprtool.core.submap import Submap, build_submap
+from vprtool.errors import ConfigError, RunError
+from vprtool.io.bag_types import ODOM, SCAN
+from vprtool.io.bags import open_bag
+from vprtool.io.maps import load_map
+
+# The lead moves deskew and these helpers into vprtool.core.scan; only this import changes.
+from vprtool.pipeline.relocalize import _laser_offset, _read_odom, deskew
+
+__all__ = ["check_config", "locate", "make_pyramid", "scan_relocalize"]
+
+
+def check_config(s: ScanMatchConfig) -> None:
+    """Raise ConfigError for settings the search cannot run with (named by their --set key)."""
+    positive = ("max_range", "resolution", "yaw_step_deg", "window_s", "min_separation_m")
+    for key in positive:
+        v = float(getattr(s, key))
+        if not (math.isfinite(v) and v > 0):
+            raise ConfigError(
+                f"scanmatch.{key} must be a positive number, got {v}; fix it with --set scanmatch.{key}=..."
+            )
+    if not 0 <= s.depth <= 12:
+        raise ConfigError(f"scanmatch.depth must be in 0..12, got {s.depth}")
+    if s.keep < 1 or s.max_points < 1:
+        raise ConfigError("scanmatch.keep and scanmatch.max_points must be at least 1")
+    if s.margin < 0 or s.window < s.margin:
+        raise ConfigError(
+            f"scanmatch.window ({s.window}) must be >= scanmatch.margin ({s.margin}) >= 0: "
+            "the search must see every rival the decision could count"
+        )
+
+
+def make_pyramid(grid: OccupancyGrid, cfg: Config) -> MatchPyramid:
+    """The search tables of ``grid`` for ``cfg`` (build once per map, reuse across windows)."""
+    s = cfg.scanmatch
+    check_config(s)
+    f = cfg.filter
+    return build_pyramid(
+        grid,
+        s.resolution,
+        f.sigma_hit,
+        f.likelihood_max_dist,
+        reach=s.max_range + s.max_travel_m + 1.0,
+        depth=s.depth,
+    )
+
+
+def locate(
+    sub: Submap, grid: OccupancyGrid, pyr: MatchPyramid, cfg: Config
+) -> tuple[Outcome, dict[str, Any]]:
+    """Match a submap against the map and decide. Returns the outcome and match details."""
+    s = cfg.scanmatch
+    f = cfg.filter
+    lf = LikelihoodField(grid, sigma_hit=f.sigma_hit, max_range=pyr.reach, max_dist=f.likelihood_max_dist)
+    pts = sub.points
+
+    def score(p: np.ndarray) -> np.ndarray:
+        return lf.score(p, pts)
+
+    t = time.perf_counter()
+    res = match(
+        pyr,
+        pts,
+        math.radians(s.yaw_step_deg),
+        keep=s.keep,
+        window=s.window,
+        min_separation_m=s.min_separation_m,
+        min_separation_rad=math.radians(s.min_separation_deg),
+        refine_score=score,
+        refine_free=grid.is_free,
+    )
+    dt = time.perf_counter() - t
+    cands = [
+        Candidate(float(p[0]), float(p[1]), float(p[2]), max(float(sc), 0.0), None, float(sc), "scan")
+        for p, sc in zip(res.poses, res.scores, strict=True)
+    ]
+    out = decide(
+        cands,
+        min_fit=s.min_fit,
+        margin=s.margin,
+        min_separation_m=s.min_separation_m,
+        min_separation_rad=math.radians(s.min_separation_deg),
+    )
+    details = {
+        "match_s": dt,
+        "points": int(pts.shape[0]),
+        "lattice": [
+            {"x": float(p[0]), "y": float(p[1]), "yaw": float(p[2]), "score": float(sc)}
+            for p, sc in zip(res.lattice_poses, res.lattice_scores, strict=True)
+        ],
+        "search": res.stats,
+    }
+    return out, details
+
+
+def _window(
+    bag: Any, odom: Any, cfg: Config, start_s: float | None, end_s: float | None
+) -> tuple[int, int, str]:
+    """The query window (ns, bag time) and how it was chosen."""
+    t0 = int(bag.start_ns)
+    lo = t0 + int(start_s * 1e9) if start_s is not None else None
+    hi = t0 + int(end_s * 1e9) if end_s is not None else None
+    if lo is not None and hi is not None:
+        if hi < lo:
+            raise ConfigError(f"--end ({end_s}) is before --start ({start_s})")
+        return lo, hi, "given"
+    q = cfg.query
+    spins = find_spins(
+        odom.t_ns, odom.poses[:, 0], odom.poses[:, 1], odom.poses[:, 2], q.spin_min_rate, q.spin_max_speed
+    )
+    if lo is not None:
+        spins = [sp for sp in spins if sp.end_ns >= lo]
+    if spins:
+        sp = spins[0]
+        a = sp.start_ns if lo is None else max(lo, sp.start_ns)
+        return a, (sp.end_ns if hi is None else hi), "spin"
+    if lo is not None:
+        return lo, lo + int(cfg.scanmatch.window_s * 1e9), "start + scanmatch.window_s"
+    raise RunError(
+        "found no in-place spin in the odometry; give the query window with --start/--end (s) "
+        "or --start and the length with --set scanmatch.window_s=SECONDS"
+    )
+
+
+def scan_relocalize(
+    bag_path: str | Path,
+    map_path: str | Path | OccupancyGrid,
+    cfg: Config,
+    start_s: float | None = None,
+    end_s: float | None = None,
+    *,
+    pyramid: MatchPyramid | None = None,
+) -> tuple[Outcome, dict[str, Any]]:
+    """Globally relocalize the robot at the end of one window of ``bag_path`` by scan matching.
+
+    ``map_path``: a map_server YAML (or an already loaded grid). ``start_s``/``end_s``:
+    seconds from the bag's first message; without both, the first in-place spin (after
+    ``start_s``) is the window, else ``start_s + scanmatch.window_s``. ``pyramid``: the
+    search tables from :func:`make_pyramid` when several windows share one map.
+    Returns the outcome (candidates in ``map``, metres/radians, at the reference scan's stamp)
+    and details: ``window`` (start/end s, how chosen), ``ref_t_s``, ``scans`` in the window,
+    ``used`` (their indices and stamps), ``travel_m``/``rotation_rad`` of the fused path,
+    ``points``, ``search`` statistics and ``timings``.
+    """
+    check_config(cfg.scanmatch)
+    timings: dict[str, float] = {}
+    t_all = time.perf_counter()
+    grid = map_path if isinstance(map_path, OccupancyGrid) else load_map(map_path)
+    s = cfg.scanmatch
+    with open_bag(bag_path) as bag:
+        scan_topic = bag.resolve_topic(None, (SCAN,), "laser scan")
+        odom = _read_odom(bag, bag.resolve_topic(None, (ODOM,), "odometry"))
+        lo, hi, how = _window(bag, odom, cfg, start_s, end_s)
+        ranges: list[np.ndarray] = []
+        angles: list[np.ndarray] = []
+        stamps: list[int] = []
+        laser: np.ndarray | None = None
+        rmin = 0.0
+        for _, t, scan in bag.messages([scan_topic], start_ns=lo, end_ns=hi):
+            if laser is None:
+                laser = _laser_offset(bag, "base_link", scan.frame_id, t)
+                rmin = float(scan.range_min)
+            try:
+                odom.at(t)
+            except ValueError:
+                continue  # no odometry within 0.2 s: the scan cannot be placed
+            r, a = deskew(scan, odom, laser)
+            ranges.append(r)
+            angles.append(a)
+            stamps.append(int(t))
+        bag_start = int(bag.start_ns)
+    if not stamps or laser is None:
+        raise RunError(
+            f"{bag_path}: no laser scan with odometry between {(lo - bag_start) * 1e-9:.2f} s and "
+            f"{(hi - bag_start) * 1e-9:.2f} s; choose another window with --start/--end"
+        )
+    timings["read_s"] = time.perf_counter() - t_all
+    od = odom.at(np.asarray(stamps, dtype=np.int64))
+    tic = time.perf_counter()
+    sub = build_submap(
+        ranges,
+        angles,
+        od,
+        laser,
+        range_min=rmin,
+        range_max=s.max_range,
+        max_travel_m=s.max_travel_m,
+        max_rotation_rad=math.radians(s.max_rotation_deg),
+        voxel=s.voxel,
+        max_points=s.max_points,
+    )
+    timings["submap_s"] = time.perf_counter() - tic
+    if sub.points.shape[0] == 0:
+        raise RunError(
+            f"{bag_path}: the window's scans have no valid beam below scanmatch.max_range {s.max_range:g} m"
+        )
+    tic = time.perf_counter()
+    pyr = pyramid if pyramid is not None else make_pyramid(grid, cfg)
+    timings["pyramid_s"] = time.perf_counter() - tic
+    out, details = locate(sub, grid, pyr, cfg)
+    timings["match_s"] = float(details.pop("match_s"))
+    timings["total_s"] = time.perf_counter() - t_all
+    details.update(
+        window={"start_s": (lo - bag_start) * 1e-9, "end_s": (hi - bag_start) * 1e-9, "chosen_by": how},
+        ref_t_s=(stamps[sub.ref] - bag_start) * 1e-9,
+        scans=len(stamps),
+        used=[{"index": i, "t_s": (stamps[i] - bag_start) * 1e-9} for i in sub.used],
+        travel_m=sub.travel_m,
+        rotation_rad=sub.rotation_rad,
+        raw_points=sub.raw_points,
+        timings=timings,
+    )
+    return out, details
