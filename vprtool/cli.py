@@ -548,6 +548,21 @@ def import_carmen_cmd(
     resolution: Annotated[float, typer.Option(help="Map resolution (m/cell).")] = 0.05,
     force: Annotated[bool, typer.Option("--force", help="Replace an existing --out.")] = False,
     seed: SeedOpt = None,
+    scan_rate: Annotated[
+        float,
+        typer.Option(
+            "--scan-rate",
+            help="Nominal laser rate (Hz) used to retime a log whose stamps are degenerate "
+            "(too few digits: many scans share one stamp).",
+        ),
+    ] = 5.0,
+    skip_malformed: Annotated[
+        bool,
+        typer.Option(
+            "--skip-malformed",
+            help="Skip malformed lines and scans whose pose jumps implausibly, with a count.",
+        ),
+    ] = False,
 ) -> None:
     from vprtool.pipeline.carmen import DEFAULT_ODOM_NOISE, import_carmen
 
@@ -571,7 +586,11 @@ def import_carmen_cmd(
             resolution=resolution,
             progress=progress,
             overwrite=force,
+            scan_rate_hz=scan_rate,
+            skip_malformed=skip_malformed,
         )
+    for note in r.notes:
+        out.print(f"warning: {note}")
     table = Table("property", "value", show_header=False, title=f"imported {log.name}")
     table.add_row("bag", str(r.bag))
     table.add_row(

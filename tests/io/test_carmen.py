@@ -194,3 +194,18 @@ def test_carmen_info(tmp_path: Path) -> None:
     assert info.t_start_s == 11.25 and info.t_end_s == 13.0 and info.duration_s == pytest.approx(1.75)
     assert info.no_return_beams == 3 and info.max_finite_range == pytest.approx(49.99, abs=1e-4)
     assert info.params["robot_front_laser_max"] == "40.0" and info.non_monotonic == 0
+
+
+def test_a_corrupt_coordinate_is_an_error_naming_the_line(tmp_path: Path) -> None:
+    # issue 17: x = 1e7 in one FLASER line made the import loop forever
+    bad = SNIPPET.replace("2.0 3.0 -1.5 2.1 3.1 -1.4 13.0", "1e7 3.0 -1.5 2.1 3.1 -1.4 13.0")
+    with pytest.raises(
+        BagError, match=r"line 12: FLASER laser pose x = 1e\+07 m is out of range.*--skip-malformed"
+    ):
+        list(iter_carmen(_write(tmp_path, bad)))
+    stamp = SNIPPET.replace("-1.4 13.0 pippo", "-1.4 1e15 pippo")
+    with pytest.raises(BagError, match=r"line 12: timestamp 1e\+15 s is out of range"):
+        list(iter_carmen(_write(tmp_path, stamp)))
+    odom = SNIPPET.replace("ODOM 0.5 -0.25 0.1", "ODOM 0.5 -3e9 0.1")
+    with pytest.raises(BagError, match=r"line 5: ODOM pose y = -3e\+09 m"):
+        list(iter_carmen(_write(tmp_path, odom)))

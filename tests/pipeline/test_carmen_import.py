@@ -188,3 +188,82 @@ def test_intel_beam_geometry(intel_log: Path) -> None:
     assert c_right > 0.95
     assert c_mirror < 0.1
     assert c_shift < 0.6
+
+
+# ------------------------------------------------------------------------------ issue 17 / 18
+
+
+def _plain_log(path: Path, stamps: list[float], poses: np.ndarray | None = None) -> np.ndarray:
+    p = _poses(len(stamps)) if poses is None else poses
+    a0, inc = flaser_geometry(180)
+    angles = a0 + inc * np.arange(180)
+    lines = []
+    for t, q in zip(stamps, p, strict=True):
+        rs = " ".join(f"{v:.3f}" for v in _box_ranges(q, angles))
+        pose = f"{q[0]:.6f} {q[1]:.6f} {q[2]:.6f}"
+        lines.append(f"FLASER 180 {rs} {pose} {pose} {t:.6g} pippo {t:.6g}")
+    path.write_text("\n".join(lines) + "\n")
+    return p
+
+
+def test_degenerate_stamps_are_retimed_at_the_nominal_rate_with_a_note(tmp_path: Path) -> None:
+    # 6 significant digits of a Unix time (1.07108e+09): 12 scans share two stamps 10000 s apart
+    stamps = [1071080000.0] * 7 + [1071090000.0] * 5
+    log = tmp_path / "deg.log"
+    _plain_log(log, stamps)
+    res = import_carmen(log, tmp_path / "out", scan_rate_hz=4.0)
+    assert res.nominal_rate_hz == 4.0 and res.retimed_scans == 10
+    assert math.isclose(res.duration_s, 11 / 4.0)
+    assert any("10 of 12 scan stamps repeat" in n and "4 Hz" in n for n in res.notes)
+    with open_bag(res.bag) as bag:
+        t = [ts for _, ts, _ in bag.messages("/scan")]
+    assert np.all(np.diff(t) == 250_000_000)
+    # a clean log keeps its own stamps
+    clean = tmp_path / "clean.log"
+    _plain_log(clean, [10.0 + 0.3 * k for k in range(12)])
+    res2 = import_carmen(clean, tmp_path / "out2")
+    assert res2.nominal_rate_hz is None and math.isclose(res2.duration_s, 3.3)
+    with pytest.raises(RunError, match="--scan-rate"):
+        import_carmen(clean, tmp_path / "out3", scan_rate_hz=0.0)
+
+
+def test_one_huge_jump_is_an_error_naming_the_line_not_a_hang(tmp_path: Path) -> None:
+    # issue 17: x = 1e7 made synthesize_odometry build 2e8 sub-steps; within the coordinate
+    # range (here 5e4 m) the jump check still stops it at once
+    poses = _poses(12)
+    poses[6, 0] = 5.0e4
+    log = tmp_path / "jump.log"
+    _plain_log(log, [10.0 + 0.3 * k for k in range(12)], poses)
+    with pytest.raises(
+        BagError, match=r"line 7: the FLASER pose jumps 5e\+04 m from line 6.*--skip-malformed"
+    ):
+        import_carmen(log, tmp_path / "out")
+    assert not (tmp_path / "out").exists()
+    res = import_carmen(log, tmp_path / "out", skip_malformed=True)
+    assert res.scans == 11 and res.skipped_lines == 1
+    assert any("1 scan(s) whose pose jumps" in n for n in res.notes)
+
+
+def test_synthesize_odometry_refuses_a_path_of_a_billion_substeps() -> None:
+    from vprtool.pipeline.carmen import synthesize_odometry
+
+    p = np.array([[0.0, 0.0, 0.0], [1.0e7, 0.0, 0.0]])
+    with pytest.raises(ValueError, match="sub-steps"):
+        synthesize_odometry(p, (0.02, 0.02, 0.02, 0.02), np.random.default_rng(0))
+
+
+def test_cli_flags_named_in_the_hints_exist(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from vprtool.cli import main
+
+    poses = _poses(12)
+    poses[6, 0] = 5.0e4
+    log = tmp_path / "jump.log"
+    _plain_log(log, [1071080000.0] * 12, poses)
+    assert main(["import", "carmen", str(log), "--out", str(tmp_path / "a")]) == 1
+    err = capsys.readouterr()
+    assert "--skip-malformed" in err.err + err.out
+    code = main(
+        ["import", "carmen", str(log), "--out", str(tmp_path / "b"), "--skip-malformed", "--scan-rate", "2"]
+    )
+    text = " ".join(capsys.readouterr().out.split())  # the console wraps long lines
+    assert code == 0 and "retimed at the nominal 2 Hz" in text and "jumps more than 50 m" in text

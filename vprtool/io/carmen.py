@@ -41,6 +41,7 @@ from vprtool.errors import BagError
 
 __all__ = [
     "DEFAULT_NO_RETURN_M",
+    "MAX_COORD_M",
     "CarmenInfo",
     "CarmenLaser",
     "CarmenNeff",
@@ -156,10 +157,21 @@ def _open_text(path: Path) -> IO[str]:
     return path.open("r", encoding="ascii", errors="replace")
 
 
+#: Largest plausible |x|, |y| of a pose (m): real logs span metres to kilometres. A corrupt
+#: number (x = 1e7) must be an error here, not a loop of a billion odometry sub-steps later.
+MAX_COORD_M = 1.0e5
+#: Largest plausible |theta| (rad); some loggers do not wrap it, none turn a thousand times.
+MAX_THETA_RAD = 1.0e3
+#: Largest plausible |timestamp| (s): about 3000 years of Unix time.
+MAX_STAMP_S = 1.0e11
+#: Most beams one scan line may claim.
+MAX_BEAMS = 100_000
+
+
 def _bad(path: Path, lineno: int, what: str) -> BagError:
     return BagError(
-        f"CARMEN log {path} line {lineno}: {what}; fix or delete the line, or pass strict=False "
-        "to skip malformed lines"
+        f"CARMEN log {path} line {lineno}: {what}; fix or delete the line, or skip malformed lines "
+        "(`vprtool import carmen --skip-malformed`; strict=False in iter_carmen)"
     )
 
 
@@ -171,6 +183,23 @@ def _floats(tokens: list[str], path: Path, lineno: int) -> list[float]:
     if not all(math.isfinite(v) for v in vals):
         raise _bad(path, lineno, "non-finite number")
     return vals
+
+
+def _check_pose(v: list[float], what: str, path: Path, lineno: int) -> None:
+    """Range-check (x, y, theta): a corrupt number is an error naming the line."""
+    for name, val, lim in (
+        ("x", v[0], MAX_COORD_M),
+        ("y", v[1], MAX_COORD_M),
+        ("theta", v[2], MAX_THETA_RAD),
+    ):
+        if abs(val) > lim:
+            unit = "rad" if name == "theta" else "m"
+            raise _bad(path, lineno, f"{what} {name} = {val:g} {unit} is out of range (|{name}| <= {lim:g})")
+
+
+def _check_stamp(t: float, path: Path, lineno: int) -> None:
+    if abs(t) > MAX_STAMP_S:
+        raise _bad(path, lineno, f"timestamp {t:g} s is out of range (|t| <= {MAX_STAMP_S:g})")
 
 
 def _ranges(tokens: list[str], no_return: float, path: Path, lineno: int) -> NDArray[np.float32]:
@@ -194,10 +223,13 @@ def _parse_flaser(kind: str, tok: list[str], no_return: float, path: Path, linen
     except ValueError:
         raise _bad(path, lineno, f"{kind} beam count {tok[1]!r} is not an integer") from None
     # n ranges, 6 pose values and at least the timestamp.
-    if n < 1 or len(tok) < 2 + n + 7:
+    if n < 1 or n > MAX_BEAMS or len(tok) < 2 + n + 7:
         raise _bad(path, lineno, f"{kind} says {n} beams but has {len(tok)} fields (need {n + 9}+)")
     ranges = _ranges(tok[2 : 2 + n], no_return, path, lineno)
     v = _floats(tok[2 + n : 2 + n + 7], path, lineno)
+    _check_pose(v[0:3], f"{kind} laser pose", path, lineno)
+    _check_pose(v[3:6], f"{kind} odometry pose", path, lineno)
+    _check_stamp(v[6], path, lineno)
     host = tok[2 + n + 7] if len(tok) > 2 + n + 7 else ""
     logger = _opt_float(tok, 2 + n + 8)
     return CarmenLaser(kind, ranges, _pose(v[0:3]), _pose(v[3:6]), v[6], host, logger, lineno)
@@ -215,12 +247,21 @@ def _parse_robotlaser(tok: list[str], no_return: float, path: Path, lineno: int)
     except (ValueError, IndexError):
         raise _bad(path, lineno, "ROBOTLASER1 reading counts are not integers") from None
     base = 10 + n + m
-    if n < 1 or m < 0 or len(tok) < base + 12:
+    if n < 1 or n > MAX_BEAMS or m < 0 or len(tok) < base + 12:
         raise _bad(path, lineno, f"ROBOTLASER1 says {n} beams, {m} remissions but has {len(tok)} fields")
     start, fov, res, max_range, _acc = head
+    if abs(start) > 2 * math.pi or not 0 < fov <= 2 * math.pi + 1e-6 or not 0 < res <= 2 * math.pi:
+        raise _bad(
+            path,
+            lineno,
+            f"ROBOTLASER1 beam geometry start {start:g}, fov {fov:g}, step {res:g} rad is invalid",
+        )
     marker = min(no_return, max_range) if max_range > 0 else no_return
     ranges = _ranges(tok[9 : 9 + n], marker, path, lineno)
     v = _floats(tok[base : base + 12], path, lineno)
+    _check_pose(v[0:3], "ROBOTLASER1 laser pose", path, lineno)
+    _check_pose(v[3:6], "ROBOTLASER1 robot pose", path, lineno)
+    _check_stamp(v[11], path, lineno)
     host = tok[base + 12] if len(tok) > base + 12 else ""
     logger = _opt_float(tok, base + 13)
     return CarmenLaser(
@@ -335,12 +376,17 @@ def _parse(
         if len(tok) < 8:
             raise _bad(path, lineno, f"ODOM needs 7 numbers, has {len(tok) - 1} fields")
         v = _floats(tok[1:8], path, lineno)
+        _check_pose(v[0:3], "ODOM pose", path, lineno)
+        _check_stamp(v[6], path, lineno)
         host = tok[8] if len(tok) > 8 else ""
         return CarmenOdom(v[0], v[1], v[2], v[3], v[4], v[5], v[6], host=host, line=lineno)
     if kind == "TRUEPOS":
         if len(tok) < 8:
             raise _bad(path, lineno, f"TRUEPOS needs 7 numbers, has {len(tok) - 1} fields")
         v = _floats(tok[1:8], path, lineno)
+        _check_pose(v[0:3], "TRUEPOS true pose", path, lineno)
+        _check_pose(v[3:6], "TRUEPOS odometry pose", path, lineno)
+        _check_stamp(v[6], path, lineno)
         return CarmenTruePos(_pose(v[0:3]), _pose(v[3:6]), v[6], lineno)
     if kind == "PARAM":
         if len(tok) < 3:

@@ -44,7 +44,14 @@ from vprtool.io.maps import save_map
 
 Progress = Callable[[str, int, "int | None"], None]
 
-__all__ = ["CarmenImport", "import_carmen", "synthesize_odometry", "DEFAULT_ODOM_NOISE"]
+__all__ = [
+    "CarmenImport",
+    "import_carmen",
+    "retime",
+    "synthesize_odometry",
+    "DEFAULT_ODOM_NOISE",
+    "DEFAULT_SCAN_RATE_HZ",
+]
 
 #: Default drift (alpha1..alpha4 of the odometry model), the simulator's default.
 DEFAULT_ODOM_NOISE: tuple[float, float, float, float] = (0.02, 0.02, 0.02, 0.02)
@@ -53,6 +60,17 @@ MIN_DT_NS = 1_000_000
 #: Odometry noise is applied per sub-step of at most this (metres / radians): about 20 Hz at 1 m/s.
 SUBSTEP_M = 0.05
 SUBSTEP_RAD = 0.05
+#: Farthest plausible move between two consecutive scans (m). A larger jump is a corrupt
+#: number, not motion: it would otherwise be replayed as millions of odometry sub-steps.
+MAX_JUMP_M = 50.0
+#: Most odometry sub-steps :func:`synthesize_odometry` builds (about 2500 km at 5 cm).
+MAX_SUBSTEPS = 50_000_000
+#: Largest map the import builds (cells); a 20 km x 20 km log at 5 cm would need 160 GB.
+MAX_MAP_CELLS = 4.0e8
+#: Nominal laser rate (Hz) for retiming logs whose stamps are degenerate (too few digits).
+DEFAULT_SCAN_RATE_HZ = 5.0
+#: Stamps are degenerate when at least this share of the scans repeat the stamp before them.
+DEGENERATE_SHARE = 0.05
 
 
 @dataclass
@@ -83,6 +101,8 @@ class CarmenImport:
     map_fractions: dict[str, float]
     crispness: float
     notes: list[str] = field(default_factory=list)
+    nominal_rate_hz: float | None = None  # set when the stamps were degenerate and retimed
+    skipped_lines: int = 0  # malformed or implausible lines skipped (skip_malformed)
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -179,6 +199,21 @@ def synthesize_odometry(
     P = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
     if P.shape[0] < 2:
         return np.zeros_like(P)
+    if not (max_step_m > 0 and max_step_rad > 0) or not np.all(np.isfinite(P)):
+        raise ValueError("poses must be finite and the sub-step sizes positive")
+    # Count the sub-steps before making them: one corrupt pose must not build a billion.
+    r1, tr, r2 = _increments(P)
+    need = float(
+        np.sum(
+            np.ceil(np.abs(r1) / max_step_rad) + np.ceil(tr / max_step_m) + np.ceil(np.abs(r2) / max_step_rad)
+        )
+    )
+    if need > MAX_SUBSTEPS:
+        k = int(np.argmax(tr)) + 1
+        raise ValueError(
+            f"the path needs {need:.3g} odometry sub-steps (at most {MAX_SUBSTEPS:g}); its largest step, "
+            f"{float(tr[k - 1]):.4g} m into pose {k}, looks like a corrupt pose"
+        )
     chain = [P[0]]
     ends = [0]
     for k in range(1, P.shape[0]):
@@ -200,6 +235,33 @@ def synthesize_odometry(
     th = wrap_angle(np.concatenate([[0.0], np.cumsum(turn)]))
     odo = np.stack([x, y, th], axis=1)
     return np.asarray(odo[np.asarray(ends)], dtype=np.float64)
+
+
+def retime(t_s: np.ndarray, rate_hz: float = DEFAULT_SCAN_RATE_HZ) -> tuple[np.ndarray, int, bool]:
+    """Scan stamps (ns) from the log's stamps (s): ``(t_ns, repaired, nominal)``.
+
+    Degenerate stamps — at least :data:`DEGENERATE_SHARE` of the scans repeat the stamp before
+    them, as when a log prints 6 significant digits and hundreds of scans share one — say
+    nothing about the time between scans: every scan is retimed at the nominal ``rate_hz``
+    from the first stamp (``nominal`` True, ``repaired`` = the repeats). Otherwise a stamp that
+    goes backwards or repeats now and then is moved 1 ms after the one before (``repaired``).
+    """
+    t = np.asarray(t_s, dtype=np.float64).ravel()
+    if not (math.isfinite(rate_hz) and 0 < rate_hz <= 1e4):
+        raise RunError(f"--scan-rate must be in (0, 10000] Hz, got {rate_hz}")
+    t_ns = np.rint(t * 1e9).astype(np.int64)
+    if t_ns.size == 0:
+        return t_ns, 0, False
+    repeats = int(np.count_nonzero(np.diff(t_ns) == 0))
+    if t_ns.size > 2 and repeats >= max(2, DEGENERATE_SHARE * (t_ns.size - 1)):
+        step = int(round(1e9 / rate_hz))
+        return t_ns[0] + step * np.arange(t_ns.size, dtype=np.int64), repeats, True
+    repaired = 0
+    for k in range(1, t_ns.size):
+        if t_ns[k] < t_ns[k - 1] + MIN_DT_NS:
+            t_ns[k] = t_ns[k - 1] + MIN_DT_NS
+            repaired += 1
+    return t_ns, repaired, False
 
 
 def _body_twist(prev: np.ndarray, now: np.ndarray, dt: float) -> tuple[float, float, float]:
@@ -229,6 +291,8 @@ def import_carmen(
     scan_topic: str = "/scan",
     odom_topic: str = "/odom",
     gt_topic: str = "/ground_truth",
+    scan_rate_hz: float = DEFAULT_SCAN_RATE_HZ,
+    skip_malformed: bool = False,
 ) -> CarmenImport:
     """Convert a CARMEN log (plain or gzip) into a bag, a map_server map and ground truth.
 
@@ -240,6 +304,10 @@ def import_carmen(
     at or above it are "no return" (default: the log's laser-max PARAM, capped at 50 m).
     ``max_range``: beams longer than this (m) clear space in the map without marking a wall.
     ``max_scans``: import only the first this many laser scans (a quick look at a long log).
+    ``scan_rate_hz``: the nominal laser rate used when the log's stamps are degenerate
+    (see :func:`retime`; a note says how many). ``skip_malformed``: skip malformed lines and
+    scans whose pose jumps more than :data:`MAX_JUMP_M` from the previous one (a corrupt
+    number) instead of refusing the log; the count is in ``skipped_lines``.
     ``out_dir`` must not exist (or be empty) unless ``overwrite``. ``progress(stage, done,
     total)`` is called per scan.
     """
@@ -261,12 +329,38 @@ def import_carmen(
     if max_scans is not None and max_scans < 1:
         raise RunError(f"max_scans must be at least 1, got {max_scans}")
 
+    if not (math.isfinite(scan_rate_hz) and 0 < scan_rate_hz <= 1e4):
+        raise RunError(f"--scan-rate must be in (0, 10000] Hz, got {scan_rate_hz}")
+    skipped = {"jumps": 0, "malformed": 0}
+
     def lasers() -> Any:
-        for i, rec in enumerate(iter_carmen(src, no_return_m=no_return_m, kinds=(laser,))):
+        # Deterministic for a given file, so every pass sees the same scans.
+        stats: dict[str, int] = {}
+        prev: CarmenLaser | None = None
+        jumps = 0
+        i = 0
+        for rec in iter_carmen(
+            src, no_return_m=no_return_m, kinds=(laser,), strict=not skip_malformed, stats=stats
+        ):
             if max_scans is not None and i >= max_scans:
-                return
+                break
             assert isinstance(rec, CarmenLaser)
+            if prev is not None:
+                jump = math.hypot(rec.pose[0] - prev.pose[0], rec.pose[1] - prev.pose[1])
+                if jump > MAX_JUMP_M:
+                    if not skip_malformed:
+                        raise BagError(
+                            f"CARMEN log {src} line {rec.line}: the {laser} pose jumps {jump:.4g} m from "
+                            f"line {prev.line} (at most {MAX_JUMP_M:g} m between scans): a corrupt number? "
+                            "fix or delete the line, or skip such lines with --skip-malformed"
+                        )
+                    jumps += 1
+                    continue
+            prev = rec
+            i += 1
             yield rec
+        skipped["jumps"] = jumps
+        skipped["malformed"] = stats.get("malformed", 0)
 
     # ---- pass 1: poses, times, beam count, map extent.
     poses_l: list[tuple[float, float, float]] = []
@@ -310,21 +404,35 @@ def import_carmen(
     gt = np.asarray(poses_l, dtype=np.float64)
     gt[:, 2] = wrap_angle(gt[:, 2])
     # Repair backward (or repeated) stamps: the log's line order is the true order.
-    t_ns = np.rint(np.asarray(times_l) * 1e9).astype(np.int64)
-    retimed = 0
-    for k in range(1, t_ns.size):
-        if t_ns[k] < t_ns[k - 1] + MIN_DT_NS:
-            t_ns[k] = t_ns[k - 1] + MIN_DT_NS
-            retimed += 1
+    t_ns, retimed, nominal = retime(np.asarray(times_l), scan_rate_hz)
     if t_ns[0] < 0:
         t_ns -= t_ns[0]
+    w_m, h_m = bounds[2] - bounds[0] + 2.0, bounds[3] - bounds[1] + 2.0
+    if (w_m / resolution) * (h_m / resolution) > MAX_MAP_CELLS:
+        raise RunError(
+            f"CARMEN log {src}: the scans span {w_m:.0f} m x {h_m:.0f} m, a map of more than "
+            f"{MAX_MAP_CELLS:g} cells at {resolution:g} m; choose a coarser --resolution"
+        )
     rng = np.random.default_rng(seed)
-    odom = synthesize_odometry(gt, odom_noise, rng)
+    try:
+        odom = synthesize_odometry(gt, odom_noise, rng)
+    except ValueError as err:
+        raise RunError(f"CARMEN log {src}: {err}") from None
     total = int(gt.shape[0])
     notes: list[str] = []
-    if retimed:
+    if nominal:
+        notes.append(
+            f"{retimed} of {total} scan stamps repeat the one before (the log prints too few digits); "
+            f"all {total} scans retimed at the nominal {scan_rate_hz:g} Hz (--scan-rate)"
+        )
+    elif retimed:
         notes.append(
             f"{retimed} scan stamps went backwards or repeated in the log; moved 1 ms after the previous"
+        )
+    if skipped["jumps"] or skipped["malformed"]:
+        notes.append(
+            f"skipped {skipped['malformed']} malformed line(s) and {skipped['jumps']} scan(s) whose pose "
+            f"jumps more than {MAX_JUMP_M:g} m (--skip-malformed)"
         )
 
     stem = _stem(src)
@@ -428,6 +536,8 @@ def import_carmen(
             map_fractions=grid.fractions(),
             crispness=float(crisp),
             notes=notes,
+            nominal_rate_hz=float(scan_rate_hz) if nominal else None,
+            skipped_lines=int(skipped["jumps"] + skipped["malformed"]),
         )
         summary = res.to_dict()
         summary["source"] = str(src.resolve())
