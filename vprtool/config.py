@@ -153,12 +153,12 @@ class ScanMatchConfig:
     max_rotation_deg: float = 720.0  # drift cap: odometry rotation (deg) from the reference scan
     max_range: float = 12.0  # m: longer beams are left out of the submap
     voxel: float = 0.1  # m: submap downsampling cell
-    max_points: int = 400  # submap points matched at most (evenly spread by bearing)
+    max_points: int = 200  # submap points matched at most (evenly spread by bearing)
     resolution: float = 0.1  # m: search lattice (a whole multiple of the map's cell)
     yaw_step_deg: float = 1.0  # deg between searched yaws
     depth: int = 6  # pyramid levels: top blocks of 2^depth lattice cells
     keep: int = 5  # distinct candidates kept (K)
-    window: float = 0.2  # every lattice pose within this score of the best is considered
+    window: float = 0.1  # every lattice pose within this score of the best is considered
     min_fit: float = 0.6  # best scan fit below this: failed (calibrated on lab/office/willow)
     margin: float = 0.03  # a second place within this score of the best: ambiguous
     min_separation_m: float = 1.0  # candidates closer (and within min_separation_deg) are one place

@@ -15,8 +15,8 @@ closure in 2D LIDAR SLAM", ICRA 2016), written here from the paper's description
   starting at (u, v) of size 2^k" scored on level ``k`` with the same integer offsets is
   therefore an upper bound of the score of every robot cell in the block at that yaw.
 - **Search.** Every top-level node (all yaws x blocks of ``2^depth`` cells that contain free
-  space) is bounded; a greedy descent from the best few gives real scores (incumbents); then
-  level by level every node whose bound reaches ``best_incumbent - window`` is split in four
+  space) is bounded; a beam search (the best ``beam`` nodes of each level split) gives real
+  scores; then level by level every node whose bound reaches ``best_incumbent - window`` is split in four
   and the children bounded again, down to single cells, whose bound *is* their score. Nothing
   pruned can score within ``window`` of the best, so every pose within ``window`` of the
   optimum is found — exactly, checked against :func:`brute_force` in the tests.
@@ -73,7 +73,7 @@ def _bounds_py(
 def _bounds_loop(table: Any, base: Any, yi: Any, off: Any, out: Any) -> None:  # pragma: no cover - compiled
     n = base.shape[0]
     m = off.shape[1]
-    for i in range(n):
+    for i in _prange(n):
         b = base[i]
         j = yi[i]
         s = 0.0
@@ -82,8 +82,15 @@ def _bounds_loop(table: Any, base: Any, yi: Any, off: Any, out: Any) -> None:  #
         out[i] = s
 
 
-# No fastmath: the compiled sum must add in the numpy path's order to give the same bits.
-_bounds_nb: Any = _accel._numba.njit(cache=True, nogil=True)(_bounds_loop) if _accel.ENABLED else None
+# Nodes are independent: numba spreads them over the cores (each sum stays sequential, so the
+# bits do not depend on the thread count). No fastmath: the compiled sum must add in the numpy
+# path's order to give the same bits.
+_prange: Any = _accel._numba.prange if _accel.ENABLED else range
+_bounds_nb: Any = (
+    _accel._numba.njit(cache=True, nogil=True, parallel=True)(_bounds_loop) if _accel.ENABLED else None
+)
+_PARALLEL_MIN = 4096  # fewer nodes: the serial loop (thread start-up costs more than it saves)
+_bounds_serial: Any = _accel._numba.njit(cache=True, nogil=True)(_bounds_loop) if _accel.ENABLED else None
 
 
 def _bounds(
@@ -96,7 +103,7 @@ def _bounds(
     if base.shape[0] == 0:
         return out
     if _bounds_nb is not None:
-        _bounds_nb(table, base, yi, off, out)
+        (_bounds_nb if base.shape[0] >= _PARALLEL_MIN else _bounds_serial)(table, base, yi, off, out)
     else:
         # Chunks keep the (nodes x points) gather in cache.
         step = max(1, (1 << 16) // max(1, off.shape[1]))
@@ -289,7 +296,7 @@ def _lattice_search(
     yaws: NDArray[np.float64],
     window: float,
     min_score: float,
-    greedy: int,
+    beam: int,
 ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], NDArray[np.float64], dict[str, Any]]:
     """Branch and bound: every free lattice pose scoring >= max(min_score, best - window).
 
@@ -332,34 +339,79 @@ def _lattice_search(
     u = np.tile(top_u, ny)
     v = np.tile(top_v, ny)
     b = bound(D, yi, u, v)
-    # Incumbents: greedy descent (best child first) from the best few top nodes.
+    # Incumbent: a beam search (the ``beam`` best nodes of each level, expanded) reaches
+    # real poses fast, and one of them is usually the optimum; its score sets the threshold
+    # of the exact pass. A poor incumbent costs time only, never exactness.
     incumbent = -math.inf
     if b.size:
-        for t in np.argsort(-b, kind="stable")[: max(1, greedy)]:
-            gy, gu, gv = yi[t : t + 1], u[t : t + 1], v[t : t + 1]
-            for k in range(D, 0, -1):
-                gy, gu, gv = children(k, gy, gu, gv)
-                j = int(np.argmax(bound(k - 1, gy, gu, gv)))  # a free child always exists
-                gy, gu, gv = gy[j : j + 1], gu[j : j + 1], gv[j : j + 1]
-            incumbent = max(incumbent, float(bound(0, gy, gu, gv)[0]))
+        order = np.argsort(-b, kind="stable")[: max(1, beam)]
+        gy, gu, gv = yi[order], u[order], v[order]
+        for k in range(D, 0, -1):
+            gy, gu, gv = children(k, gy, gu, gv)
+            gb = bound(k - 1, gy, gu, gv)
+            order = np.argsort(-gb, kind="stable")[: max(1, beam)]
+            gy, gu, gv = gy[order], gu[order], gv[order]
+        incumbent = float(bound(0, gy, gu, gv).max()) if gy.size else -math.inf
     stats["incumbent"] = incumbent
-    thr = max(min_score, incumbent - window)
-    stats["threshold"] = thr
+    floor = max(min_score, incumbent - window)
     eps = 1e-12  # keep ties with the threshold (float sums of equal values)
-    stats["nodes"].append(int(b.size))
-    keep = b >= thr - eps
-    yi, u, v, b = yi[keep], u[keep], v[keep], b[keep]
-    for k in range(D, 0, -1):
-        yi, u, v = children(k, yi, u, v)
-        b = bound(k - 1, yi, u, v)
-        stats["nodes"].append(int(b.size))
-        keep = b >= thr - eps
-        yi, u, v, b = yi[keep], u[keep], v[keep], b[keep]
+    empty = np.zeros(0, dtype=np.int64)
+    # pending[k]: nodes of level k bounded but not expanded (bound below the threshold so far)
+    pending: list[tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]] = [
+        (empty, empty, empty, np.zeros(0)) for _ in range(D + 1)
+    ]
+    pending[D] = (yi, u, v, b)
+    leaves: list[tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]] = []
+    counts = [0] * (D + 1)
+    counts[D] = int(b.size)
+
+    def lower_to(thr: float) -> None:
+        """Expand every node whose bound reaches ``thr``; leaves reaching it are collected.
+        Nodes expanded by an earlier (higher) threshold are not visited again."""
+        new: tuple[NDArray[np.int64], ...] | None = None
+        for k in range(D, -1, -1):
+            py, pu, pv, pb = pending[k]
+            if new is not None and new[0].size:
+                cy, cu, cv = children(k + 1, *new)
+                cb = bound(k, cy, cu, cv)
+                counts[k] += int(cb.size)
+                py, pu, pv, pb = (
+                    np.concatenate([py, cy]),
+                    np.concatenate([pu, cu]),
+                    np.concatenate([pv, cv]),
+                    np.concatenate([pb, cb]),
+                )
+            admit = pb >= thr - eps
+            pending[k] = (py[~admit], pu[~admit], pv[~admit], pb[~admit])
+            if k == 0:
+                leaves.append((py[admit], pu[admit], pv[admit], pb[admit]))
+            else:
+                new = (py[admit], pu[admit], pv[admit])
+
+    # Thresholds from high to low: a high one prunes hard and is cheap. Once the best leaf b
+    # satisfies b - window >= threshold, every pose within the window of the optimum has been
+    # collected: done. The floor (incumbent - window) always satisfies it.
+    thr = max(floor, min(1.0, float(b.max()) if b.size else 0.0) - 0.1)
+    passes = 0
+    best = -math.inf
+    while True:
+        passes += 1
+        lower_to(thr)
+        best = max([best] + [float(lf[3].max()) for lf in leaves if lf[3].size])
+        if thr <= floor or best - window >= thr - eps:
+            break
+        thr = max(floor, best - window if math.isfinite(best) else thr - 0.1)
+    yi = np.concatenate([lf[0] for lf in leaves])
+    u = np.concatenate([lf[1] for lf in leaves])
+    v = np.concatenate([lf[2] for lf in leaves])
+    b = np.concatenate([lf[3] for lf in leaves])
+    stats["nodes"] = counts[::-1]
+    stats["passes"] = passes
     if b.size:
-        best = float(b.max())
         thr = max(min_score, best - window)
         keep = b >= thr - eps
         yi, u, v, b = yi[keep], u[keep], v[keep], b[keep]
+    stats["threshold"] = thr
     stats["leaves"] = int(b.size)
     stats["evaluated"] = int(sum(stats["nodes"]))
     return yi, u, v, b, stats
@@ -375,7 +427,7 @@ def match(
     min_score: float = 0.0,
     min_separation_m: float = 1.0,
     min_separation_rad: float = math.radians(30.0),
-    greedy: int = 16,
+    beam: int = 256,
     refine_score: Any = None,
     refine_free: Any = None,
 ) -> MatchResult:
@@ -395,7 +447,7 @@ def match(
         raise ValueError("keep must be >= 1")
     pts = _check_points(pyr, points)
     yaws = yaw_grid(yaw_step)
-    yi, u, v, sc, stats = _lattice_search(pyr, pts, yaws, max(0.0, window), min_score, greedy)
+    yi, u, v, sc, stats = _lattice_search(pyr, pts, yaws, max(0.0, window), min_score, beam)
     ox, oy = pyr.origin
     lat = np.column_stack(
         [ox + (u + 0.5) * pyr.resolution, oy + (v + 0.5) * pyr.resolution, yaws[yi]]
