@@ -163,6 +163,8 @@ class ScanMatchConfig:
     margin: float = 0.03  # a second place within this score of the best: ambiguous
     min_separation_m: float = 1.0  # candidates closer (and within min_separation_deg) are one place
     min_separation_deg: float = 30.0
+    track_max_scans: int = 40  # window scans after the submap that re-score the candidates (0: off)
+    track_min_step_m: float = 0.2  # m of odometry between two tracked scans
 
 
 @dataclass

@@ -51,6 +51,7 @@ __all__ = [
     "brute_force",
     "build_pyramid",
     "match",
+    "track_candidates",
     "yaw_grid",
 ]
 
@@ -485,3 +486,37 @@ def brute_force(pyr: MatchPyramid, points: ArrayLike, yaw_step: float) -> NDArra
         yi = np.full(base.size, j, dtype=np.int64)
         out[j, v, u] = _bounds(pyr.tables[0], base, yi, off) / float(pts.shape[0])
     return out
+
+
+def track_candidates(
+    poses: ArrayLike,
+    motions: ArrayLike,
+    scorers: list[Any],
+    step: float = 0.05,
+    yaw_step: float = math.radians(2.0),
+    rounds: int = 10,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Follow each candidate through later scans: the decider between look-alike places.
+
+    A look-alike place fits the window's submap, but as the robot drives on, the scans of the
+    true place keep fitting and those of the wrong one fall off the map. Each candidate pose
+    (k, 3) is moved by each odometry motion ``motions[j]`` (m, 3; ``base_link`` at scan j seen
+    from ``base_link`` at the scan before, metres/radians), then re-fitted locally to scan j
+    (:func:`vprtool.core.scanmatch.refine`, ``rounds`` rounds from ``step``/``yaw_step``, so
+    odometry drift does not accumulate), and scored with ``scorers[j](poses) -> (n,)``.
+    Returns the final poses (k, 3) and each candidate's mean score over the scans (k,).
+    """
+    from vprtool.core.geometry import se2_compose
+
+    p = np.asarray(poses, dtype=np.float64).reshape(-1, 3).copy()
+    mv = np.asarray(motions, dtype=np.float64).reshape(-1, 3)
+    if mv.shape[0] != len(scorers):
+        raise ValueError("one scorer per motion")
+    total = np.zeros(p.shape[0])
+    for j in range(mv.shape[0]):
+        for i in range(p.shape[0]):
+            q = se2_compose(p[i], mv[j])
+            p[i], sc = refine(scorers[j], q, step=step, yaw_step=yaw_step, min_step=0.01, max_rounds=rounds)
+            total[i] += sc
+    n = max(1, mv.shape[0])
+    return p, total / n

@@ -7,21 +7,28 @@ the submap is matched against the whole map by exact branch and bound
 VPR's (:func:`vprtool.core.outcome.decide`): ``converged`` names a pose, ``ambiguous`` (two
 places fit alike) and ``failed`` (nothing fits) do not.
 
-The answer is the pose of ``base_link`` in ``map`` at the stamp of the reference scan
-(``details["ref_t_s"]``, seconds from the bag's first message).
+When the robot drove more than ``scanmatch.max_travel_m`` in the window, the submap is made
+of the first ``max_travel_m`` and the rest of the window tracks every candidate (moved by
+odometry, re-fitted to each later scan): a look-alike place fits the submap but falls off the
+map as the robot drives on, and the decision is taken again on the tracked fits.
+
+The answer is the pose of ``base_link`` in ``map`` at the submap's reference scan,
+``details["ref_t_s"]`` (seconds from the bag's first message).
 """
 
 from __future__ import annotations
 
 import math
 import time
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from vprtool.config import Config, ScanMatchConfig
-from vprtool.core.globalmatch import MatchPyramid, build_pyramid, match
+from vprtool.core.geometry import se2_between
+from vprtool.core.globalmatch import MatchPyramid, build_pyramid, match, track_candidates
 from vprtool.core.grid import OccupancyGrid
 from vprtool.core.outcome import Candidate, Outcome, decide
 from vprtool.core.sensor import LikelihoodField
@@ -121,6 +128,80 @@ def locate(
     return out, details
 
 
+def _split(od: np.ndarray, s: ScanMatchConfig) -> tuple[int, list[int]]:
+    """The submap's reference scan and the later window scans that track its candidates.
+
+    The submap takes the first ``max_travel_m`` of the window's odometry path (all of it, and
+    no track, when the robot drove less: an in-place spin); the rest of the window, one scan
+    per ``track_min_step_m``, at most ``track_max_scans`` evenly spread, re-scores them.
+    """
+    cum = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(od[:, 0]), np.diff(od[:, 1])))])
+    full = np.nonzero(cum >= s.max_travel_m)[0]
+    if s.track_max_scans <= 0 or full.size == 0 or full[0] >= od.shape[0] - 1:
+        return od.shape[0] - 1, []
+    ref = int(full[0])
+    picks: list[int] = []
+    last = cum[ref]
+    for i in range(ref + 1, od.shape[0]):
+        if cum[i] - last >= s.track_min_step_m:
+            picks.append(i)
+            last = cum[i]
+    if len(picks) > s.track_max_scans:
+        keep = np.round(np.linspace(0, len(picks) - 1, s.track_max_scans)).astype(np.int64)
+        picks = [picks[int(k)] for k in keep]
+    return ref, picks
+
+
+def _track(
+    out: Outcome,
+    ref: int,
+    track: list[int],
+    ranges: list[np.ndarray],
+    angles: list[np.ndarray],
+    od: np.ndarray,
+    grid: OccupancyGrid,
+    laser: np.ndarray,
+    rmin: float,
+    cfg: Config,
+) -> tuple[Outcome, dict[str, Any]]:
+    """Follow the candidates through the tracked scans and decide again on their mean fit
+    there (:func:`vprtool.core.globalmatch.track_candidates`)."""
+    s, f = cfg.scanmatch, cfg.filter
+    lf = LikelihoodField(
+        grid,
+        sigma_hit=f.sigma_hit,
+        max_range=s.max_range,
+        max_dist=f.likelihood_max_dist,
+        beams=f.beams,
+        laser_pose=laser,
+    )
+    beams = [lf.select_beams(ranges[i], angles[i], rmin, s.max_range) for i in track]
+    scorers = [partial(lf.score, beams=b) for b in beams]
+    chain = [ref, *track]  # the candidates are poses at the submap's reference scan
+    motions = np.array([se2_between(od[a], od[b]) for a, b in zip(chain[:-1], chain[1:], strict=True)])
+    start = np.array([[c.x, c.y, c.yaw] for c in out.candidates])
+    poses, scores = track_candidates(start, motions, scorers)
+    # The tracked fit decides; the pose stays the one matched at the submap's reference scan
+    # (tracking through many scans can lag by a metre in a long corridor; the match does not).
+    cands = [
+        Candidate(c.x, c.y, c.yaw, max(float(sc), 0.0), None, float(sc), "scan+track")
+        for c, sc in zip(out.candidates, scores, strict=True)
+    ]
+    new = decide(
+        cands,
+        min_fit=s.min_fit,
+        margin=s.margin,
+        min_separation_m=s.min_separation_m,
+        min_separation_rad=math.radians(s.min_separation_deg),
+    )
+    info = {
+        "window_scores": [c.scan_score for c in out.candidates],
+        "track_scores": [float(v) for v in scores],
+        "tracked_poses": poses.tolist(),
+    }
+    return new, info
+
+
 def _window(
     bag: Any, odom: Any, cfg: Config, start_s: float | None, end_s: float | None
 ) -> tuple[int, int, str]:
@@ -204,11 +285,12 @@ def scan_relocalize(
         )
     timings["read_s"] = time.perf_counter() - t_all
     od = odom.at(np.asarray(stamps, dtype=np.int64))
+    ref, track = _split(od, s)
     tic = time.perf_counter()
     sub = build_submap(
-        ranges,
-        angles,
-        od,
+        ranges[: ref + 1],
+        angles[: ref + 1],
+        od[: ref + 1],
         laser,
         range_min=rmin,
         range_max=s.max_range,
@@ -227,6 +309,11 @@ def scan_relocalize(
     timings["pyramid_s"] = time.perf_counter() - tic
     out, details = locate(sub, grid, pyr, cfg)
     timings["match_s"] = float(details.pop("match_s"))
+    if track and out.candidates:
+        tic = time.perf_counter()
+        out, details["track"] = _track(out, sub.ref, track, ranges, angles, od, grid, laser, rmin, cfg)
+        timings["track_s"] = time.perf_counter() - tic
+        details["track"]["scans_t_s"] = [(stamps[i] - bag_start) * 1e-9 for i in track]
     timings["total_s"] = time.perf_counter() - t_all
     details.update(
         window={"start_s": (lo - bag_start) * 1e-9, "end_s": (hi - bag_start) * 1e-9, "chosen_by": how},
