@@ -28,3 +28,6 @@ filter:
   update_min_a: 0.05
 detect:
   detector: max-weight # Eq. 3.11, with a particle-count-independent normalisation
+scanmatch:           # not in the thesis (lidar-only --mode scan); the same calibrated decision as default
+  min_fit: 0.5
+  margin: 0.03

@@ -135,3 +135,20 @@ def test_bad_inputs_raise() -> None:
         gm.yaw_grid(0.0)
     with pytest.raises(ValueError):
         gm.build_pyramid(OccupancyGrid(grid.data, RES, (0.0, 0.0, 0.1)))
+
+
+def test_tracking_keeps_the_true_candidate_and_drops_the_look_alike() -> None:
+    grid = room(8.0, 6.0, features=True)
+    lf = LikelihoodField(grid, sigma_hit=0.2, max_range=10.0, max_dist=2.0, beams=60)
+    ang = np.linspace(-math.pi / 2, math.pi / 2, 181)
+    true = [np.array([2.0 + 0.3 * j, 3.5, 0.0]) for j in range(8)]
+    scorers = []
+    for p in true[1:]:
+        r = raycast(grid, p, ang, 10.0)
+        b = lf.select_beams(r, ang, 0.05, 10.0)
+        scorers.append(lambda q, b=b: lf.score(q, b))
+    motions = np.array([[0.3, 0.0, 0.0]] * 7) + np.array([0.02, -0.01, 0.01])  # drifting odometry
+    start = np.array([true[0], [6.0, 2.0, math.pi]])
+    poses, scores = gm.track_candidates(start, motions, scorers)
+    assert scores[0] > 0.9 and scores[0] - scores[1] > 0.2
+    assert math.hypot(*(poses[0, :2] - true[-1][:2])) < 0.05  # re-fitting undoes the drift

@@ -54,3 +54,16 @@ def test_voxel_downsample_and_point_cap() -> None:
     assert sm.points.shape == (100, 2)
     b = np.arctan2(sm.points[:, 1], sm.points[:, 0])
     assert np.max(np.diff(np.sort(b))) < 3 * (2 * math.pi / 100)  # evenly spread, not one side
+
+
+def test_split_window_takes_the_first_metres_for_the_submap_and_tracks_the_rest() -> None:
+    from vprtool.core.submap import split_window
+
+    od = np.column_stack([0.125 * np.arange(81), np.zeros(81), np.zeros(81)])  # 10 m, 0.125 m steps
+    ref, track = split_window(od, 5.0, 0.25, 100)
+    assert ref == 40 and track == list(range(42, 81, 2))
+    ref2, track2 = split_window(od, 5.0, 0.25, 4)
+    assert ref2 == 40 and len(track2) == 4 and track2[0] == 42 and track2[-1] == 80
+    spin = np.column_stack([np.zeros(20), np.zeros(20), np.linspace(0, 6, 20)])
+    assert split_window(spin, 5.0, 0.25, 40) == (19, [])
+    assert split_window(od, 5.0, 0.25, 0) == (80, [])

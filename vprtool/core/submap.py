@@ -23,7 +23,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from vprtool.core.geometry import se2_between, wrap_angle
 
-__all__ = ["Submap", "build_submap", "voxel_downsample"]
+__all__ = ["Submap", "build_submap", "split_window", "voxel_downsample"]
 
 
 @dataclass(frozen=True)
@@ -143,3 +143,34 @@ def build_submap(
         pick = np.round(np.linspace(0, order.size - 1, max_points)).astype(np.int64)
         pts = pts[order[pick]]
     return Submap(pts, tuple(used), r0, travel, rotation, int(raw.shape[0]))
+
+
+def split_window(
+    odom: ArrayLike, max_travel_m: float, min_step_m: float, max_track: int
+) -> tuple[int, list[int]]:
+    """Split a window's scans (odometry poses (n, 3)) into a submap and a track.
+
+    The submap is made of the scans up to the first one ``max_travel_m`` (m) along the
+    odometry path (the reference, returned); the rest of the window, one scan per
+    ``min_step_m`` of path, at most ``max_track`` evenly spread, is the track (indices, in
+    order). When the robot drove less (an in-place spin), or ``max_track`` is 0, the
+    reference is the last scan and the track is empty.
+    """
+    od = np.asarray(odom, dtype=np.float64).reshape(-1, 3)
+    if od.shape[0] == 0:
+        raise ValueError("a window needs at least one scan")
+    cum = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(od[:, 0]), np.diff(od[:, 1])))])
+    full = np.nonzero(cum >= max_travel_m)[0]
+    if max_track <= 0 or full.size == 0 or full[0] >= od.shape[0] - 1:
+        return od.shape[0] - 1, []
+    ref = int(full[0])
+    picks: list[int] = []
+    last = float(cum[ref])
+    for i in range(ref + 1, od.shape[0]):
+        if cum[i] - last >= min_step_m:
+            picks.append(i)
+            last = float(cum[i])
+    if len(picks) > max_track:
+        keep = np.round(np.linspace(0, len(picks) - 1, max_track)).astype(np.int64)
+        picks = [picks[int(k)] for k in keep]
+    return ref, picks

@@ -33,7 +33,7 @@ from vprtool.core.grid import OccupancyGrid
 from vprtool.core.outcome import Candidate, Outcome, decide
 from vprtool.core.sensor import LikelihoodField
 from vprtool.core.spin import find_spins
-from vprtool.core.submap import Submap, build_submap
+from vprtool.core.submap import Submap, build_submap, split_window
 from vprtool.errors import ConfigError, RunError
 from vprtool.io.bag_types import ODOM, SCAN
 from vprtool.io.bags import open_bag
@@ -63,6 +63,13 @@ def check_config(s: ScanMatchConfig) -> None:
             f"scanmatch.window ({s.window}) must be >= scanmatch.margin ({s.margin}) >= 0: "
             "the search must see every rival the decision could count"
         )
+
+
+def _decide(cands: list[Candidate], s: ScanMatchConfig) -> Outcome:
+    sep = math.radians(s.min_separation_deg)
+    return decide(
+        cands, min_fit=s.min_fit, margin=s.margin, min_separation_m=s.min_separation_m, min_separation_rad=sep
+    )
 
 
 def make_pyramid(grid: OccupancyGrid, cfg: Config) -> MatchPyramid:
@@ -109,13 +116,7 @@ def locate(
         Candidate(float(p[0]), float(p[1]), float(p[2]), max(float(sc), 0.0), None, float(sc), "scan")
         for p, sc in zip(res.poses, res.scores, strict=True)
     ]
-    out = decide(
-        cands,
-        min_fit=s.min_fit,
-        margin=s.margin,
-        min_separation_m=s.min_separation_m,
-        min_separation_rad=math.radians(s.min_separation_deg),
-    )
+    out = _decide(cands, s)
     details = {
         "match_s": dt,
         "points": int(pts.shape[0]),
@@ -126,30 +127,6 @@ def locate(
         "search": res.stats,
     }
     return out, details
-
-
-def _split(od: np.ndarray, s: ScanMatchConfig) -> tuple[int, list[int]]:
-    """The submap's reference scan and the later window scans that track its candidates.
-
-    The submap takes the first ``max_travel_m`` of the window's odometry path (all of it, and
-    no track, when the robot drove less: an in-place spin); the rest of the window, one scan
-    per ``track_min_step_m``, at most ``track_max_scans`` evenly spread, re-scores them.
-    """
-    cum = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(od[:, 0]), np.diff(od[:, 1])))])
-    full = np.nonzero(cum >= s.max_travel_m)[0]
-    if s.track_max_scans <= 0 or full.size == 0 or full[0] >= od.shape[0] - 1:
-        return od.shape[0] - 1, []
-    ref = int(full[0])
-    picks: list[int] = []
-    last = cum[ref]
-    for i in range(ref + 1, od.shape[0]):
-        if cum[i] - last >= s.track_min_step_m:
-            picks.append(i)
-            last = cum[i]
-    if len(picks) > s.track_max_scans:
-        keep = np.round(np.linspace(0, len(picks) - 1, s.track_max_scans)).astype(np.int64)
-        picks = [picks[int(k)] for k in keep]
-    return ref, picks
 
 
 def _track(
@@ -187,13 +164,7 @@ def _track(
         Candidate(c.x, c.y, c.yaw, max(float(sc), 0.0), None, float(sc), "scan+track")
         for c, sc in zip(out.candidates, scores, strict=True)
     ]
-    new = decide(
-        cands,
-        min_fit=s.min_fit,
-        margin=s.margin,
-        min_separation_m=s.min_separation_m,
-        min_separation_rad=math.radians(s.min_separation_deg),
-    )
+    new = _decide(cands, s)
     info = {
         "window_scores": [c.scan_score for c in out.candidates],
         "track_scores": [float(v) for v in scores],
@@ -285,7 +256,7 @@ def scan_relocalize(
         )
     timings["read_s"] = time.perf_counter() - t_all
     od = odom.at(np.asarray(stamps, dtype=np.int64))
-    ref, track = _split(od, s)
+    ref, track = split_window(od, s.max_travel_m, s.track_min_step_m, s.track_max_scans)
     tic = time.perf_counter()
     sub = build_submap(
         ranges[: ref + 1],
