@@ -20,7 +20,7 @@ free pose at least 0.4 m from any wall, downsampled as scan mode does (``scanmat
 Goal (issue 18): 2000 m² in <= 1 s on 2 cores.
 
     python benchmarks/bench_scanmatch.py            # 3 queries per map, brute force at 500 and 2000 m²
-    python benchmarks/bench_scanmatch.py --quick    # 1 query per map, brute force at 500 and 2000 m²
+    python benchmarks/bench_scanmatch.py --quick    # 1 query per map, 2-degree yaw steps for both (about a minute)
 
 RESULT lines (first = headline):
     scanmatch_2000m2     ours=<s> baseline=<brute-force s> ratio=<speed-up>
@@ -152,7 +152,8 @@ def main() -> int:
     cfg = load_config("default")
     s = cfg.scanmatch
     f = cfg.filter
-    yaw_step = math.radians(s.yaw_step_deg * (4 if tiny else 1))
+    # --quick: 2-degree yaw steps for ours and brute force alike (halves the brute force)
+    yaw_step = math.radians(s.yaw_step_deg * (4 if tiny else 2 if quick else 1))
     print(machine_line(), flush=True)
     print(
         f"lattice {s.resolution} m, yaw step {math.degrees(yaw_step):g} deg, window {s.window}, keep {s.keep}, "
