@@ -29,5 +29,5 @@ filter:
 detect:
   detector: max-weight # Eq. 3.11, with a particle-count-independent normalisation
 scanmatch:           # not in the thesis (lidar-only --mode scan); the same calibrated decision as default
-  min_fit: 0.5
+  min_fit: 0.45
   margin: 0.03

@@ -159,7 +159,7 @@ class ScanMatchConfig:
     depth: int = 6  # pyramid levels: top blocks of 2^depth lattice cells
     keep: int = 5  # distinct candidates kept (K)
     window: float = 0.1  # every lattice pose within this score of the best is considered
-    min_fit: float = 0.5  # best fit below this: failed (sim spins: right answers fit >= 0.58)
+    min_fit: float = 0.45  # best fit below this: failed (sim spins: right answers fit >= 0.516)
     margin: float = 0.03  # a rival within this fit of the best: ambiguous (sim: wrong bests led by <= 0.011)
     min_separation_m: float = 1.0  # candidates closer (and within min_separation_deg) are one place
     min_separation_deg: float = 30.0
