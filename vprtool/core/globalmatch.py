@@ -448,7 +448,8 @@ def match(
     :meth:`~vprtool.core.sensor.LikelihoodField.score` of the same points), each candidate is
     refined by :func:`vprtool.core.scanmatch.refine` on it and scored with it; a refined pose
     that ``refine_free(xy)`` says is not free keeps its lattice pose. Without it the lattice
-    poses and scores are returned.
+    poses and scores are returned. ``beam``: nodes per level of the incumbent's beam search
+    (speed only; the result does not depend on it).
     """
     if keep < 1:
         raise ValueError("keep must be >= 1")
