@@ -47,3 +47,8 @@ frames:            # null = from the message headers / TF tree (--base-frame; --
   laser_pose: null   # "x,y,yaw" in the base frame instead of TF
   camera_pose: null
   time_source: header  # header | receive (bag record times)
+scanmatch:           # --mode scan: the window's submap matched against the whole map (branch and bound)
+  resolution: 0.1    # m search lattice; yaw in 1-degree steps
+  max_travel_m: 5.0  # odometry path fused into the submap; the rest of the window tracks the candidates
+  min_fit: 0.45      # best fit below this: failed (lab/office/willow spins: right answers fit >= 0.516)
+  margin: 0.03       # a rival this close: ambiguous (office: wrong bests led by <= 0.011)

@@ -43,3 +43,6 @@ frames:            # null = from the message headers / TF tree (--base-frame; --
   laser_pose: null   # "x,y,yaw" in the base frame instead of TF
   camera_pose: null
   time_source: header  # header | receive (bag record times)
+scanmatch:           # not in the thesis (lidar-only --mode scan); the same calibrated decision as default
+  min_fit: 0.45
+  margin: 0.03

@@ -379,7 +379,7 @@ def relocalize_cmd(
     out_dir: Annotated[Path, typer.Option("--out", "-o", help="Run folder; one sub-folder per bag.")],
     db: Annotated[Path | None, typer.Option("--db", help="Image database (required in vpr mode).")] = None,
     mode: Annotated[
-        str, typer.Option(help="vpr (VPR seeds the filter) | global (lidar only, uniform).")
+        str, typer.Option(help="vpr (VPR seeds the filter) | global (lidar only, uniform cloud) | scan (lidar only, global scan matching).")
     ] = "vpr",
     start: Annotated[
         float | None, typer.Option(help="Query window start, seconds from the bag's first message.")
@@ -636,6 +636,21 @@ def import_carmen_cmd(
     resolution: Annotated[float, typer.Option(help="Map resolution (m/cell).")] = 0.05,
     force: ForceOpt = False,
     seed: SeedOpt = None,
+    scan_rate: Annotated[
+        float,
+        typer.Option(
+            "--scan-rate",
+            help="Nominal laser rate (Hz) used to retime a log whose stamps are degenerate "
+            "(too few digits: many scans share one stamp).",
+        ),
+    ] = 5.0,
+    skip_malformed: Annotated[
+        bool,
+        typer.Option(
+            "--skip-malformed",
+            help="Skip malformed lines and scans whose pose jumps implausibly, with a count.",
+        ),
+    ] = False,
 ) -> None:
     from vprtool.pipeline.carmen import DEFAULT_ODOM_NOISE, import_carmen
 
@@ -659,7 +674,11 @@ def import_carmen_cmd(
             resolution=resolution,
             progress=progress,
             overwrite=force,
+            scan_rate_hz=scan_rate,
+            skip_malformed=skip_malformed,
         )
+    for note in r.notes:
+        out.print(f"warning: {note}")
     table = Table("property", "value", show_header=False, title=f"imported {log.name}")
     table.add_row("bag", str(r.bag))
     table.add_row(

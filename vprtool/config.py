@@ -182,6 +182,7 @@ class OutcomeConfig:
     separation_deg: float = num(30.0, 0.0, 180.0, open_lo=True)
     view_radius: float = num(1.5, 0.0, open_lo=True)  # m: database images a predicted view may come from
     view_yaw_deg: float = num(30.0, 0.0, 180.0, open_lo=True)  # and how far their heading may differ
+    global_candidates: bool = True  # also weigh the global scan matcher's look-alikes (section scanmatch)
 
 
 @dataclass
@@ -200,6 +201,30 @@ class DetectConfig:
     init_sigma_yaw: float = num(0.1, 0.0)  # rad
     alpha_fast: float = num(0.1, 0.0, 1.0)
     alpha_slow: float = num(0.001, 0.0, 1.0)
+
+
+@dataclass
+class ScanMatchConfig:
+    """``--mode scan``: lidar-only global relocalization by matching a window's submap against
+    the whole map (branch and bound, :mod:`vprtool.core.globalmatch`)."""
+
+    window_s: float = 10.0  # s of scans from --start when there is neither a spin nor --end
+    max_travel_m: float = 5.0  # drift cap: odometry path (m) from the reference scan fused
+    max_rotation_deg: float = 720.0  # drift cap: odometry rotation (deg) from the reference scan
+    max_range: float = 12.0  # m: longer beams are left out of the submap
+    voxel: float = 0.1  # m: submap downsampling cell
+    max_points: int = 200  # submap points matched at most (evenly spread by bearing)
+    resolution: float = 0.1  # m: search lattice (a whole multiple of the map's cell)
+    yaw_step_deg: float = 1.0  # deg between searched yaws
+    depth: int = 6  # pyramid levels: top blocks of 2^depth lattice cells
+    keep: int = 5  # distinct candidates kept (K)
+    window: float = 0.1  # every lattice pose within this score of the best is considered
+    min_fit: float = 0.45  # best fit below this: failed (sim spins: right answers fit >= 0.516)
+    margin: float = 0.03  # a rival within this fit of the best: ambiguous (sim: wrong bests led by <= 0.011)
+    min_separation_m: float = 1.0  # candidates closer (and within min_separation_deg) are one place
+    min_separation_deg: float = 30.0
+    track_max_scans: int = 40  # window scans after the submap that re-score the candidates (0: off)
+    track_min_step_m: float = 0.2  # m of odometry between two tracked scans
 
 
 @dataclass
@@ -262,6 +287,7 @@ class Config:
     outcome: OutcomeConfig = field(default_factory=OutcomeConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
     detect: DetectConfig = field(default_factory=DetectConfig)
+    scanmatch: ScanMatchConfig = field(default_factory=ScanMatchConfig)
     sim: SimConfig = field(default_factory=SimConfig)
     topics: TopicsConfig = field(default_factory=TopicsConfig)
     frames: FramesConfig = field(default_factory=FramesConfig)

@@ -1,46 +1,50 @@
-"""An honest outcome for a relocalization: ``converged`` to one pose, ``ambiguous`` between
-several, or ``failed`` — never a wrong pose reported with confidence.
+"""The honest outcome of a global relocalization: converged, ambiguous or failed.
 
-Every method (VPR seeding, the uniform cloud, the lidar-only global matcher) ends with a few
-:class:`Candidate` poses, each with the evidence for it: how well the scan fits there
-(``scan_score``, the filter's convergence score in [0, 1]) and, with a camera, how well the
-whole spin's images agree with what the database saw there (``appearance_score``,
-:func:`vprtool.core.evidence.spin_agreement`). :func:`decide` merges candidates closer than
-the separation into distinct modes and calls the result:
+Shared by VPR mode (hypotheses from retrieval + clustering, checked against the scan) and scan
+mode (poses from global scan matching). Both produce *candidates* — poses in ``map`` with a
+scan fit — and the same rule turns them into a status:
 
-- ``failed``: no candidate's scan fits the map (best ``scan_score`` < ``min_fit``): a wrong
-  map or database, a robot outside the mapped area, or a filter that never settled;
-- ``ambiguous``: another distinct mode is not clearly worse than the best — its scan fit is
-  within ``scan_margin`` of the best and (when both have one) its appearance score within
-  ``appearance_margin``: look-alike places the data cannot tell apart. No pose is named;
-- ``converged``: the best mode beats every other by a margin.
+1. Candidates closer than ``min_separation_m`` in position **and** ``min_separation_rad`` in
+   yaw to a better one are the same place seen twice (a peak of the score is several
+   neighbouring poses): they are merged into the better one, adding their weight.
+2. ``failed`` when there is no candidate or the best scan fit is below ``min_fit``: the scan
+   does not match the map anywhere well enough to name a pose.
+3. ``ambiguous`` when the best *other* distinct mode fits within ``margin`` of the best: the
+   data cannot tell the places apart (a symmetric corridor, two identical rooms). No answer is
+   named; a guess there is a confident wrong answer half the time.
+4. ``converged`` otherwise: one place fits clearly best.
 
-The best mode is the one with the highest scan fit among those within ``scan_margin`` of the
-top fit, ranked by appearance when there is one (geometry decides first, appearance breaks
-geometric ties).
+``scan_score`` is the comparison key (the likelihood-field convergence score in [0, 1] of
+:meth:`vprtool.core.sensor.LikelihoodField.score`), so ``min_fit`` and ``margin`` are in
+score units. With a camera, ``appearance_score`` (the whole spin's agreement with the
+database views a candidate predicts, :func:`vprtool.core.evidence.spin_agreement`) breaks
+geometric ties: geometry decides first, appearance second (``appearance_margin``).
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Iterable
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
-from vprtool.core.geometry import angle_diff
-
 Status = Literal["converged", "ambiguous", "failed"]
+
+__all__ = ["Candidate", "Outcome", "Status", "decide", "merge_modes", "normalise_weights"]
 
 
 @dataclass(frozen=True)
 class Candidate:
-    """A distinct pose hypothesis in ``map`` (metres, radians) at the time the outcome refers
-    to. ``weight``: its share among the candidates (sum 1); ``appearance_score`` None when the
-    method has no camera; ``source``: filter | cluster | matches | scan."""
+    """One pose hypothesis of the robot's ``base_link`` in ``map`` (metres, radians).
+
+    ``weight``: its share among the candidates of one outcome (they sum to 1).
+    ``appearance_score``: the VPR evidence (None when there is none, e.g. scan mode).
+    ``scan_score``: how well the scan fits the map there, in [0, 1] (higher is better).
+    ``source``: what produced it (``"vpr"``, ``"scan"``, ``"matches"`` ...).
+    """
 
     x: float
     y: float
@@ -55,87 +59,133 @@ class Candidate:
         return np.array([self.x, self.y, self.yaw], dtype=np.float64)
 
     def to_dict(self) -> dict[str, float | str | None]:
-        return dataclasses.asdict(self)
+        """The result.json form (``x, y, yaw, weight, appearance_score, scan_score, source``)."""
+        return {
+            "x": self.x,
+            "y": self.y,
+            "yaw": self.yaw,
+            "weight": self.weight,
+            "appearance_score": self.appearance_score,
+            "scan_score": self.scan_score,
+            "source": self.source,
+        }
 
 
 @dataclass(frozen=True)
 class Outcome:
-    """``status``, the answer (``best``: None unless converged), every distinct mode best
-    first, and one line saying why."""
+    """The decision: ``status``, the best candidate (None only when there is none), the
+    distinct modes best first (weights summing to 1) and a one-line ``reason``."""
 
     status: Status
     best: Candidate | None
     candidates: tuple[Candidate, ...]
     reason: str
 
+    @property
+    def converged(self) -> bool:
+        return self.status == "converged"
 
-def _close(a: Candidate, b: Candidate, sep_m: float, sep_rad: float) -> bool:
-    return math.hypot(a.x - b.x, a.y - b.y) < sep_m and abs(float(angle_diff(a.yaw, b.yaw))) < sep_rad
+
+def _yaw_gap(a: float, b: float) -> float:
+    d = (a - b + math.pi) % (2.0 * math.pi) - math.pi
+    return abs(d)
+
+
+def normalise_weights(cands: Iterable[Candidate]) -> tuple[Candidate, ...]:
+    """The same candidates with weights rescaled to sum to 1 (equal shares when all are 0)."""
+    cs = tuple(cands)
+    total = sum(max(c.weight, 0.0) for c in cs)
+    if not cs:
+        return cs
+    if total <= 0.0 or not math.isfinite(total):
+        return tuple(replace(c, weight=1.0 / len(cs)) for c in cs)
+    return tuple(replace(c, weight=max(c.weight, 0.0) / total) for c in cs)
 
 
 def merge_modes(
-    candidates: Sequence[Candidate], sep_m: float = 1.0, sep_rad: float = math.radians(30.0)
-) -> list[Candidate]:
-    """Distinct modes: candidates closer than ``sep_m`` AND ``sep_rad`` to a better one are
-    folded into it (their weight added). Ordered by scan fit, best first; weights sum to 1."""
-    order = sorted(candidates, key=lambda c: (-c.scan_score, -(c.appearance_score or 0.0)))
+    candidates: Iterable[Candidate], min_separation_m: float, min_separation_rad: float
+) -> tuple[Candidate, ...]:
+    """Distinct modes, best scan fit first: each candidate within ``min_separation_m`` (m)
+    *and* ``min_separation_rad`` (rad) of a better one is absorbed by it (weights add)."""
+    ordered = sorted(candidates, key=lambda c: (-c.scan_score, -c.weight))
     modes: list[Candidate] = []
-    for c in order:
+    for c in ordered:
         for i, m in enumerate(modes):
-            if _close(c, m, sep_m, sep_rad):
-                modes[i] = dataclasses.replace(m, weight=m.weight + c.weight)
+            if (
+                math.hypot(c.x - m.x, c.y - m.y) < min_separation_m
+                and _yaw_gap(c.yaw, m.yaw) < min_separation_rad
+            ):
+                modes[i] = replace(m, weight=m.weight + c.weight)
                 break
         else:
             modes.append(c)
-    total = sum(m.weight for m in modes)
-    if total > 0:
-        modes = [dataclasses.replace(m, weight=m.weight / total) for m in modes]
-    return modes
+    return tuple(modes)
 
 
 def decide(
-    candidates: Sequence[Candidate],
+    candidates: Iterable[Candidate],
     *,
     min_fit: float,
-    scan_margin: float,
-    appearance_margin: float,
+    margin: float,
+    appearance_margin: float | None = None,
     min_separation_m: float = 1.0,
     min_separation_rad: float = math.radians(30.0),
 ) -> Outcome:
-    """The outcome from the candidates' evidence (see the module docstring)."""
-    modes = merge_modes(candidates, min_separation_m, min_separation_rad)
+    """Turn candidates into ``converged`` / ``ambiguous`` / ``failed`` (see the module docstring).
+
+    ``min_fit``: the lowest best ``scan_score`` that names a pose. ``margin``: a second distinct
+    mode scoring at least ``best - margin`` is not beaten on geometry. With appearance evidence
+    (``appearance_margin`` given and both modes scored), geometry ties are broken by it: the
+    best is the best-looking of the modes within ``margin`` of the top fit, and a rival is
+    only ruled out when it looks worse by more than ``appearance_margin``. Separations in
+    metres and radians. The returned candidates are the distinct modes, best first, weights
+    summing to 1; ``best`` is the first of them (also for ambiguous/failed: for plots, never
+    an answer).
+    """
+    if not math.isfinite(min_fit) or not math.isfinite(margin) or margin < 0:
+        raise ValueError("min_fit must be finite and margin finite and >= 0")
+    modes = normalise_weights(merge_modes(candidates, min_separation_m, min_separation_rad))
     if not modes:
         return Outcome("failed", None, (), "no candidate pose")
-    top_fit = modes[0].scan_score
-    if top_fit < min_fit:
+    top = modes[0]
+    if top.scan_score < min_fit:
         return Outcome(
             "failed",
-            None,
-            tuple(modes),
-            f"the best scan fit {top_fit:.3f} is below {min_fit:.3f}: no pose fits the map",
+            top,
+            modes,
+            f"best scan fit {top.scan_score:.3f} is below min_fit {min_fit:.3f}: the scan matches the map nowhere",
         )
-    tied = [m for m in modes if m.scan_score >= top_fit - scan_margin]
-    best = max(
-        tied, key=lambda m: (m.appearance_score if m.appearance_score is not None else -1.0, m.scan_score)
-    )
+    use_app = appearance_margin is not None
+    best = top
+    if use_app:
+        tied = [m for m in modes if m.scan_score >= top.scan_score - margin]
+        best = max(
+            tied, key=lambda m: (-1.0 if m.appearance_score is None else m.appearance_score, m.scan_score)
+        )
     ranked = (best, *[m for m in modes if m is not best])
-    for m in ranked[1:]:
-        if m.scan_score < best.scan_score - scan_margin:
+    for r in ranked[1:]:
+        if r.scan_score < best.scan_score - margin:
             continue
-        if best.appearance_score is not None and m.appearance_score is not None:
-            if m.appearance_score < best.appearance_score - appearance_margin:
-                continue
-        d = math.hypot(m.x - best.x, m.y - best.y)
+        if (
+            use_app
+            and appearance_margin is not None
+            and best.appearance_score is not None
+            and r.appearance_score is not None
+            and r.appearance_score < best.appearance_score - appearance_margin
+        ):
+            continue
+        gap = math.hypot(r.x - best.x, r.y - best.y)
+        looks = (
+            f", appearance {best.appearance_score:.2f} and {r.appearance_score:.2f}"
+            if use_app and best.appearance_score is not None and r.appearance_score is not None
+            else ""
+        )
         return Outcome(
             "ambiguous",
-            None,
+            best,
             ranked,
-            f"{len([1 for r in ranked[1:] if r.scan_score >= best.scan_score - scan_margin])} other place(s) fit "
-            f"as well (one {d:.1f} m away: scan {m.scan_score:.3f} vs {best.scan_score:.3f}"
-            + (
-                f", appearance {m.appearance_score:.2f} vs {best.appearance_score:.2f})"
-                if m.appearance_score is not None and best.appearance_score is not None
-                else ")"
-            ),
+            f"two places fit alike: {best.scan_score:.3f} and {r.scan_score:.3f} (margin {margin:.3f}){looks}, "
+            f"{gap:.2f} m and {math.degrees(_yaw_gap(r.yaw, best.yaw)):.0f} deg apart",
         )
-    return Outcome("converged", best, ranked, "")
+    second = f"; next distinct place {ranked[1].scan_score:.3f}" if len(ranked) > 1 else ""
+    return Outcome("converged", best, ranked, f"best scan fit {best.scan_score:.3f}{second}")

@@ -95,7 +95,7 @@ def judge(
     out = decide(
         cands,
         min_fit=o.min_fit,
-        scan_margin=o.scan_margin,
+        margin=o.scan_margin,
         appearance_margin=o.appearance_margin,
         min_separation_m=o.separation_m,
         min_separation_rad=sep_rad,

@@ -51,7 +51,7 @@ from vprtool.pipeline.judge import judge
 from vprtool.pipeline.vpr import VprContext, VprStage, load_vpr, vpr_stage
 
 Progress = Callable[[str, int, "int | None"], None]
-Mode = Literal["vpr", "global"]
+Mode = Literal["vpr", "global", "scan"]
 MODES: tuple[str, ...] = get_args(Mode)
 
 
@@ -294,6 +294,71 @@ def seed_filter(
         pf.set_particles(np.vstack([pf.particles, uniform]))
 
 
+# --- lidar-only global matching ---------------------------------------------------------------
+def _lookalikes(
+    job: BagJob, grid: OccupancyGrid, cfg: Config, pyramid: Any
+) -> tuple[list[tuple[np.ndarray, str]], float]:
+    """The global scan matcher's distinct poses for the query spin: the places that fit the
+    spin's scans as well as the one VPR found (look-alike rooms), for the outcome to weigh.
+    Poses at the matcher's reference scan (the spin's end, where the filter starts)."""
+    from vprtool.pipeline.scanmode import scan_relocalize
+
+    t = time.perf_counter()
+    try:
+        out, _ = scan_relocalize(job.bag, grid, cfg, cfg.query.start_s, cfg.query.end_s, pyramid=pyramid)
+    except VprError:
+        return [], time.perf_counter() - t  # no window to match: the other evidence decides
+    cands = [(c.pose, "scan") for c in out.candidates if c.scan_score >= cfg.scanmatch.min_fit]
+    return cands, time.perf_counter() - t
+
+
+def _scan_mode_bag(
+    job: BagJob, grid: OccupancyGrid, cfg: Config, run_dir: Path, pyramid: Any, plots: bool
+) -> RunResult:
+    """``--mode scan``: the window's submap matched against the whole map, then decided."""
+    from vprtool.pipeline.scanmode import scan_relocalize
+
+    t_start = time.perf_counter()
+    out, det = scan_relocalize(job.bag, grid, cfg, cfg.query.start_s, cfg.query.end_s, pyramid=pyramid)
+    with open_bag(job.bag) as bag:
+        bag_start = int(bag.start_ns)
+    t_ref = float(det["ref_t_s"])
+    best = out.best.pose if out.best is not None else None
+    pose = _pose(best, t_ref) if best is not None else None
+    timings = {k: float(v) for k, v in det["timings"].items()}
+    result = RunResult(
+        name=job.name,
+        bag=str(job.bag),
+        mode="scan",
+        bag_start_ns=bag_start,
+        initial_pose=pose,
+        final_pose=pose,
+        status=out.status,
+        final_fit=out.best.scan_score if out.best is not None else None,
+        time_to_converge_s=t_ref - det["window"]["start_s"] if out.converged else None,
+        trigger_t_s=det["window"]["start_s"],
+        converged_t_s=t_ref if out.converged else None,
+        reason=out.reason if not out.converged else "",
+        candidates=[
+            RunCandidate(c.x, c.y, c.yaw, c.weight, c.appearance_score, c.scan_score, c.source)
+            for c in out.candidates
+        ],
+        timings=timings,
+        extra={"window": det["window"], "scans_used": len(det["used"]), "travel_m": det["travel_m"]},
+    )
+    with atomic_dir(run_dir / job.name, overwrite=True) as tmp:
+        if plots and best is not None:
+            from vprtool.report.plots import plot_particles
+
+            cands = np.array([[c.x, c.y, c.yaw] for c in out.candidates])
+            plot_particles(
+                grid, cands, estimate=best if out.converged else None, out_png=tmp / "candidates.png"
+            )
+        timings["total_s"] = time.perf_counter() - t_start
+        write_result(tmp, result)
+    return result
+
+
 # --- one bag ----------------------------------------------------------------------------------
 def relocalize_bag(
     job: BagJob,
@@ -303,12 +368,21 @@ def relocalize_bag(
     vpr: VprContext | None,
     run_dir: Path,
     plots: bool = True,
+    pyramid: Any = None,
 ) -> RunResult:
-    """Relocalize one bag and write its folder under ``run_dir`` (atomically)."""
+    """Relocalize one bag and write its folder under ``run_dir`` (atomically). ``pyramid``:
+    the global scan matcher's tables of ``grid`` (:func:`vprtool.pipeline.scanmode.make_pyramid`),
+    built once per map; needed by ``--mode scan`` and by the outcome's look-alike search."""
+    if mode == "scan":
+        return _scan_mode_bag(job, grid, cfg, run_dir, pyramid, plots)
     timings: dict[str, float] = {}
     t_start = time.perf_counter()
     rng = np.random.default_rng(cfg.seed)
     f = cfg.filter
+    extra: list[tuple[np.ndarray, str]] = []
+    if cfg.outcome.enabled and cfg.outcome.global_candidates and pyramid is not None:
+        extra, t_gm = _lookalikes(job, grid, cfg, pyramid)
+        timings["lookalikes_s"] = t_gm
     with open_bag(job.bag) as bag:
         bag_start = int(bag.start_ns)
         robot = open_robot(bag, cfg, ("scan", "odom", "image") if mode == "vpr" else ("scan", "odom"))
@@ -453,6 +527,11 @@ def relocalize(
     with staged_output(Path(out_dir), force, "relocalization runs", inputs=inputs) as tmp:
         grid = load_map(map_yaml)
         vpr = load_vpr(Path(db_dir), cfg) if mode == "vpr" and db_dir is not None else None
+        pyramid = None
+        if mode == "scan" or (cfg.outcome.enabled and cfg.outcome.global_candidates):
+            from vprtool.pipeline.scanmode import make_pyramid
+
+            pyramid = make_pyramid(grid, cfg)
         if vpr is not None:
             check_db_on_map(
                 np.asarray(vpr.db.poses, dtype=np.float64), grid, Path(db_dir or ""), Path(map_yaml)
@@ -467,7 +546,7 @@ def relocalize(
             try:
                 if not job.bag.exists():
                     raise BagError(f"bag {job.bag} does not exist")
-                results.append(relocalize_bag(job, grid, mode, cfg, vpr, tmp, plots=plots))
+                results.append(relocalize_bag(job, grid, mode, cfg, vpr, tmp, plots=plots, pyramid=pyramid))
             except VprError as e:
                 first = first or e
                 failures.append((job.name, str(job.bag), str(e)))
