@@ -257,3 +257,67 @@ def test_relocalize_after_a_detected_kidnap(
         capsys,
     )
     assert code == 1 and "no kidnap event" in err
+
+
+def test_every_run_says_converged_ambiguous_or_failed_with_its_candidates(
+    vpr_runs: tuple[Path, list],
+) -> None:
+    out, results = vpr_runs
+    for r in results:
+        doc = json.loads((out / r.name / "result.json").read_text())
+        assert doc["status"] in ("converged", "ambiguous", "failed")
+        assert doc["converged"] == (doc["status"] == "converged")
+        assert doc["candidates"], doc
+        first = doc["candidates"][0]
+        assert set(first) >= {"x", "y", "yaw", "weight", "appearance_score", "scan_score", "source"}
+        assert math.isclose(sum(c["weight"] for c in doc["candidates"]), 1.0, rel_tol=1e-6)
+        if doc["status"] == "converged":
+            assert doc["final_fit"] >= 0.85
+        # the final pose is the answer only when converged; then it is the first candidate
+        if doc["status"] == "converged":
+            assert (doc["final_pose"]["x"], doc["final_pose"]["y"]) == pytest.approx((first["x"], first["y"]))
+
+
+def test_scan_mode_finds_the_robot_without_camera_or_database(lab: Path, tmp_path: Path) -> None:
+    cfg = small_cfg()
+    res = relocalize([lab / "bags" / "trial_01_static"], lab / "map.yaml", tmp_path / "s", None, "scan", cfg)
+    r = res[0]
+    assert r.mode == "scan" and r.status in ("converged", "ambiguous")
+    if r.status == "converged":
+        assert r.final_pose is not None
+        t = _truth_at(lab, r.name, r.final_pose.t_s, r.bag_start_ns)
+        assert math.hypot(r.final_pose.x - t[0], r.final_pose.y - t[1]) < 0.5
+    doc = json.loads((tmp_path / "s" / r.name / "result.json").read_text())
+    assert doc["mode"] == "scan" and doc["candidates"][0]["source"].startswith("scan")
+
+
+def test_a_database_from_another_building_is_refused(lab: Path, lab_db: Path, tmp_path: Path) -> None:
+    """The lab database against a map of somewhere else: one line, nothing written."""
+    from vprtool.core.grid import OccupancyGrid
+    from vprtool.io.maps import save_map
+
+    d = np.zeros((60, 60), dtype=np.int16)
+    d[0, :] = d[-1, :] = d[:, 0] = d[:, -1] = 100
+    other = save_map(OccupancyGrid(d, 0.05, (100.0, 100.0, 0.0)), tmp_path / "other.yaml")
+    with pytest.raises(ConfigError, match="does not belong to map"):
+        relocalize([lab / "bags" / "trial_01_static"], other, tmp_path / "x", lab_db, "vpr", small_cfg())
+    assert not (tmp_path / "x").exists()
+
+
+def test_a_bad_bag_among_several_is_listed_and_the_others_are_kept(lab: Path, tmp_path: Path) -> None:
+    bad = tmp_path / "broken"
+    bad.mkdir()
+    (bad / "metadata.yaml").write_text("not: [a bag")
+    cfg = small_cfg(**{"filter.time_limit_s": 3})
+    res = relocalize(
+        [lab / "bags" / "trial_01_static", bad], lab / "map.yaml", tmp_path / "g", None, "global", cfg
+    )
+    assert [r.name for r in res] == ["trial_01_static"]
+    assert [f[0] for f in res.failures] == ["broken"]
+    doc = json.loads((tmp_path / "g" / "failures.json").read_text())
+    assert doc["failures"][0]["name"] == "broken" and doc["failures"][0]["error"]
+    assert (tmp_path / "g" / "trial_01_static" / "result.json").exists()
+    assert not (tmp_path / "g" / "broken").exists()
+    # a second run into the same folder is refused unless --force
+    with pytest.raises(RunError, match="--force"):
+        relocalize([lab / "bags" / "trial_01_static"], lab / "map.yaml", tmp_path / "g", None, "global", cfg)
