@@ -379,7 +379,10 @@ def relocalize_cmd(
     out_dir: Annotated[Path, typer.Option("--out", "-o", help="Run folder; one sub-folder per bag.")],
     db: Annotated[Path | None, typer.Option("--db", help="Image database (required in vpr mode).")] = None,
     mode: Annotated[
-        str, typer.Option(help="vpr (VPR seeds the filter) | global (lidar only, uniform cloud) | scan (lidar only, global scan matching).")
+        str,
+        typer.Option(
+            help="vpr (VPR seeds the filter) | global (lidar only, uniform cloud) | scan (lidar only, global scan matching)."
+        ),
     ] = "vpr",
     start: Annotated[
         float | None, typer.Option(help="Query window start, seconds from the bag's first message.")

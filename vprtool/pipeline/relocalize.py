@@ -295,6 +295,23 @@ def seed_filter(
 
 
 # --- lidar-only global matching ---------------------------------------------------------------
+_PYRAMIDS: dict[tuple[int, str], tuple[OccupancyGrid, Any]] = {}
+
+
+def pyramid_for(grid: OccupancyGrid, cfg: Config) -> Any:
+    """The global matcher's tables of ``grid`` (built once per map and settings, then reused
+    by every bag of the process: a batch, or a benchmark calling relocalize_bag)."""
+    from vprtool.pipeline.scanmode import make_pyramid
+
+    key = (id(grid), repr((cfg.scanmatch, cfg.filter.sigma_hit, cfg.filter.likelihood_max_dist)))
+    hit = _PYRAMIDS.get(key)
+    if hit is None or hit[0] is not grid:
+        if len(_PYRAMIDS) > 4:
+            _PYRAMIDS.clear()
+        hit = _PYRAMIDS[key] = (grid, make_pyramid(grid, cfg))
+    return hit[1]
+
+
 def _lookalikes(
     job: BagJob, grid: OccupancyGrid, cfg: Config, pyramid: Any
 ) -> tuple[list[tuple[np.ndarray, str]], float]:
@@ -373,6 +390,8 @@ def relocalize_bag(
     """Relocalize one bag and write its folder under ``run_dir`` (atomically). ``pyramid``:
     the global scan matcher's tables of ``grid`` (:func:`vprtool.pipeline.scanmode.make_pyramid`),
     built once per map; needed by ``--mode scan`` and by the outcome's look-alike search."""
+    if pyramid is None and (mode == "scan" or (cfg.outcome.enabled and cfg.outcome.global_candidates)):
+        pyramid = pyramid_for(grid, cfg)
     if mode == "scan":
         return _scan_mode_bag(job, grid, cfg, run_dir, pyramid, plots)
     timings: dict[str, float] = {}
@@ -529,9 +548,7 @@ def relocalize(
         vpr = load_vpr(Path(db_dir), cfg) if mode == "vpr" and db_dir is not None else None
         pyramid = None
         if mode == "scan" or (cfg.outcome.enabled and cfg.outcome.global_candidates):
-            from vprtool.pipeline.scanmode import make_pyramid
-
-            pyramid = make_pyramid(grid, cfg)
+            pyramid = pyramid_for(grid, cfg)
         if vpr is not None:
             check_db_on_map(
                 np.asarray(vpr.db.poses, dtype=np.float64), grid, Path(db_dir or ""), Path(map_yaml)
