@@ -497,6 +497,13 @@ def evaluate_cmd(
     )
     for renderable in result.renderables():
         out.print(renderable)
+    if result.calibration.source == "identity":
+        err.print(
+            "warning: no Vicon→map calibration (no --calibration, --calibrate or mapping run in the manifest): "
+            "ground truth is taken as already in the map frame",
+            markup=False,
+            highlight=False,
+        )
     out.print(f"report: {out_dir / 'report.md'}")
 
 

@@ -135,3 +135,32 @@ def test_comparison_table() -> None:
     d = c.to_dict()
     assert d["rows"][0]["values"]["vpr_static"] == 100.0  # type: ignore[index]
     assert np.isfinite(c.get("final_mean_m", "vpr_static"))
+
+
+def test_confident_wrong_ambiguous_precision_and_recall_rows():
+    from vprtool.core.metrics import comparison_table, precision, run_metrics, table51
+
+    def run(name, status, err):
+        conv = status == "converged"
+        est = None if err is None else (err, 0.0, 0.0)
+        return run_metrics(
+            name, "vpr", "static", name, None, None, est, (0.0, 0.0, 0.0), conv, 1.0, 0.5, 15.0, status
+        )
+
+    runs = [
+        run("right", "converged", 0.1),
+        run("wrong", "converged", 12.0),  # a confident wrong answer
+        run("twin", "ambiguous", 12.0),  # unsure: no answer, even though its best candidate is wrong
+        run("lost", "failed", None),
+    ]
+    assert [r.confident_wrong for r in runs] == [False, True, False, False]
+    assert [r.ambiguous for r in runs] == [False, False, True, False]
+    assert precision(runs) == 50.0 and precision(runs[2:]) is None
+    t = table51(runs)
+    assert t.get("confident_wrong_pct", "final_static") == 25.0
+    assert t.get("ambiguous_pct", "final_static") == 25.0
+    assert t.get("precision_pct", "final_static") == 50.0
+    assert t.get("recall_pct", "final_static") == 25.0 == t.get("success_pct", "final_static")
+    assert t.get("confident_wrong_pct", "initial_static") is None  # only under the final pose
+    c = comparison_table(runs, ["vpr"])
+    assert c.get("confident_wrong_pct", "vpr_static") == 25.0 and c.get("ambiguous_pct", "vpr_static") == 25.0

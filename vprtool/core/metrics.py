@@ -35,7 +35,7 @@ FloatArray = NDArray[np.float64]
 ENVS: tuple[str, ...] = ("static", "dynamic")
 ENV_LABELS: dict[str, str] = {"static": "Static Env.", "dynamic": "Dynamic Env.", "all": "All"}
 PHASE_LABELS: dict[str, str] = {"initial": "Error Initial Pose", "final": "Error Final Pose"}
-MODE_LABELS: dict[str, str] = {"vpr": "VPR + PF", "global": "Global MCL"}
+MODE_LABELS: dict[str, str] = {"vpr": "VPR + PF", "global": "Global MCL", "scan": "Scan match"}
 
 
 def env_label(env: str) -> str:
@@ -97,6 +97,17 @@ class RunMetrics:
     converged: bool
     time_to_converge_s: float | None
     success: bool
+    status: str = ""  # converged | ambiguous | failed ("" = converged or failed, by ``converged``)
+
+    @property
+    def confident_wrong(self) -> bool:
+        """The worst outcome: a pose given as the answer, outside the success bounds."""
+        return self.converged and not self.success
+
+    @property
+    def ambiguous(self) -> bool:
+        """No answer because several places fit alike (named no pose)."""
+        return self.status == "ambiguous"
 
 
 def _one_error(est: ArrayLike | None, gt: ArrayLike | None) -> tuple[float | None, float | None]:
@@ -124,9 +135,11 @@ def run_metrics(
     time_to_converge_s: float | None,
     success_dist: float,
     success_yaw_deg: float,
+    status: str = "",
 ) -> RunMetrics:
     """Per-run metrics from estimated and true poses (``map`` frame, m/rad) at the times the
-    estimates refer to. An estimate with NaN yaw means "heading unknown" (no yaw error)."""
+    estimates refer to. An estimate with NaN yaw means "heading unknown" (no yaw error).
+    ``status``: the run's own verdict (converged | ambiguous | failed)."""
     ie, iy = _one_error(initial_est, initial_gt)
     fe, fy = _one_error(final_est, final_gt)
     ttc = time_to_converge_s if converged and time_to_converge_s is not None else None
@@ -144,7 +157,14 @@ def run_metrics(
         converged=bool(converged),
         time_to_converge_s=ttc,
         success=is_success(bool(converged), fe, fy, success_dist, success_yaw_deg),
+        status=status or ("converged" if converged else "failed"),
     )
+
+
+def precision(runs: Sequence[RunMetrics]) -> float | None:
+    """Correct among answered (converged) runs, in percent; None without an answer."""
+    answered = [r for r in runs if r.converged]
+    return percent([r.success for r in answered]) if answered else None
 
 
 # --------------------------------------------------------------------------- statistics
@@ -321,11 +341,26 @@ def table51(
     def count(phase: str, sel: list[RunMetrics]) -> float | None:
         return float(sum(1 for r in sel if dist(r, phase) is not None))
 
+    def share(flag: Callable[[RunMetrics], bool]) -> CellFn:
+        def fn(phase: str, sel: list[RunMetrics]) -> float | None:
+            if phase != "final":
+                return None
+            return _nan(percent([flag(r) for r in sel]))
+
+        return fn
+
+    def prec(phase: str, sel: list[RunMetrics]) -> float | None:
+        return _nan(precision(sel)) if phase == "final" else None
+
     rows = (
         Row("success_pct", "Success (%)", 1, cells(success)),
         Row("mean_m", "Mean (m)", 3, cells(dstat("mean"))),
         Row("min_m", "Min (m)", 3, cells(dstat("min"))),
         Row("max_m", "Max (m)", 3, cells(dstat("max"))),
+        Row("confident_wrong_pct", "Confident wrong (%)", 1, cells(share(lambda r: r.confident_wrong))),
+        Row("ambiguous_pct", "Ambiguous (%)", 1, cells(share(lambda r: r.ambiguous))),
+        Row("precision_pct", "Precision (%)", 1, cells(prec)),
+        Row("recall_pct", "Recall (%)", 1, cells(share(lambda r: r.success))),
         Row("yaw_mean_deg", "Yaw mean (deg)", 1, cells(ystat("mean"))),
         Row("yaw_median_deg", "Yaw median (deg)", 1, cells(ystat("median"))),
         Row("ttc_mean_s", "Time to converge, mean (s)", 2, cells(tstat("mean"))),
@@ -336,6 +371,9 @@ def table51(
         "Distance error = Euclidean distance between the estimated and the ground-truth "
         "position at the time the estimate refers to; yaw error = absolute wrapped heading difference.",
         "Success = converged and final error within the success thresholds; time to converge over converged runs.",
+        "Confident wrong = converged (a pose given as the answer) but outside the success thresholds; "
+        "ambiguous = no answer, several places fit alike; precision = correct among answered; "
+        "recall = correct among all (= success).",
     )
     return GroupedTable(title=title, columns=tuple(columns), rows=rows, notes=notes, primary_rows=4)
 
@@ -364,6 +402,14 @@ def comparison_table(
     rows = (
         row("success_pct", "Success (%)", 1, lambda s: _nan(percent([r.success for r in s]))),
         row("converged_pct", "Converged (%)", 1, lambda s: _nan(percent([r.converged for r in s]))),
+        row(
+            "confident_wrong_pct",
+            "Confident wrong (%)",
+            1,
+            lambda s: _nan(percent([r.confident_wrong for r in s])),
+        ),
+        row("ambiguous_pct", "Ambiguous (%)", 1, lambda s: _nan(percent([r.ambiguous for r in s]))),
+        row("precision_pct", "Precision (%)", 1, lambda s: _nan(precision(s))),
         row(
             "ttc_mean_s",
             "Time to converge, mean (s)",

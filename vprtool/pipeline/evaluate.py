@@ -236,6 +236,7 @@ def _evaluate_run(
         time_to_converge_s=res.time_to_converge_s,
         success_dist=cfg.success_dist,
         success_yaw_deg=cfg.success_yaw_deg,
+        status=res.status,
     )
     ev = RunEvaluation(
         metrics=m,

@@ -35,7 +35,7 @@ RESULT_FILE = "result.json"
 TRACE_FILE = "trace.csv"
 TRACE_COLUMNS = ("t_s", "x", "y", "yaw", "score", "spread", "particles")
 STATUSES = ("converged", "ambiguous", "failed")
-MODE_ORDER = ("vpr", "global")
+MODE_ORDER = ("vpr", "global", "scan")
 
 
 # =========================================================================== result.json
