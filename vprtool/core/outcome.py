@@ -52,7 +52,7 @@ class Candidate:
     weight: float
     appearance_score: float | None
     scan_score: float
-    source: str
+    source: str = ""
 
     @property
     def pose(self) -> NDArray[np.float64]:

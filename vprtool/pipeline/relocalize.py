@@ -35,7 +35,6 @@ from vprtool.io.maps import load_map
 from vprtool.io.mounts import prepare_scan
 from vprtool.io.odometry import OdomTrack, scans
 from vprtool.io.roles import RobotBag, open_robot
-from vprtool.io.runs import Candidate as RunCandidate
 from vprtool.io.runs import (
     RunResult,
     Spin,
@@ -356,10 +355,7 @@ def _scan_mode_bag(
         trigger_t_s=det["window"]["start_s"],
         converged_t_s=t_ref if out.converged else None,
         reason=out.reason if not out.converged else "",
-        candidates=[
-            RunCandidate(c.x, c.y, c.yaw, c.weight, c.appearance_score, c.scan_score, c.source)
-            for c in out.candidates
-        ],
+        candidates=list(out.candidates),
         timings=timings,
         extra={"window": det["window"], "scans_used": len(det["used"]), "travel_m": det["travel_m"]},
     )
@@ -491,10 +487,7 @@ def relocalize_bag(
         matches=len(stage.matches) if stage else 0,
         clusters=stage.clusters if stage else [],
         hypotheses=[h.to_dict() for h in hyps],
-        candidates=[
-            RunCandidate(c.x, c.y, c.yaw, c.weight, c.appearance_score, c.scan_score, c.source)
-            for c in candidates
-        ],
+        candidates=candidates,
         timings=timings,
     )
     t3 = time.perf_counter()

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from vprtool.core.outcome import Candidate as Candidate  # result.json's candidates are the outcome's
 from vprtool.errors import BagError, RunError
 from vprtool.io.files import atomic_write_json, atomic_write_text
 from vprtool.io.runs._json import (
@@ -57,34 +58,6 @@ class TimedPose:
     def xyz(self) -> NDArray[np.float64]:
         """``[x, y, yaw]`` as an array."""
         return np.array([self.x, self.y, self.yaw])
-
-
-@dataclass(frozen=True)
-class Candidate:
-    """One distinct mode of the final particle cloud (``map``, m, rad), best first in a result.
-
-    ``weight``: share of the particles; ``appearance_score``: VPR support (None in global
-    mode); ``scan_score``: how well the scan fits there.
-    """
-
-    x: float
-    y: float
-    yaw: float
-    weight: float | None = None
-    appearance_score: float | None = None
-    scan_score: float | None = None
-    source: str | None = None  # filter | cluster | matches | scan: what proposed it
-
-    def to_json(self) -> JsonObject:
-        return {
-            "x": self.x,
-            "y": self.y,
-            "yaw": self.yaw,
-            "weight": self.weight,
-            "appearance_score": self.appearance_score,
-            "scan_score": self.scan_score,
-            "source": self.source,
-        }
 
 
 @dataclass(frozen=True)
@@ -171,7 +144,7 @@ def result_to_json(r: RunResult) -> JsonObject:
         "matches": r.matches,
         "clusters": list(r.clusters),
         "hypotheses": list(r.hypotheses),
-        "candidates": [c.to_json() for c in r.candidates],
+        "candidates": [c.to_dict() for c in r.candidates],
         "timings": dict(r.timings),
     }
     if r.env is not None:
@@ -226,14 +199,16 @@ def _candidate(c: Mapping[str, Any], where: str) -> Candidate:
     for k in ("x", "y", "yaw"):
         if k not in c:
             raise RunError(f"{where} lacks '{k}'; {RERUN}")
+    weight = opt_num(c.get("weight"), f"{where}.weight")
+    scan = opt_num(c.get("scan_score"), f"{where}.scan_score")
     return Candidate(
         x=num(c["x"], f"{where}.x"),
         y=num(c["y"], f"{where}.y"),
         yaw=num(c["yaw"], f"{where}.yaw"),
-        weight=opt_num(c.get("weight"), f"{where}.weight"),
+        weight=0.0 if weight is None else weight,
         appearance_score=opt_num(c.get("appearance_score"), f"{where}.appearance_score"),
-        scan_score=opt_num(c.get("scan_score"), f"{where}.scan_score"),
-        source=str(c["source"]) if c.get("source") is not None else None,
+        scan_score=math.nan if scan is None else scan,  # files that did not record it
+        source=str(c.get("source") or ""),
     )
 
 
