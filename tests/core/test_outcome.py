@@ -98,8 +98,12 @@ def test_vpr_nothing_fits_is_failed_with_the_candidates_listed():
 
 
 def test_vpr_close_candidates_are_one_mode_and_weights_sum_to_one():
-    modes = merge_modes(
-        [vcand(1, 1, w=0.2), vcand(1.3, 1.2, yaw=0.1, w=0.3, scan=0.98), vcand(1, 1, yaw=math.pi, w=0.5)]
+    modes = normalise_weights(
+        merge_modes(
+            [vcand(1, 1, w=0.2), vcand(1.3, 1.2, yaw=0.1, w=0.3, scan=0.98), vcand(1, 1, yaw=math.pi, w=0.5)],
+            1.0,
+            math.radians(30),
+        )
     )
     assert len(modes) == 2  # same place, opposite heading: two modes
     assert sum(m.weight for m in modes) == pytest.approx(1.0)
