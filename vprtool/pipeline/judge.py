@@ -47,7 +47,7 @@ def judge(
     odom: OdomTrack,
     cfg: Config,
     spin: dict[str, Any] | None = None,
-    extra: Sequence[tuple[np.ndarray, str]] = (),
+    extra: Sequence[tuple[np.ndarray, int, str]] = (),
 ) -> Outcome:
     """The outcome of one relocalization.
 
@@ -55,7 +55,7 @@ def judge(
     scan it last weighed (ranges, angles, range_min, range_max, as weighed); ``hyps``: VPR
     hypotheses at ``t_ref``; ``spin``: for the appearance score, ``query_t_ns``,
     ``query_desc``, ``db_desc``, ``db_poses`` and ``metric``; ``extra``: more candidate poses
-    at ``t_ref`` with their source (the lidar-only global matcher).
+    with the bag time (ns) each refers to and their source (the lidar-only global matcher).
     """
     o = cfg.outcome
     sep_rad = math.radians(o.separation_deg)
@@ -68,8 +68,12 @@ def judge(
     for h in hyps:
         poses.append(se2_compose(h.pose, fwd))
         sources.append(h.source)
-    for p, src in extra:
-        poses.append(se2_compose(np.asarray(p, dtype=np.float64), fwd))
+    for p, t_p, src in extra:
+        try:
+            move = se2_between(*odom.at(np.array([t_p, t_final], dtype=np.int64)))
+        except ValueError:
+            continue  # the pose's time has no odometry: it cannot be brought to t_final
+        poses.append(se2_compose(np.asarray(p, dtype=np.float64), move))
         sources.append(src)
     at_final = np.array(poses)
     if last_beams is not None:

@@ -313,18 +313,20 @@ def pyramid_for(grid: OccupancyGrid, cfg: Config) -> Any:
 
 def _lookalikes(
     job: BagJob, grid: OccupancyGrid, cfg: Config, pyramid: Any
-) -> tuple[list[tuple[np.ndarray, str]], float]:
+) -> tuple[list[tuple[np.ndarray, int, str]], float]:
     """The global scan matcher's distinct poses for the query spin: the places that fit the
     spin's scans as well as the one VPR found (look-alike rooms), for the outcome to weigh.
-    Poses at the matcher's reference scan (the spin's end, where the filter starts)."""
+    Each pose comes with the bag time (ns) of the matcher's reference scan it refers to."""
     from vprtool.pipeline.scanmode import scan_relocalize
 
     t = time.perf_counter()
     try:
-        out, _ = scan_relocalize(job.bag, grid, cfg, cfg.query.start_s, cfg.query.end_s, pyramid=pyramid)
+        out, det = scan_relocalize(job.bag, grid, cfg, cfg.query.start_s, cfg.query.end_s, pyramid=pyramid)
     except VprError:
         return [], time.perf_counter() - t  # no window to match: the other evidence decides
-    cands = [(c.pose, "scan") for c in out.candidates if c.scan_score >= cfg.scanmatch.min_fit]
+    with open_bag(job.bag) as bag:
+        t_ref = int(bag.start_ns) + int(round(float(det["ref_t_s"]) * 1e9))
+    cands = [(c.pose, t_ref, "scan") for c in out.candidates if c.scan_score >= cfg.scanmatch.min_fit]
     return cands, time.perf_counter() - t
 
 
@@ -394,7 +396,7 @@ def relocalize_bag(
     t_start = time.perf_counter()
     rng = np.random.default_rng(cfg.seed)
     f = cfg.filter
-    extra: list[tuple[np.ndarray, str]] = []
+    extra: list[tuple[np.ndarray, int, str]] = []
     if cfg.outcome.enabled and cfg.outcome.global_candidates and pyramid is not None:
         extra, t_gm = _lookalikes(job, grid, cfg, pyramid)
         timings["lookalikes_s"] = t_gm
@@ -457,7 +459,7 @@ def relocalize_bag(
             }
         t_j = time.perf_counter()
         outcome = judge(
-            pf, run.final, run.t_final, run.last_beams, run.converged, hyps, t_ref, odom, cfg, spin
+            pf, run.final, run.t_final, run.last_beams, run.converged, hyps, t_ref, odom, cfg, spin, extra
         )
         timings["judge_s"] = time.perf_counter() - t_j
         status, candidates = outcome.status, list(outcome.candidates)
