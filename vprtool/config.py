@@ -174,8 +174,9 @@ class OutcomeConfig:
 
     enabled: bool = False  # thesis: the filter's rule alone; default.yaml: on
     min_fit: float = num(0.85, 0.0, 1.0)  # best candidate's scan fit below this: failed
-    scan_margin: float = num(0.02, 0.0, 1.0)  # another place fitting within this: not beaten on geometry
-    appearance_margin: float = num(0.1, 0.0, 1.0)  # ... and agreeing within this: ambiguous
+    margin: float = num(0.02, 0.0, 1.0)  # another place with evidence within this of the best: ambiguous
+    appearance_weight: float = num(0.25, 0.0, 10.0)  # evidence = scan fit + this x whole-spin appearance
+    fit_scans: int = num(5, 1, 50)  # scan fit = mean over the filter's last this many weighed scans
     separation_m: float = num(
         1.0, 0.0, open_lo=True
     )  # candidates closer than this (and the yaw) are one mode

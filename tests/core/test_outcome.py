@@ -66,7 +66,7 @@ def vcand(x, y, yaw=0.0, scan=0.99, app=None, w=0.5, src="cluster"):
     return Candidate(x, y, yaw, w, app, scan, src)
 
 
-KW = {"min_fit": 0.9, "margin": 0.02, "appearance_margin": 0.1}
+KW = {"min_fit": 0.9, "margin": 0.02, "appearance_weight": 0.25}
 
 
 def test_vpr_one_clear_winner_converges():
@@ -85,8 +85,8 @@ def test_vpr_appearance_breaks_a_geometric_tie_and_can_overrule_the_first_candid
     # the filter went to the left twin, but the spin's images agree with the right one
     out = decide([vcand(1, 1, scan=0.99, app=0.3, src="filter"), vcand(12, 1, scan=0.985, app=0.8)], **KW)
     assert out.status == "converged" and out.best is not None and out.best.x == 12
-    # when the geometry clearly decides, appearance does not overrule it
-    out = decide([vcand(1, 1, scan=0.99, app=0.3), vcand(12, 1, scan=0.90, app=0.9)], **KW)
+    # when the geometry clearly decides, appearance does not overrule it (0.25 x 0.6 < 0.19)
+    out = decide([vcand(1, 1, scan=0.99, app=0.3), vcand(12, 1, scan=0.80, app=0.9)], **KW)
     assert out.status == "converged" and out.best is not None and out.best.x == 1
 
 

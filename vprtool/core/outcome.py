@@ -17,8 +17,9 @@ scan fit — and the same rule turns them into a status:
 ``scan_score`` is the comparison key (the likelihood-field convergence score in [0, 1] of
 :meth:`vprtool.core.sensor.LikelihoodField.score`), so ``min_fit`` and ``margin`` are in
 score units. With a camera, ``appearance_score`` (the whole spin's agreement with the
-database views a candidate predicts, :func:`vprtool.core.evidence.spin_agreement`) breaks
-geometric ties: geometry decides first, appearance second (``appearance_margin``).
+database views a candidate predicts, :func:`vprtool.core.evidence.spin_agreement`) adds to the
+evidence with a weight (:func:`evidence`): one scan's fit is noisy where people stand in front
+of the robot, the images of a whole spin are not.
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ from numpy.typing import NDArray
 
 Status = Literal["converged", "ambiguous", "failed"]
 
-__all__ = ["Candidate", "Outcome", "Status", "decide", "merge_modes", "normalise_weights"]
+__all__ = ["Candidate", "Outcome", "Status", "decide", "evidence", "merge_modes", "normalise_weights"]
 
 
 @dataclass(frozen=True)
@@ -122,25 +123,30 @@ def merge_modes(
     return tuple(modes)
 
 
+def evidence(c: Candidate, appearance_weight: float) -> float:
+    """A candidate's evidence: its scan fit plus ``appearance_weight`` times its appearance
+    score (0 without one). Both are in [0, 1]; the weight says how much a whole spin's
+    images count against one scan's fit."""
+    return c.scan_score + (appearance_weight * c.appearance_score if c.appearance_score is not None else 0.0)
+
+
 def decide(
     candidates: Iterable[Candidate],
     *,
     min_fit: float,
     margin: float,
-    appearance_margin: float | None = None,
+    appearance_weight: float = 0.0,
     min_separation_m: float = 1.0,
     min_separation_rad: float = math.radians(30.0),
 ) -> Outcome:
     """Turn candidates into ``converged`` / ``ambiguous`` / ``failed`` (see the module docstring).
 
-    ``min_fit``: the lowest best ``scan_score`` that names a pose. ``margin``: a second distinct
-    mode scoring at least ``best - margin`` is not beaten on geometry. With appearance evidence
-    (``appearance_margin`` given and both modes scored), geometry ties are broken by it: the
-    best is the best-looking of the modes within ``margin`` of the top fit, and a rival is
-    only ruled out when it looks worse by more than ``appearance_margin``. Separations in
-    metres and radians. The returned candidates are the distinct modes, best first, weights
-    summing to 1; ``best`` is the first of them (also for ambiguous/failed: for plots, never
-    an answer).
+    ``min_fit``: the lowest best ``scan_score`` that names a pose. The best mode is the one
+    with the most :func:`evidence` (scan fit, plus ``appearance_weight`` × appearance when the
+    candidates have it); another distinct mode whose evidence is within ``margin`` of it makes
+    the outcome ambiguous. Separations in metres and radians. The returned candidates are the
+    distinct modes, best first, weights summing to 1; ``best`` is the first of them (also for
+    ambiguous/failed: for plots, never an answer).
     """
     if not math.isfinite(min_fit) or not math.isfinite(margin) or margin < 0:
         raise ValueError("min_fit must be finite and margin finite and >= 0")
@@ -155,29 +161,17 @@ def decide(
             modes,
             f"best scan fit {top.scan_score:.3f} is below min_fit {min_fit:.3f}: the scan matches the map nowhere",
         )
-    use_app = appearance_margin is not None
-    best = top
-    if use_app:
-        tied = [m for m in modes if m.scan_score >= top.scan_score - margin]
-        best = max(
-            tied, key=lambda m: (-1.0 if m.appearance_score is None else m.appearance_score, m.scan_score)
-        )
-    ranked = (best, *[m for m in modes if m is not best])
-    for r in ranked[1:]:
-        if r.scan_score < best.scan_score - margin:
-            continue
-        if (
-            use_app
-            and appearance_margin is not None
-            and best.appearance_score is not None
-            and r.appearance_score is not None
-            and r.appearance_score < best.appearance_score - appearance_margin
-        ):
-            continue
+    fitting = [m for m in modes if m.scan_score >= min_fit]
+    ranked_fit = sorted(fitting, key=lambda m: -evidence(m, appearance_weight))
+    ranked = (*ranked_fit, *[m for m in modes if m not in ranked_fit])
+    best = ranked[0]
+    e_best = evidence(best, appearance_weight)
+    if len(ranked_fit) > 1 and evidence(ranked_fit[1], appearance_weight) >= e_best - margin:
+        r = ranked_fit[1]
         gap = math.hypot(r.x - best.x, r.y - best.y)
         looks = (
             f", appearance {best.appearance_score:.2f} and {r.appearance_score:.2f}"
-            if use_app and best.appearance_score is not None and r.appearance_score is not None
+            if appearance_weight > 0 and best.appearance_score is not None and r.appearance_score is not None
             else ""
         )
         return Outcome(

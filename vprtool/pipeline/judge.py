@@ -36,11 +36,36 @@ def _mass_near(pf: ParticleFilter, poses: np.ndarray, sep_m: float, sep_rad: flo
     return out
 
 
+def _mean_fit(
+    pf: ParticleFilter,
+    poses: np.ndarray,
+    t_final: int,
+    recent: Sequence[tuple[int, tuple[Any, Any, float, float]]],
+    odom: OdomTrack,
+    last_fit: np.ndarray,
+) -> np.ndarray:
+    """Mean fit of poses (at ``t_final``) over the recent scans, each pose moved back to each
+    scan's time by odometry."""
+    total, n = last_fit.astype(np.float64).copy(), 1
+    for t, beams in recent[:-1]:
+        try:
+            back = se2_between(*odom.at(np.array([t_final, t], dtype=np.int64)))
+        except ValueError:
+            continue
+        sel = pf.sensor.select_beams(*beams)
+        if len(sel) == 0:
+            continue
+        moved = se2_compose(poses, back)
+        total += np.array([pf.pose_score(q, sel) for q in moved])
+        n += 1
+    return np.asarray(total / n, dtype=np.float64)
+
+
 def judge(
     pf: ParticleFilter,
     final_pose: np.ndarray,
     t_final: int,
-    last_beams: tuple[Any, Any, float, float] | None,
+    recent: Sequence[tuple[int, tuple[Any, Any, float, float]]],
     filter_converged: bool,
     hyps: Sequence[Hypothesis],
     t_ref: int,
@@ -51,8 +76,10 @@ def judge(
 ) -> Outcome:
     """The outcome of one relocalization.
 
-    ``final_pose``/``t_final``: the filter's estimate and its time (ns); ``last_beams``: the
-    scan it last weighed (ranges, angles, range_min, range_max, as weighed); ``hyps``: VPR
+    ``final_pose``/``t_final``: the filter's estimate and its time (ns); ``recent``: the last
+    scans it weighed, ``(t_ns, (ranges, angles, range_min, range_max))``, the last at
+    ``t_final``: candidates are refined on the last and their fit is the mean over all of them
+    (one scan's fit is noisy where people stand near the robot); ``hyps``: VPR
     hypotheses at ``t_ref``; ``spin``: for the appearance score, ``query_t_ns``,
     ``query_desc``, ``db_desc``, ``db_poses`` and ``metric``; ``extra``: more candidate poses
     with the bag time (ns) each refers to and their source (the lidar-only global matcher).
@@ -76,8 +103,9 @@ def judge(
         poses.append(se2_compose(np.asarray(p, dtype=np.float64), move))
         sources.append(src)
     at_final = np.array(poses)
-    if last_beams is not None:
-        refined, fits = fit_poses(pf, at_final, *last_beams)
+    if recent:
+        refined, last_fit = fit_poses(pf, at_final, *recent[-1][1])
+        fits = _mean_fit(pf, refined, t_final, recent, odom, last_fit)
     else:
         refined, fits = at_final, np.zeros(len(poses))
     appearance: list[float | None] = [None] * len(poses)
@@ -99,8 +127,8 @@ def judge(
     out = decide(
         cands,
         min_fit=o.min_fit,
-        margin=o.scan_margin,
-        appearance_margin=o.appearance_margin,
+        margin=o.margin,
+        appearance_weight=o.appearance_weight,
         min_separation_m=o.separation_m,
         min_separation_rad=sep_rad,
     )

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, get_args
 
@@ -215,6 +215,7 @@ class FilterRun:
     scan_xy: np.ndarray | None
     recoveries: int
     last_beams: tuple[Any, Any, float, float] | None = None
+    recent: list[tuple[int, tuple[Any, Any, float, float]]] = field(default_factory=list)
 
 
 def run_filter(
@@ -251,7 +252,9 @@ def run_filter(
     rule = ConvergenceRule(f.converge_score, f.converge_spread, f.converge_updates)
     run = FilterRun([], pf.estimate().pose, False, t0_ns, None, 0)
     seeded_ns = t0_ns
+    keep = max(1, cfg.outcome.fit_scans)
     for t, est in run_updates(pf, samples(), rng):
+        run.recent = [*run.recent[-(keep - 1) :], (t, weighed[0])] if keep > 1 else [(t, weighed[0])]
         run.trace.append(
             ((t - bag_start_ns) * 1e-9, *(float(v) for v in est.pose), est.score, est.spread, float(pf.n))
         )
@@ -459,7 +462,7 @@ def relocalize_bag(
             }
         t_j = time.perf_counter()
         outcome = judge(
-            pf, run.final, run.t_final, run.last_beams, run.converged, hyps, t_ref, odom, cfg, spin, extra
+            pf, run.final, run.t_final, run.recent, run.converged, hyps, t_ref, odom, cfg, spin, extra
         )
         timings["judge_s"] = time.perf_counter() - t_j
         status, candidates = outcome.status, list(outcome.candidates)
