@@ -174,8 +174,9 @@ class OutcomeConfig:
 
     enabled: bool = False  # thesis: the filter's rule alone; default.yaml: on
     min_fit: float = num(0.85, 0.0, 1.0)  # best candidate's scan fit below this: failed
-    margin: float = num(0.02, 0.0, 1.0)  # another place with evidence within this of the best: ambiguous
-    appearance_weight: float = num(0.25, 0.0, 10.0)  # evidence = scan fit + this x whole-spin appearance
+    margin: float = num(0.04, 0.0, 1.0)  # places whose scan fit is within this of the best are tied
+    appearance_min: float = num(0.65, 0.0, 1.0)  # the images break a tie only for a place scoring this ...
+    appearance_lead: float = num(0.15, 0.0, 1.0)  # ... and leading every tied rival by this
     fit_scans: int = num(5, 1, 50)  # scan fit = mean over the filter's last this many weighed scans
     separation_m: float = num(
         1.0, 0.0, open_lo=True

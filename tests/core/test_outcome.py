@@ -66,7 +66,7 @@ def vcand(x, y, yaw=0.0, scan=0.99, app=None, w=0.5, src="cluster"):
     return Candidate(x, y, yaw, w, app, scan, src)
 
 
-KW = {"min_fit": 0.9, "margin": 0.02, "appearance_weight": 0.25}
+KW = {"min_fit": 0.9, "margin": 0.02, "appearance_min": 0.65, "appearance_lead": 0.15}
 
 
 def test_vpr_one_clear_winner_converges():
@@ -78,16 +78,24 @@ def test_vpr_one_clear_winner_converges():
 def test_vpr_twins_that_fit_and_look_alike_are_ambiguous():
     out = decide([vcand(1, 1, scan=0.99, app=0.8), vcand(12, 1, scan=0.985, app=0.75)], **KW)
     assert out.status == "ambiguous" and not out.converged
-    assert len(out.candidates) == 2 and "11.00 m" in out.reason
+    assert len(out.candidates) == 2 and "11.00 m" in out.reason and "do not tell them apart" in out.reason
 
 
 def test_vpr_appearance_breaks_a_geometric_tie_and_can_overrule_the_first_candidate():
     # the filter went to the left twin, but the spin's images agree with the right one
     out = decide([vcand(1, 1, scan=0.99, app=0.3, src="filter"), vcand(12, 1, scan=0.985, app=0.8)], **KW)
     assert out.status == "converged" and out.best is not None and out.best.x == 12
-    # when the geometry clearly decides, appearance does not overrule it (0.25 x 0.6 < 0.19)
-    out = decide([vcand(1, 1, scan=0.99, app=0.3), vcand(12, 1, scan=0.80, app=0.9)], **KW)
+    # when the geometry clearly decides, appearance does not overrule it
+    out = decide([vcand(1, 1, scan=0.99, app=0.3), vcand(12, 1, scan=0.90, app=0.9)], **KW)
     assert out.status == "converged" and out.best is not None and out.best.x == 1
+
+
+def test_vpr_a_weak_or_close_appearance_lead_stays_ambiguous():
+    # the best-looking twin scores too low to be trusted (look-alike rooms also look alike)
+    assert decide([vcand(1, 1, app=0.55), vcand(12, 1, app=0.2)], **KW).status == "ambiguous"
+    # high, but not clearly ahead of the rival
+    assert decide([vcand(1, 1, app=0.80), vcand(12, 1, app=0.70)], **KW).status == "ambiguous"
+    assert decide([vcand(1, 1, app=0.80), vcand(12, 1, app=0.64)], **KW).status == "converged"
 
 
 def test_vpr_nothing_fits_is_failed_with_the_candidates_listed():

@@ -18,8 +18,8 @@ scan fit — and the same rule turns them into a status:
 :meth:`vprtool.core.sensor.LikelihoodField.score`), so ``min_fit`` and ``margin`` are in
 score units. With a camera, ``appearance_score`` (the whole spin's agreement with the
 database views a candidate predicts, :func:`vprtool.core.evidence.spin_agreement`) adds to the
-evidence with a weight (:func:`evidence`): one scan's fit is noisy where people stand in front
-of the robot, the images of a whole spin are not.
+deciding vote between places that the scan cannot tell apart — only when it is clear (a high
+score that leads the rivals by a margin), because look-alike rooms also look alike.
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 
 Status = Literal["converged", "ambiguous", "failed"]
 
-__all__ = ["Candidate", "Outcome", "Status", "decide", "evidence", "merge_modes", "normalise_weights"]
+__all__ = ["Candidate", "Outcome", "Status", "decide", "merge_modes", "normalise_weights"]
 
 
 @dataclass(frozen=True)
@@ -123,30 +123,26 @@ def merge_modes(
     return tuple(modes)
 
 
-def evidence(c: Candidate, appearance_weight: float) -> float:
-    """A candidate's evidence: its scan fit plus ``appearance_weight`` times its appearance
-    score (0 without one). Both are in [0, 1]; the weight says how much a whole spin's
-    images count against one scan's fit."""
-    return c.scan_score + (appearance_weight * c.appearance_score if c.appearance_score is not None else 0.0)
-
-
 def decide(
     candidates: Iterable[Candidate],
     *,
     min_fit: float,
     margin: float,
-    appearance_weight: float = 0.0,
+    appearance_min: float | None = None,
+    appearance_lead: float = 0.15,
     min_separation_m: float = 1.0,
     min_separation_rad: float = math.radians(30.0),
 ) -> Outcome:
     """Turn candidates into ``converged`` / ``ambiguous`` / ``failed`` (see the module docstring).
 
-    ``min_fit``: the lowest best ``scan_score`` that names a pose. The best mode is the one
-    with the most :func:`evidence` (scan fit, plus ``appearance_weight`` × appearance when the
-    candidates have it); another distinct mode whose evidence is within ``margin`` of it makes
-    the outcome ambiguous. Separations in metres and radians. The returned candidates are the
-    distinct modes, best first, weights summing to 1; ``best`` is the first of them (also for
-    ambiguous/failed: for plots, never an answer).
+    ``min_fit``: the lowest best ``scan_score`` that names a pose. Modes whose fit is within
+    ``margin`` of the best fit are tied on geometry. One tied mode: converged. Several: with
+    appearance evidence (``appearance_min`` given and the tied modes scored), the best-looking
+    one is the answer when its appearance score is at least ``appearance_min`` and leads every
+    other tied mode by ``appearance_lead``; otherwise, and without appearance, ambiguous.
+    Separations in metres and radians. The returned candidates are the distinct modes, best
+    first, weights summing to 1; ``best`` is the first of them (also for ambiguous/failed:
+    for plots, never an answer).
     """
     if not math.isfinite(min_fit) or not math.isfinite(margin) or margin < 0:
         raise ValueError("min_fit must be finite and margin finite and >= 0")
@@ -161,25 +157,40 @@ def decide(
             modes,
             f"best scan fit {top.scan_score:.3f} is below min_fit {min_fit:.3f}: the scan matches the map nowhere",
         )
-    fitting = [m for m in modes if m.scan_score >= min_fit]
-    ranked_fit = sorted(fitting, key=lambda m: -evidence(m, appearance_weight))
-    ranked = (*ranked_fit, *[m for m in modes if m not in ranked_fit])
-    best = ranked[0]
-    e_best = evidence(best, appearance_weight)
-    if len(ranked_fit) > 1 and evidence(ranked_fit[1], appearance_weight) >= e_best - margin:
-        r = ranked_fit[1]
-        gap = math.hypot(r.x - best.x, r.y - best.y)
-        looks = (
-            f", appearance {best.appearance_score:.2f} and {r.appearance_score:.2f}"
-            if appearance_weight > 0 and best.appearance_score is not None and r.appearance_score is not None
-            else ""
-        )
+    tied = [m for m in modes if m.scan_score >= top.scan_score - margin]
+    if len(tied) == 1:
+        second = f"; next distinct place {modes[1].scan_score:.3f}" if len(modes) > 1 else ""
+        return Outcome("converged", top, modes, f"best scan fit {top.scan_score:.3f}{second}")
+    scored = appearance_min is not None and all(m.appearance_score is not None for m in tied)
+    if scored:
+        by_look = sorted(tied, key=lambda m: -(m.appearance_score or 0.0))
+        w, r = by_look[0], by_look[1]
+        wa, ra = float(w.appearance_score or 0.0), float(r.appearance_score or 0.0)
+        ranked = (w, *[m for m in modes if m is not w])
+        assert appearance_min is not None
+        if wa >= appearance_min and wa - ra >= appearance_lead:
+            return Outcome(
+                "converged",
+                w,
+                ranked,
+                f"{len(tied)} places fit alike (scan {w.scan_score:.3f}); the spin's images pick this one "
+                f"({wa:.2f} against {ra:.2f})",
+            )
+        gap = math.hypot(r.x - w.x, r.y - w.y)
         return Outcome(
             "ambiguous",
-            best,
+            w,
             ranked,
-            f"two places fit alike: {best.scan_score:.3f} and {r.scan_score:.3f} (margin {margin:.3f}){looks}, "
-            f"{gap:.2f} m and {math.degrees(_yaw_gap(r.yaw, best.yaw)):.0f} deg apart",
+            f"{len(tied)} places fit alike (scan {w.scan_score:.3f} and {r.scan_score:.3f}, margin {margin:.3f}) "
+            f"and the images do not tell them apart ({wa:.2f} against {ra:.2f}); the nearest rival is "
+            f"{gap:.2f} m and {math.degrees(_yaw_gap(r.yaw, w.yaw)):.0f} deg away",
         )
-    second = f"; next distinct place {ranked[1].scan_score:.3f}" if len(ranked) > 1 else ""
-    return Outcome("converged", best, ranked, f"best scan fit {best.scan_score:.3f}{second}")
+    r = tied[1]
+    gap = math.hypot(r.x - top.x, r.y - top.y)
+    return Outcome(
+        "ambiguous",
+        top,
+        modes,
+        f"two places fit alike: {top.scan_score:.3f} and {r.scan_score:.3f} (margin {margin:.3f}), "
+        f"{gap:.2f} m and {math.degrees(_yaw_gap(r.yaw, top.yaw)):.0f} deg apart",
+    )

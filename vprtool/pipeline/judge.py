@@ -128,7 +128,8 @@ def judge(
         cands,
         min_fit=o.min_fit,
         margin=o.margin,
-        appearance_weight=o.appearance_weight,
+        appearance_min=o.appearance_min,
+        appearance_lead=o.appearance_lead,
         min_separation_m=o.separation_m,
         min_separation_rad=sep_rad,
     )
