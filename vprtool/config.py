@@ -29,6 +29,9 @@ DescriptorDtype = Literal["float32", "float16"]
 SimEnv = Literal["static", "dynamic", "both"]
 BagFormat = Literal["mcap", "sqlite3", "ros1"]
 GtFormat = Literal["timestamped", "vicon-tracker"]
+Pooling = Literal["gap", "gem"]
+Rerank = Literal["none", "orb", "sift"]
+RerankGeometry = Literal["homography", "fundamental"]
 
 
 def num(default: Any, lo: float | None = None, hi: float | None = None, *, open_lo: bool = False) -> Any:
@@ -65,6 +68,8 @@ class ModelConfig:
     device: str = "auto"  # auto | cpu | cuda
     batch_size: int = num(16, 1)
     dtype: DescriptorDtype = "float32"  # descriptor storage: float32 | float16
+    pooling: Pooling = "gap"  # last feature map → descriptor: gap (thesis) | gem (generalised mean)
+    gem_p: float = num(3.0, 1.0, 16.0)  # GeM exponent (1 = average, large = max), fixed, not learned
 
 
 @dataclass
@@ -85,6 +90,16 @@ class QueryConfig:
 class RetrievalConfig:
     metric: Metric = "euclidean"  # euclidean (thesis) | cosine
     top_n: int = num(5, 1)
+    whitening: bool = False  # PCA-whiten DB + query descriptors (fitted on the DB at build-db)
+    whiten_dim: int | None = None  # keep this many leading axes (None: all, at most DB size - 1)
+    whiten_power: float = num(0.5, 0.0, 1.0)  # axes divided by eigenvalue**power (0.5: full whitening)
+    rerank: Rerank = "none"  # none | orb | sift: local-feature re-rank of the top candidates
+    rerank_top: int = num(10, 1)  # global candidates per query that the re-rank checks
+    rerank_geometry: RerankGeometry = "homography"  # RANSAC model: homography | fundamental
+    rerank_min_inliers: int = num(12, 0)  # fewer RANSAC inliers is no geometric evidence
+    rerank_ratio: float = num(0.8, 0.0, 1.0, open_lo=True)  # Lowe ratio test on local matches
+    rerank_threshold_px: float = num(4.0, 0.0, open_lo=True)  # RANSAC reprojection threshold, px
+    rerank_weight: float = num(0.0, 0.0)  # > 0: rank by cosine + weight * inliers (0: verified first)
 
 
 @dataclass
@@ -379,6 +394,10 @@ def check_ranges(cfg: Config) -> None:
     if cfg.sim.mapping_spin_every is not None and cfg.sim.mapping_spin_every < 0:
         raise ConfigError(
             f"sim.mapping_spin_every = {cfg.sim.mapping_spin_every!r} is out of range: it must be >= 0"
+        )
+    if cfg.retrieval.whiten_dim is not None and cfg.retrieval.whiten_dim < 1:
+        raise ConfigError(
+            f"retrieval.whiten_dim = {cfg.retrieval.whiten_dim!r} is out of range: it must be >= 1 (or null: all)"
         )
     if cfg.detect.threshold is not None and not math.isfinite(cfg.detect.threshold):
         raise ConfigError(f"detect.threshold = {cfg.detect.threshold!r} must be a finite number")

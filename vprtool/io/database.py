@@ -10,6 +10,8 @@ A database is a folder::
       descriptors.npy  (n, dim) float32 or float16, row i = poses.csv row i
       meta.json        backbone, weights SHA-256, preprocessing, dim, dtype, source bag,
                        thresholds, effective config, vprtool version, created (UTC)
+      whitening.npz    optional: PCA-whitening fitted on the descriptors (mean, components,
+                       eigenvalues; :mod:`vprtool.core.whitening`); absent in older databases
 
 Folders are written with :func:`vprtool.io.files.atomic_dir`: everything goes into a hidden
 sibling folder that is renamed into place only when complete, so an interrupted build never
@@ -51,6 +53,8 @@ POSES_HEADER = ["id", "t_ns", "x", "y", "yaw", "image"]
 DTYPES = ("float32", "float16")
 REQUIRED = ("meta.json", "poses.csv", "descriptors.npy", "images")
 IMAGE_EXT = {"jpeg": "jpg", "jpg": "jpg", "png": "png"}
+WHITENING_FILE = "whitening.npz"
+WHITENING_KEYS = ("mean", "components", "eigenvalues")
 
 
 @dataclass
@@ -69,6 +73,7 @@ class Database:
     images: list[str]
     descriptors: NDArray[Any]
     meta: dict[str, Any] = field(default_factory=dict)
+    whitening: dict[str, NDArray[np.float64]] | None = None  # arrays of whitening.npz, if any
 
     @property
     def n(self) -> int:
@@ -199,8 +204,15 @@ class DatabaseWriter:
         self.poses.append((float(pose[0]), float(pose[1]), float(pose[2])))
         self.names.append(name)
 
-    def finish(self, descriptors: NDArray[Any], meta: dict[str, Any], dtype: str = "float32") -> None:
-        """Write poses.csv, descriptors.npy (cast to ``dtype``) and meta.json; commit on exit."""
+    def finish(
+        self,
+        descriptors: NDArray[Any],
+        meta: dict[str, Any],
+        dtype: str = "float32",
+        whitening: dict[str, NDArray[np.float64]] | None = None,
+    ) -> None:
+        """Write poses.csv, descriptors.npy (cast to ``dtype``), meta.json and, when given, the
+        whitening arrays (``whitening.npz``: mean, components, eigenvalues); commit on exit."""
         assert self.tmp is not None, "use DatabaseWriter as a context manager"
         if dtype not in DTYPES:
             raise DatabaseError(
@@ -216,6 +228,11 @@ class DatabaseWriter:
         poses = np.asarray(self.poses, dtype=np.float64).reshape(-1, 3)
         (self.tmp / "poses.csv").write_text(_poses_csv(self.ids, self.t_ns, poses, self.names))
         (self.tmp / "descriptors.npy").write_bytes(_npy_bytes(d))
+        if whitening is not None:
+            buf = io.BytesIO()
+            arrays = {k: np.asarray(whitening[k], dtype=np.float64) for k in WHITENING_KEYS}
+            np.savez(buf, **arrays)  # type: ignore[arg-type]
+            (self.tmp / WHITENING_FILE).write_bytes(buf.getvalue())
         full = {
             "format": FORMAT,
             "format_version": FORMAT_VERSION,
@@ -369,7 +386,25 @@ def load_database(path: Path | str, mmap: bool = False, check_images: bool = Tru
             raise DatabaseError(
                 f"database {path} lacks {len(absent)} image files (e.g. images/{absent[0]}); rebuild it"
             )
-    return Database(path=path, ids=ids, t_ns=t_ns, poses=poses, images=names, descriptors=desc, meta=meta)
+    whitening = None
+    if (path / WHITENING_FILE).is_file():
+        try:
+            with np.load(path / WHITENING_FILE, allow_pickle=False) as z:
+                whitening = {k: np.asarray(z[k], dtype=np.float64) for k in WHITENING_KEYS}
+        except (OSError, ValueError, KeyError) as e:
+            raise DatabaseError(
+                f"{path / WHITENING_FILE} is unreadable ({e}); delete it (it is refitted) or rebuild the database"
+            ) from None
+    return Database(
+        path=path,
+        ids=ids,
+        t_ns=t_ns,
+        poses=poses,
+        images=names,
+        descriptors=desc,
+        meta=meta,
+        whitening=whitening,
+    )
 
 
 # --------------------------------------------------------------------------- info / sparsify

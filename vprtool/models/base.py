@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 from vprtool.errors import ModelError
 from vprtool.models.efficientnet import EfficientNetLite0
 from vprtool.models.embed import RANDOM_WEIGHTS, Preprocessing
+from vprtool.models.pooling import DEFAULT_GEM_P
 from vprtool.models.resnet import ResNet50
 
 __all__ = ["BACKBONES", "RANDOM_WEIGHTS", "Backbone", "Preprocessing", "load_backbone"]
@@ -54,8 +55,18 @@ BACKBONES: dict[str, type] = {
 }
 
 
-def load_backbone(name: str, weights: str | os.PathLike[str] | None = None, device: str = "auto") -> Backbone:
+def load_backbone(
+    name: str,
+    weights: str | os.PathLike[str] | None = None,
+    device: str = "auto",
+    *,
+    pooling: str = "gap",
+    gem_p: float = DEFAULT_GEM_P,
+) -> Backbone:
     """Instantiate backbone ``name`` with its weights on ``device`` (``auto`` | ``cpu`` | ``cuda``).
+
+    ``pooling``: ``gap`` (global average, the thesis) or ``gem`` (generalised mean with
+    exponent ``gem_p``) of the last feature map; see :mod:`vprtool.models.pooling`.
 
     ``weights``: a weights file; None = the backbone's default source (resnet50: torch hub cache,
     then the torchvision URL; efficientnet-lite0: the packaged offline weights);
@@ -65,5 +76,5 @@ def load_backbone(name: str, weights: str | os.PathLike[str] | None = None, devi
     cls = BACKBONES.get(name)
     if cls is None:
         raise ModelError(f"unknown backbone '{name}'; choose one of: {', '.join(BACKBONES)}")
-    bb: Backbone = cls(weights=weights, device=device)
+    bb: Backbone = cls(weights=weights, device=device, pooling=pooling, gem_p=gem_p)
     return bb

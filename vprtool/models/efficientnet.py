@@ -12,6 +12,7 @@ images it gave clearly better recall than the TF-Lite style (x - 127) / 128.
 from __future__ import annotations
 
 import os
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +30,7 @@ from vprtool.models.embed import (
     seeded_random_net,
     sha256_file,
 )
+from vprtool.models.pooling import DEFAULT_GEM_P, GlobalPool, pooling_description
 from vprtool.models.resnet import load_checked_weights
 
 _HINT = (
@@ -38,15 +40,21 @@ _HINT = (
 
 
 class _PooledFeatures(nn.Module):
-    """EfficientNet trunk + head conv, global-average pooled to ``(B, 1280)``."""
+    """EfficientNet trunk + head conv, pooled (``gap`` or ``gem``) to ``(B, 1280)``."""
 
-    def __init__(self, net: nn.Module) -> None:
+    def __init__(self, net: nn.Module, pool: nn.Module | None = None) -> None:
         super().__init__()
         self.net = net
+        self.pool = pool if pool is not None else GlobalPool("gap")
+
+    def features(self, x: torch.Tensor) -> torch.Tensor:
+        """The last feature map ``(B, 1280, H/32, W/32)`` before pooling."""
+        feats: torch.Tensor = self.net.extract_features(x)  # type: ignore[operator]
+        return feats
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        feats: torch.Tensor = self.net.extract_features(x)  # type: ignore[operator]
-        return feats.mean(dim=(2, 3))
+        out: torch.Tensor = self.pool(self.features(x))
+        return out
 
 
 def _build() -> nn.Module:
@@ -121,7 +129,8 @@ class EfficientNetLite0(TorchBackbone):
     """``efficientnet-lite0``: ImageNet EfficientNet-Lite0, global average pool → 1280-D.
 
     ``optimize`` (default) applies :func:`optimize_efficientnet` and runs channels-last;
-    ``optimize=False`` keeps the package's plain module.
+    ``optimize=False`` keeps the package's plain module. ``pooling``: ``gap`` | ``gem``
+    (:mod:`vprtool.models.pooling`, exponent ``gem_p``).
     """
 
     name = "efficientnet-lite0"
@@ -129,9 +138,16 @@ class EfficientNetLite0(TorchBackbone):
     preprocessing = Preprocessing(input_size=(224, 224))
 
     def __init__(
-        self, weights: str | os.PathLike[str] | None = None, device: str = "auto", optimize: bool = True
+        self,
+        weights: str | os.PathLike[str] | None = None,
+        device: str = "auto",
+        optimize: bool = True,
+        pooling: str = "gap",
+        gem_p: float = DEFAULT_GEM_P,
     ) -> None:
         dev = resolve_device(device)
+        pool = GlobalPool(pooling, gem_p)
+        self.preprocessing = replace(self.preprocessing, pooling=pooling_description(pooling, gem_p))
         if weights is not None and str(weights) == RANDOM_WEIGHTS:
             net = seeded_random_net(_build)
             self.weights_sha256 = f"random-seed{RANDOM_SEED}"
@@ -152,4 +168,4 @@ class EfficientNetLite0(TorchBackbone):
             self.weights_source = f"{source}:{path}"
         if optimize:
             optimize_efficientnet(net)
-        super().__init__(_PooledFeatures(net), dev, channels_last=optimize)
+        super().__init__(_PooledFeatures(net, pool), dev, channels_last=optimize)

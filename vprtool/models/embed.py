@@ -10,8 +10,9 @@ Images come in as RGB ``uint8`` arrays ``(H, W, 3)`` of any size. Preprocessing 
    the CPU convolution kernels prefer), convert to float32 and normalise with the ImageNet
    mean/std in one fused multiply-add.
 
-The network then runs in ``torch.inference_mode()`` and its last feature map is global-average
-pooled into one descriptor per image.
+The network then runs in ``torch.inference_mode()`` and its last feature map is pooled into
+one descriptor per image: global average (``gap``, the thesis) or GeM (``model.pooling``,
+:mod:`vprtool.models.pooling`).
 
 For inference the backbones fold every BatchNorm into the convolution before it (exact up to
 float rounding) and run channels-last; together about 1.8x faster on CPU than the plain
@@ -213,6 +214,17 @@ class TorchBackbone:
         with torch.inference_mode(), _deterministic(self.device):
             feats = self.net(self.to_tensor(batch))
         return np.ascontiguousarray(feats.float().cpu().numpy(), dtype=np.float32)
+
+    def feature_maps(self, images: Sequence[NDArray[np.uint8]]) -> NDArray[np.float32]:
+        """The last feature maps ``(B, dim, h, w)`` before pooling (``self.net.features``).
+
+        ``embed`` is the pooling of these (:mod:`vprtool.models.pooling`); a benchmark can pool
+        one stored map several ways.
+        """
+        batch = resize_batch(images, self.input_size)
+        with torch.inference_mode(), _deterministic(self.device):
+            fm = self.net.features(self.to_tensor(batch))  # type: ignore[operator]
+        return np.ascontiguousarray(fm.float().cpu().numpy(), dtype=np.float32)
 
 
 def iter_batches(items: Iterable[Any], batch_size: int) -> Iterator[list[Any]]:

@@ -20,6 +20,7 @@ import os
 import urllib.error
 import urllib.request
 from collections.abc import Mapping
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +38,7 @@ from vprtool.models.embed import (
     seeded_random_net,
     sha256_file,
 )
+from vprtool.models.pooling import DEFAULT_GEM_P, GlobalPool, check_pooling, pooling_description
 
 # IMAGENET1K_V1 is what ``pretrained=True`` gave (the thesis era); V2 is torchvision's newer default.
 RESNET50_URLS = {
@@ -115,10 +117,14 @@ class ResNet50Net(nn.Module):
         layers += [Bottleneck(self.inplanes, planes) for _ in range(1, blocks)]
         return nn.Sequential(*layers)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def features(self, x: torch.Tensor) -> torch.Tensor:
+        """The last feature map (``layer4``, ``(B, 2048, H/32, W/32)``) before pooling."""
         x = self.maxpool(self.relu(self.bn1(self.conv1(x))))
-        x = self.layer4(self.layer3(self.layer2(self.layer1(x))))
-        x = torch.flatten(self.avgpool(x), 1)
+        out: torch.Tensor = self.layer4(self.layer3(self.layer2(self.layer1(x))))
+        return out
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        x = torch.flatten(self.avgpool(self.features(x)), 1)
         logits: torch.Tensor = self.fc(x)
         return logits
 
@@ -290,6 +296,7 @@ class ResNet50(TorchBackbone):
 
     ``optimize`` (default) folds BatchNorm into the convolutions and runs channels-last;
     ``optimize=False`` keeps the plain torchvision-layout module (same numbers up to rounding).
+    ``pooling``: ``gap`` (torchvision's average pool, the thesis) | ``gem`` (exponent ``gem_p``).
     """
 
     name = "resnet50"
@@ -297,9 +304,16 @@ class ResNet50(TorchBackbone):
     preprocessing = Preprocessing(input_size=(224, 224))
 
     def __init__(
-        self, weights: str | os.PathLike[str] | None = None, device: str = "auto", optimize: bool = True
+        self,
+        weights: str | os.PathLike[str] | None = None,
+        device: str = "auto",
+        optimize: bool = True,
+        pooling: str = "gap",
+        gem_p: float = DEFAULT_GEM_P,
     ) -> None:
         dev = resolve_device(device)
+        check_pooling(pooling, gem_p)
+        self.preprocessing = replace(self.preprocessing, pooling=pooling_description(pooling, gem_p))
         if weights is not None and str(weights) == RANDOM_WEIGHTS:
             net = seeded_random_net(ResNet50Net)
             self.weights_sha256 = f"random-seed{RANDOM_SEED}"
@@ -317,6 +331,8 @@ class ResNet50(TorchBackbone):
             self.weights_sha256 = sha
             self.weights_source = f"{source}:{path}"
         net.fc = nn.Identity()  # classifier removed: forward gives the pooled 2048-D vector
+        if pooling == "gem":
+            net.avgpool = GlobalPool(pooling, gem_p)  # type: ignore[assignment]
         if optimize:
             optimize_resnet(net)
         super().__init__(net, dev, channels_last=optimize)

@@ -289,6 +289,8 @@ def _recipe(bag_path: Path, cfg: Config) -> dict[str, Any]:
             "backbone": cfg.model.backbone,
             "weights": str(Path(weights).expanduser().resolve()) if weights else None,
             "dtype": cfg.model.dtype,
+            # Only when not the default, so databases built before GeM keep their recipe.
+            **({"pooling": f"gem p={cfg.model.gem_p:g}"} if cfg.model.pooling == "gem" else {}),
         },
     }
 
@@ -336,6 +338,17 @@ def _seed_cache_from(out_dir: Path, cache: EmbeddingCache) -> int:
     for i in range(db.n):
         cache.seed(cache.key(db.image_path(i).read_bytes()), np.asarray(db.descriptors[i], dtype=np.float32))
     return db.n
+
+
+def _whitening_arrays(matrix: NDArray[np.float32]) -> dict[str, NDArray[np.float64]] | None:
+    """PCA-whitening fitted on the database descriptors (all axes; ``retrieval.whiten_dim`` and
+    ``whiten_power`` are applied at search time), or None for fewer than two distinct rows."""
+    from vprtool.core.whitening import fit_whitening
+
+    try:
+        return fit_whitening(matrix).to_arrays()
+    except ValueError:
+        return None
 
 
 # --------------------------------------------------------------------------- main
@@ -386,7 +399,7 @@ def build_db(
             )
 
         t0 = time.perf_counter()
-        backbone = load_backbone(m.backbone, m.weights, m.device)
+        backbone = load_backbone(m.backbone, m.weights, m.device, pooling=m.pooling, gem_p=m.gem_p)
         sec["model"] = time.perf_counter() - t0
         res.dim = int(backbone.dim)
 
@@ -512,7 +525,7 @@ def build_db(
             }
             assert writer.tmp is not None
             (writer.tmp / "config.yaml").write_text(config_to_yaml(cfg))
-            writer.finish(matrix, meta, m.dtype)
+            writer.finish(matrix, meta, m.dtype, whitening=_whitening_arrays(matrix))
         cache.clear()
         sec["write"] = time.perf_counter() - t0
         report("write", 1, 1)

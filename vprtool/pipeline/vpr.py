@@ -20,6 +20,7 @@ from vprtool.config import Config
 from vprtool.core.clustering import Hypothesis, cluster_matches, hypotheses_default, initial_pose_thesis
 from vprtool.core.retrieval import Index, Matches
 from vprtool.core.scan import OdomAt
+from vprtool.core.whitening import PcaWhitening, fit_whitening
 from vprtool.errors import ConfigError, RunError
 
 
@@ -30,6 +31,9 @@ class VprContext:
     db: Any
     index: Index
     backbone: Any
+    whitening: PcaWhitening | None = None  # applied to the queries when retrieval.whitening
+    reranker: Any = None  # vprtool.models.rerank.Reranker when retrieval.rerank is orb | sift
+    descriptors: NDArray[np.float32] | None = None  # the searched (whitened) database rows
 
 
 @dataclass
@@ -50,11 +54,18 @@ def load_vpr(db_dir: Path, cfg: Config) -> VprContext:
     """The database at ``db_dir``, its search index and the backbone that built it."""
     from vprtool.io.database import load_database
     from vprtool.models import load_backbone
+    from vprtool.models.pooling import parse_pooling
 
     db = load_database(db_dir)
     meta = db.meta
+    # Queries are pooled the way the database was (meta.json), whatever model.pooling says now.
+    pooling, gem_p = parse_pooling((meta.get("preprocessing") or {}).get("pooling"))
     backbone = load_backbone(
-        meta["backbone"], weights=cfg.model.weights or meta.get("weights_path"), device=cfg.model.device
+        meta["backbone"],
+        weights=cfg.model.weights or meta.get("weights_path"),
+        device=cfg.model.device,
+        pooling=pooling,
+        gem_p=gem_p,
     )
     want = meta.get("weights_sha256")
     if want and backbone.weights_sha256 != want:
@@ -63,10 +74,43 @@ def load_vpr(db_dir: Path, cfg: Config) -> VprContext:
             f"but the loaded weights are {backbone.weights_sha256[:12]}…: pass the same --set model.weights=FILE "
             "or rebuild the database"
         )
-    index = Index(
-        np.asarray(db.descriptors, dtype=np.float32), metric=cfg.retrieval.metric, dim=None, exact=True
+    r = cfg.retrieval
+    whitening = database_whitening(db) if r.whitening else None
+    descriptors = np.asarray(db.descriptors, dtype=np.float32)
+    if whitening is not None:
+        descriptors = whitening.transform(descriptors, r.whiten_dim, r.whiten_power)
+    index = Index(descriptors, metric=r.metric, dim=None, exact=True)
+    reranker = None
+    if r.rerank != "none":
+        from vprtool.models.rerank import Reranker
+
+        reranker = Reranker(
+            db.read_rgb,
+            r.rerank,
+            r.rerank_geometry,
+            r.rerank_min_inliers,
+            r.rerank_ratio,
+            r.rerank_threshold_px,
+            weight=r.rerank_weight,
+        )
+    return VprContext(
+        db=db, index=index, backbone=backbone, whitening=whitening, reranker=reranker, descriptors=descriptors
     )
-    return VprContext(db=db, index=index, backbone=backbone)
+
+
+def database_whitening(db: Any) -> PcaWhitening:
+    """The database's PCA-whitening: its ``whitening.npz``, else fitted on its descriptors now
+    (databases built before whitening, or sparsified ones). ConfigError when it cannot be."""
+    try:
+        if db.whitening is not None:
+            w = PcaWhitening.from_arrays(**db.whitening)
+            if w.in_dim == db.dim:
+                return w
+        return fit_whitening(np.asarray(db.descriptors, dtype=np.float64))
+    except ValueError as e:
+        raise ConfigError(
+            f"database {db.path}: no whitening can be fitted ({e}); use --set retrieval.whitening=false"
+        ) from None
 
 
 def query_images(
@@ -93,7 +137,9 @@ def vpr_stage(
 ) -> VprStage:
     """Query images of the spin → embeddings → top-N matches → DBSCAN → hypotheses at
     ``t_ref``; the seconds of each stage in ``timings`` (query_images_s, embed_s,
-    retrieval_s, cluster_s)."""
+    retrieval_s, rerank_s when re-ranking, cluster_s). With ``retrieval.whitening`` the query
+    descriptors are whitened like the database's; with ``retrieval.rerank`` the top
+    ``rerank_top`` candidates per query are re-ranked by local features and the best ``top_n`` kept."""
     timings: dict[str, float] = {}
     clock = time.perf_counter()
 
@@ -109,10 +155,19 @@ def vpr_stage(
             f"{bag.path}: no decodable image on {image_topic} during the spin; check --image-topic"
         )
     lap("query_images_s")
-    desc = ctx.backbone.embed(q_imgs)
+    desc = np.asarray(ctx.backbone.embed(q_imgs), dtype=np.float32)
     lap("embed_s")
-    matches = ctx.index.search(np.asarray(desc, dtype=np.float32), cfg.retrieval.top_n)
+    r = cfg.retrieval
+    if ctx.whitening is not None:
+        desc = ctx.whitening.transform(desc, r.whiten_dim, r.whiten_power)
+    k = max(r.top_n, r.rerank_top) if ctx.reranker is not None else r.top_n
+    matches = ctx.index.search(desc, k)
     lap("retrieval_s")
+    if ctx.reranker is not None:
+        from vprtool.models.rerank import rerank_matches
+
+        matches, _ = rerank_matches(ctx.reranker, matches, q_imgs, r.top_n, desc, ctx.descriptors)
+        lap("rerank_s")
     matched = np.asarray(ctx.db.poses, dtype=np.float64)[matches.db_idx]
     c = cfg.cluster
     result = cluster_matches(
