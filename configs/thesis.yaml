@@ -6,11 +6,14 @@ database:
   rate_hz: 5.0          # images captured at 5 Hz while mapping
 model:
   backbone: resnet50    # global average pool, 2048-D
+  pooling: gap
 query:
   rate_hz: 2.5          # 18 images per turn at 1 rad/s
 retrieval:
   metric: euclidean
   top_n: 5
+  whitening: false      # raw descriptors
+  rerank: none          # no local-feature re-rank
 cluster:
   mode: thesis          # centroid of the largest cluster; yaw = circular mean of matched yaws
   eps: 0.9              # m

@@ -401,3 +401,29 @@ def test_rich_progress_object_is_accepted(bag: tuple[Path, dict[int, bytes]], tm
         build_db(path, tmp_path / "db", cfg(), progress=prog)
         names = {t.description for t in prog.tasks}
     assert {"extract", "embed", "write"} <= names
+
+
+def test_whitening_is_fitted_saved_and_applied(bag: tuple[Path, dict[int, bytes]], tmp_path: Path) -> None:
+    from vprtool.core.whitening import fit_whitening
+    from vprtool.pipeline.vpr import load_vpr
+
+    path, _ = bag
+    build_db(path, tmp_path / "db", cfg())
+    assert (tmp_path / "db" / "whitening.npz").is_file()
+    db = load_database(tmp_path / "db")
+    assert db.whitening is not None
+    want = fit_whitening(db.descriptors)
+    np.testing.assert_allclose(db.whitening["eigenvalues"], want.eigenvalues, rtol=1e-6)
+    c = cfg()
+    c.retrieval.whitening, c.retrieval.whiten_dim, c.retrieval.rerank = True, 8, "orb"
+    ctx = load_vpr(tmp_path / "db", c)
+    assert ctx.descriptors is not None and ctx.descriptors.shape == (db.n, 8)
+    np.testing.assert_allclose(ctx.descriptors, want.transform(db.descriptors, 8), atol=1e-5)
+    assert ctx.reranker is not None and ctx.reranker.extract.kind == "orb"
+    # a database without the file (older, or sparsified) is whitened by a fit made on load
+    (tmp_path / "db" / "whitening.npz").unlink()
+    ctx2 = load_vpr(tmp_path / "db", c)
+    np.testing.assert_allclose(ctx2.descriptors, ctx.descriptors, atol=1e-5)
+    # the tiny plug-in backbone knows nothing of pooling: GeM is refused with a hint
+    with pytest.raises(ModelError, match="offers no model.pooling=gem"):
+        build_db(path, tmp_path / "db2", cfg(pooling="gem"))

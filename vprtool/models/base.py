@@ -9,6 +9,7 @@ when missing.
 
 from __future__ import annotations
 
+import inspect
 import os
 from collections.abc import Sequence
 from typing import Any, Protocol, runtime_checkable
@@ -76,5 +77,11 @@ def load_backbone(
     cls = BACKBONES.get(name)
     if cls is None:
         raise ModelError(f"unknown backbone '{name}'; choose one of: {', '.join(BACKBONES)}")
-    bb: Backbone = cls(weights=weights, device=device, pooling=pooling, gem_p=gem_p)
+    if pooling == "gap":
+        # Plug-in backbones need not know about pooling: the default passes nothing.
+        bb: Backbone = cls(weights=weights, device=device)
+    elif "pooling" not in inspect.signature(cls).parameters:
+        raise ModelError(f"backbone '{name}' offers no model.pooling={pooling}; use --set model.pooling=gap")
+    else:
+        bb = cls(weights=weights, device=device, pooling=pooling, gem_p=gem_p)
     return bb
