@@ -198,7 +198,7 @@ def part_sim(bb: Any, quick: bool, rcfg: Any, weight: float, db_dir: Path | None
     from vprtool.pipeline.vpr import query_images
 
     trials = 1 if smoke() else 3 if quick else 5
-    manifest, _ = sim_dataset("lab", 0, trials, "both", 30 if smoke() else None)
+    manifest, _ = sim_dataset("lab", 0, trials, "both", 2 if smoke() else None)
     cfg = load_config("default", ["database.rate_hz=1.0"] if smoke() else [])
     if db_dir is None:
         db_dir, _, _ = sim_database(manifest, cfg)

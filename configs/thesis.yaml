@@ -7,6 +7,7 @@ database:
 model:
   backbone: resnet50    # global average pool, 2048-D
   pooling: gap
+  runtime: torch        # the reference computation (eager torch); onnx gives the same descriptors faster
 query:
   rate_hz: 2.5          # 18 images per turn at 1 rad/s
 retrieval:
@@ -14,6 +15,7 @@ retrieval:
   top_n: 5
   whitening: false      # raw descriptors
   rerank: none          # no local-feature re-rank
+  backend: numpy        # exact brute force, as the thesis
 cluster:
   mode: thesis          # centroid of the largest cluster; yaw = circular mean of matched yaws
   eps: 0.9              # m

@@ -30,6 +30,8 @@ SimEnv = Literal["static", "dynamic", "both"]
 BagFormat = Literal["mcap", "sqlite3", "ros1"]
 GtFormat = Literal["timestamped", "vicon-tracker"]
 Pooling = Literal["gap", "gem"]
+Runtime = Literal["torch", "onnx", "openvino"]
+Backend = Literal["auto", "numpy", "faiss"]
 Rerank = Literal["none", "orb", "sift"]
 RerankGeometry = Literal["homography", "fundamental"]
 
@@ -70,6 +72,7 @@ class ModelConfig:
     dtype: DescriptorDtype = "float32"  # descriptor storage: float32 | float16
     pooling: Pooling = "gap"  # last feature map → descriptor: gap (thesis) | gem (generalised mean)
     gem_p: float = num(3.0, 1.0, 16.0)  # GeM exponent (1 = average, large = max), fixed, not learned
+    runtime: Runtime = "onnx"  # torch (eager) | onnx (ONNX Runtime, measured fastest) | openvino
 
 
 @dataclass
@@ -100,6 +103,8 @@ class RetrievalConfig:
     rerank_ratio: float = num(0.8, 0.0, 1.0, open_lo=True)  # Lowe ratio test on local matches
     rerank_threshold_px: float = num(4.0, 0.0, open_lo=True)  # RANSAC reprojection threshold, px
     rerank_weight: float = num(0.0, 0.0)  # > 0: rank by cosine + weight * inliers (0: verified first)
+    backend: Backend = "auto"  # auto (by database size) | numpy | faiss (pip extra faiss)
+    faiss_min_rows: int = num(2_000_000, 1)  # auto: faiss (when installed) from this many database rows
 
 
 @dataclass

@@ -3,6 +3,8 @@ pool their own feature maps with it, and the choice is recorded and checked."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -46,19 +48,20 @@ def test_numpy_twin_matches_the_module() -> None:
 def test_backbone_pools_its_feature_map_and_records_it() -> None:
     rng = np.random.default_rng(0)
     imgs = [rng.integers(0, 256, (60, 80, 3), dtype=np.uint8) for _ in range(2)]
-    gap = load_backbone("efficientnet-lite0", weights="random", device="cpu")
     gem = load_backbone("efficientnet-lite0", weights="random", device="cpu", pooling="gem", gem_p=3.0)
     fm = gem.feature_maps(imgs)
     assert fm.shape == (2, 1280, 7, 7)
-    np.testing.assert_allclose(gem.embed(imgs), pool_numpy(fm, "gem", 3.0), rtol=1e-4, atol=1e-6)
-    np.testing.assert_allclose(gap.embed(imgs), pool_numpy(fm, "gap"), rtol=1e-4, atol=1e-6)
-    assert not np.allclose(gem.embed(imgs), gap.embed(imgs), rtol=1e-3)
+    e_gem = gem.embed(imgs)
+    np.testing.assert_allclose(e_gem, pool_numpy(fm, "gem", 3.0), rtol=1e-4, atol=1e-6)
     d = gem.describe()["preprocessing"]["pooling"]
     assert d == pooling_description("gem", 3.0) and parse_pooling(d) == ("gem", 3.0)
-    assert parse_pooling(gap.describe()["preprocessing"]["pooling"])[0] == "gap"
-    assert parse_pooling(None)[0] == "gap"  # databases from before GeM
     # the class attribute is untouched: other instances keep average pooling
     assert parse_pooling(type(gem).preprocessing.pooling)[0] == "gap"
+    assert parse_pooling(None)[0] == "gap"  # databases from before GeM
+    gem.net.pool = GlobalPool("gap")  # the same network with the thesis pooling
+    e_gap = gem.embed(imgs)
+    np.testing.assert_allclose(e_gap, pool_numpy(fm, "gap"), rtol=1e-4, atol=1e-6)
+    assert np.all(e_gem >= e_gap - 1e-6) and not np.allclose(e_gem, e_gap, rtol=1e-3)
 
 
 def test_resnet_gem_replaces_the_average_pool() -> None:
@@ -81,3 +84,21 @@ def test_bad_pooling_is_refused() -> None:
         load_config(None, ["model.gem_p=20"])
     cfg = load_config("thesis")
     assert cfg.model.pooling == "gap" and not cfg.retrieval.whitening and cfg.retrieval.rerank == "none"
+
+
+def test_gem_survives_the_onnx_export(tmp_path: Path) -> None:
+    pytest.importorskip("onnxruntime")
+    from dataclasses import replace
+
+    from vprtool.models.runtime import export_key
+
+    rng = np.random.default_rng(2)
+    imgs = [rng.integers(0, 256, (60, 80, 3), dtype=np.uint8) for _ in range(2)]
+    eager = load_backbone("efficientnet-lite0", weights="random", device="cpu", pooling="gem", gem_p=3.0)
+    onnx = load_backbone("efficientnet-lite0", "random", "cpu", "onnx", tmp_path, pooling="gem", gem_p=3.0)
+    np.testing.assert_allclose(onnx.embed(imgs), eager.embed(imgs), rtol=1e-3, atol=1e-5)
+    assert onnx.describe()["preprocessing"]["pooling"] == pooling_description("gem", 3.0)
+    # the export cache tells the pools apart: a GAP graph is never reused for GeM
+    key = export_key(eager)
+    eager.preprocessing = replace(eager.preprocessing, pooling=pooling_description("gap"))
+    assert export_key(eager) != key

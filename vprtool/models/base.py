@@ -12,6 +12,7 @@ from __future__ import annotations
 import inspect
 import os
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -22,8 +23,9 @@ from vprtool.models.efficientnet import EfficientNetLite0
 from vprtool.models.embed import RANDOM_WEIGHTS, Preprocessing
 from vprtool.models.pooling import DEFAULT_GEM_P
 from vprtool.models.resnet import ResNet50
+from vprtool.models.runtime import RUNTIMES, compile_backbone
 
-__all__ = ["BACKBONES", "RANDOM_WEIGHTS", "Backbone", "Preprocessing", "load_backbone"]
+__all__ = ["BACKBONES", "RANDOM_WEIGHTS", "RUNTIMES", "Backbone", "Preprocessing", "load_backbone"]
 
 
 @runtime_checkable
@@ -60,14 +62,21 @@ def load_backbone(
     name: str,
     weights: str | os.PathLike[str] | None = None,
     device: str = "auto",
+    runtime: str = "torch",
+    cache: str | os.PathLike[str] | None = None,
     *,
     pooling: str = "gap",
     gem_p: float = DEFAULT_GEM_P,
 ) -> Backbone:
     """Instantiate backbone ``name`` with its weights on ``device`` (``auto`` | ``cpu`` | ``cuda``).
 
+    ``runtime``: ``torch`` (eager), ``onnx`` (ONNX Runtime) or ``openvino``: see
+    :mod:`vprtool.models.runtime`; the compiled ones export the checked torch module once and
+    cache the file under ``cache`` (default :func:`vprtool.models.runtime.cache_dir`).
+
     ``pooling``: ``gap`` (global average, the thesis) or ``gem`` (generalised mean with
-    exponent ``gem_p``) of the last feature map; see :mod:`vprtool.models.pooling`.
+    exponent ``gem_p``) of the last feature map; see :mod:`vprtool.models.pooling`. It is part
+    of the exported graph, so every runtime pools the same way.
 
     ``weights``: a weights file; None = the backbone's default source (resnet50: torch hub cache,
     then the torchvision URL; efficientnet-lite0: the packaged offline weights);
@@ -77,11 +86,14 @@ def load_backbone(
     cls = BACKBONES.get(name)
     if cls is None:
         raise ModelError(f"unknown backbone '{name}'; choose one of: {', '.join(BACKBONES)}")
+    if (runtime or "torch").lower() not in RUNTIMES:
+        raise ModelError(f"unknown model.runtime '{runtime}': use one of {', '.join(RUNTIMES)}")
     if pooling == "gap":
         # Plug-in backbones need not know about pooling: the default passes nothing.
-        bb: Backbone = cls(weights=weights, device=device)
+        torch_bb = cls(weights=weights, device=device)
     elif "pooling" not in inspect.signature(cls).parameters:
         raise ModelError(f"backbone '{name}' offers no model.pooling={pooling}; use --set model.pooling=gap")
     else:
-        bb = cls(weights=weights, device=device, pooling=pooling, gem_p=gem_p)
+        torch_bb = cls(weights=weights, device=device, pooling=pooling, gem_p=gem_p)
+    bb: Backbone = compile_backbone(torch_bb, runtime, Path(cache) if cache is not None else None)
     return bb

@@ -399,7 +399,7 @@ def build_db(
             )
 
         t0 = time.perf_counter()
-        backbone = load_backbone(m.backbone, m.weights, m.device, pooling=m.pooling, gem_p=m.gem_p)
+        backbone = load_backbone(m.backbone, m.weights, m.device, m.runtime, pooling=m.pooling, gem_p=m.gem_p)
         sec["model"] = time.perf_counter() - t0
         res.dim = int(backbone.dim)
 

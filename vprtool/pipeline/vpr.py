@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from vprtool.config import Config
 from vprtool.core.clustering import Hypothesis, cluster_matches, hypotheses_default, initial_pose_thesis
-from vprtool.core.retrieval import Index, Matches
+from vprtool.core.retrieval import Index, Matches, make_index
 from vprtool.core.scan import OdomAt
 from vprtool.core.whitening import PcaWhitening, fit_whitening
 from vprtool.errors import ConfigError, RunError
@@ -64,6 +64,7 @@ def load_vpr(db_dir: Path, cfg: Config) -> VprContext:
         meta["backbone"],
         weights=cfg.model.weights or meta.get("weights_path"),
         device=cfg.model.device,
+        runtime=cfg.model.runtime,
         pooling=pooling,
         gem_p=gem_p,
     )
@@ -79,7 +80,7 @@ def load_vpr(db_dir: Path, cfg: Config) -> VprContext:
     descriptors = np.asarray(db.descriptors, dtype=np.float32)
     if whitening is not None:
         descriptors = whitening.transform(descriptors, r.whiten_dim, r.whiten_power)
-    index = Index(descriptors, metric=r.metric, dim=None, exact=True)
+    index = make_index(descriptors, r.metric, r.backend, r.faiss_min_rows)
     reranker = None
     if r.rerank != "none":
         from vprtool.models.rerank import Reranker
