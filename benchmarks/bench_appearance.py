@@ -69,17 +69,43 @@ def variants(quick: bool, weight: float) -> list[dict[str, Any]]:
         {"name": "gem_wh", "pool": "gem", "wh": True},
         {"name": "gap_wh", "pool": "gap", "wh": True},
     ]
+    by = {v["name"]: v for v in base}
     rr: list[dict[str, Any]] = []
     kinds = ("sift",) if quick else ("sift", "orb")
     tops = (10,) if quick else (10, 20)
-    for b in ("gap", "gem_wh") if not quick else ("gap",):
-        src = next(v for v in base if v["name"] == b)
-        for kind in kinds:
-            for top in tops:
-                for w in (0.0, weight):
-                    tag = f"{b}_{kind}{top}{'f' if w > 0 else ''}"
-                    rr.append({**src, "name": tag, "rerank": kind, "top": top, "weight": w})
+    for kind in kinds:
+        for top in tops:
+            for w in (0.0, weight):
+                tag = f"gap_{kind}{top}{'f' if w > 0 else ''}"
+                rr.append({**by["gap"], "name": tag, "rerank": kind, "top": top, "weight": w})
+    if not quick:
+        for b in ("gem", "gem_wh"):
+            rr.append({**by[b], "name": f"{b}_sift20f", "rerank": "sift", "top": 20, "weight": weight})
     return base + rr
+
+
+class MemoReranker(Reranker):
+    """A :class:`Reranker` that remembers each (query image, candidate) inlier count, shared by
+    the variants of one kind: only the orderings differ between them, not the geometry."""
+
+    memo: dict[tuple[int, int], int]
+    stats: dict[str, float]  # seconds spent computing pairs, pairs computed (shared too)
+
+    def inliers(self, query: Any, candidates: Any) -> np.ndarray:
+        cand = np.asarray(candidates, dtype=np.int64)
+        todo = [int(c) for c in cand if (id(query), int(c)) not in self.memo]
+        if todo:
+            t = time.perf_counter()
+            got = super().inliers(query, np.asarray(todo, dtype=np.int64))
+            self.stats["s"] += time.perf_counter() - t
+            self.stats["pairs"] += len(todo)
+            for c, n in zip(todo, got.tolist(), strict=True):
+                self.memo[(id(query), c)] = int(n)
+        return np.array([self.memo[(id(query), int(c))] for c in cand], dtype=np.int64)
+
+    def pair_s(self) -> float:
+        """Mean seconds per (query, candidate) pair: query keypoints, matching, RANSAC."""
+        return self.stats["s"] / max(1.0, self.stats["pairs"])
 
 
 def run_variant(
@@ -89,7 +115,7 @@ def run_variant(
     db_image: Callable[[int], np.ndarray],
     q_images: Sequence[np.ndarray],
     rcfg: Any,
-    rerankers: dict[tuple[str, float], Reranker],
+    rerankers: dict[tuple[str, float], MemoReranker],
 ) -> tuple[np.ndarray, float]:
     """Ranked database indices ``(q, >= 10)`` of one variant and its seconds per query
     (without the network's forward pass)."""
@@ -111,7 +137,10 @@ def run_variant(
         rr = rerankers[key]
         top = min(k, v["top"])
         head = Matches(*(np.asarray(a)[m.rank < top] for a in (m.query_idx, m.db_idx, m.distance, m.rank)))
+        t_rr = time.perf_counter()
         new, _ = rerank_matches(rr, head, list(q_images), top, q, db)
+        # Memoised pairs cost nothing here: charge every pair at the measured mean instead.
+        t -= top * len(q_images) * rr.pair_s() - (time.perf_counter() - t_rr)
         ranked_head = new.db_idx.reshape(len(q_images), top)
         rest = m.db_idx.reshape(len(q_images), k)[:, top:]
         ranked = np.concatenate([ranked_head, rest], axis=1)
@@ -122,12 +151,12 @@ def run_variant(
 
 def make_rerankers(
     db_image: Callable[[int], np.ndarray], n_db: int, rcfg: Any, weight: float
-) -> tuple[dict[tuple[str, float], Reranker], dict[str, float]]:
+) -> tuple[dict[tuple[str, float], MemoReranker], dict[str, float]]:
     """Re-rankers by (kind, weight) sharing one warm keypoint cache per kind; seconds per DB image."""
-    out: dict[tuple[str, float], Reranker] = {}
+    out: dict[tuple[str, float], MemoReranker] = {}
     per_img: dict[str, float] = {}
     for kind in ("sift", "orb"):
-        first = Reranker(
+        first = MemoReranker(
             db_image,
             kind,
             rcfg.rerank_geometry,
@@ -139,8 +168,10 @@ def make_rerankers(
         for i in range(n_db):
             first.db_features(i)
         per_img[kind] = (time.perf_counter() - t) / max(1, n_db)
+        first.memo = {}
+        first.stats = {"s": 0.0, "pairs": 0.0}
         for w in (0.0, weight):
-            r = Reranker(
+            r = MemoReranker(
                 db_image,
                 kind,
                 rcfg.rerank_geometry,
@@ -150,6 +181,8 @@ def make_rerankers(
                 weight=w,
             )
             r._cache = first._cache  # same keypoints: computed once
+            r.memo = first.memo
+            r.stats = first.stats
             out[(kind, w)] = r
     return out, per_img
 
