@@ -264,7 +264,9 @@ def part_sim(bb: Any, quick: bool, rcfg: Any, weight: float, db_dir: Path | None
     )
     print(f"{'variant':18s} {'R@1':>6s} {'ms/query':>9s}")
     lines = []
-    for v in variants(True, weight):
+    # the pooling/whitening variants and the fused SIFT re-rank of the top 20 (default.yaml's)
+    chosen = [v for v in variants(False, weight) if "rerank" not in v or v["name"].endswith("sift20f")]
+    for v in chosen:
         ranked, s = run_variant(v, fm_db, fm_q, lambda i: db_imgs[i], q_imgs, rcfg, rerankers)
         top1 = db.poses[ranked[:, 0]]
         ok = (np.hypot(*(top1[:, :2] - poses[:, :2]).T) <= SIM_DIST_M) & (
