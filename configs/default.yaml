@@ -8,9 +8,12 @@ retrieval:
   top_n: 5
   # Appearance evidence (benchmarks/bench_appearance.py, Corridor recall@1 %): GAP 68.5,
   # GeM 60.4, + whitening 30.6 (both worse on a 111-image database: kept off); GAP + SIFT
-  # re-rank of the top 20, fused with the cosine: 86.5.
+  # re-rank of the top 20, fused with the cosine: 86.5. The re-rank is off by default for its
+  # cost: one relocalization (18 queries x 20 candidates) takes 3.0 s more with the database
+  # keypoints cached, 24.6 s more from cold (2 loaded cores). --set retrieval.rerank=sift
+  # turns it on with the settings below.
   whitening: false
-  rerank: sift                 # SIFT keypoints, RANSAC homography inliers on the top candidates
+  rerank: none                 # sift: SIFT keypoints, RANSAC homography inliers on the top candidates
   rerank_top: 20
   rerank_ratio: 0.9
   rerank_threshold_px: 6.0

@@ -428,3 +428,41 @@ def test_whitening_is_fitted_saved_and_applied(bag: tuple[Path, dict[int, bytes]
     # the tiny plug-in backbone knows nothing of pooling: GeM is refused with a hint
     with pytest.raises(ModelError, match="offers no model.pooling=gem"):
         build_db(path, tmp_path / "db2", cfg(pooling="gem"))
+
+
+def test_vpr_stage_reranks_and_keeps_top_n(bag: tuple[Path, dict[int, bytes]], tmp_path: Path) -> None:
+    from vprtool.pipeline.vpr import load_vpr, vpr_stage
+
+    path, _ = bag
+    build_db(path, tmp_path / "db", cfg())
+    db = load_database(tmp_path / "db")
+    frames = [0, 5, 10, 15]
+
+    class FakeBag:
+        path = Path("fake")
+
+        def messages(self, topics: list[str], start_ns: int, end_ns: int) -> object:
+            for k, i in enumerate(frames):
+                yield topics[0], start_ns + k * 400_000_000, Image(0, "cam", db.read_rgb(i))
+
+    c = cfg()
+    c.query.rate_hz = 2.5
+    c.retrieval.top_n, c.retrieval.metric = 3, "cosine"
+    c.cluster.min_samples = 2
+    plain = vpr_stage(load_vpr(tmp_path / "db", c), FakeBag(), "/cam", 0, 2_000_000_000, None, c)  # type: ignore[arg-type]
+    assert plain.matches.as_table()[:, 0].tolist() == frames  # a database image finds itself
+    c.retrieval.rerank, c.retrieval.rerank_top, c.retrieval.rerank_min_inliers = "sift", 8, 12
+    ctx = load_vpr(tmp_path / "db", c)
+    deep = ctx.index.search(ctx.descriptors[frames], 8).as_table()  # type: ignore[index]
+    # Geometry is tested in tests/models/test_rerank.py; here the wiring: pretend only the
+    # 8th global candidate of each query is verified (20 inliers).
+    ctx.reranker.inliers = lambda q, cand: np.array(
+        [20 if j == len(cand) - 1 else 0 for j in range(len(cand))]
+    )
+    ranked = vpr_stage(ctx, FakeBag(), "/cam", 0, 2_000_000_000, None, c)  # type: ignore[arg-type]
+    table = ranked.matches.as_table()
+    assert (
+        table.shape == (len(frames), 3) and "rerank_s" in ranked.timings and "rerank_s" not in plain.timings
+    )
+    assert table[:, 0].tolist() == deep[:, 7].tolist()  # the verified one moved up from 8th
+    assert table[:, 1:].tolist() == deep[:, :2].tolist()  # then the global order, cut to top_n
