@@ -9,6 +9,7 @@ when missing.
 
 from __future__ import annotations
 
+import inspect
 import os
 from collections.abc import Sequence
 from pathlib import Path
@@ -20,6 +21,7 @@ from numpy.typing import NDArray
 from vprtool.errors import ModelError
 from vprtool.models.efficientnet import EfficientNetLite0
 from vprtool.models.embed import RANDOM_WEIGHTS, Preprocessing
+from vprtool.models.pooling import DEFAULT_GEM_P
 from vprtool.models.resnet import ResNet50
 from vprtool.models.runtime import RUNTIMES, compile_backbone
 
@@ -62,12 +64,19 @@ def load_backbone(
     device: str = "auto",
     runtime: str = "torch",
     cache: str | os.PathLike[str] | None = None,
+    *,
+    pooling: str = "gap",
+    gem_p: float = DEFAULT_GEM_P,
 ) -> Backbone:
     """Instantiate backbone ``name`` with its weights on ``device`` (``auto`` | ``cpu`` | ``cuda``).
 
     ``runtime``: ``torch`` (eager), ``onnx`` (ONNX Runtime) or ``openvino``: see
     :mod:`vprtool.models.runtime`; the compiled ones export the checked torch module once and
     cache the file under ``cache`` (default :func:`vprtool.models.runtime.cache_dir`).
+
+    ``pooling``: ``gap`` (global average, the thesis) or ``gem`` (generalised mean with
+    exponent ``gem_p``) of the last feature map; see :mod:`vprtool.models.pooling`. It is part
+    of the exported graph, so every runtime pools the same way.
 
     ``weights``: a weights file; None = the backbone's default source (resnet50: torch hub cache,
     then the torchvision URL; efficientnet-lite0: the packaged offline weights);
@@ -79,7 +88,12 @@ def load_backbone(
         raise ModelError(f"unknown backbone '{name}'; choose one of: {', '.join(BACKBONES)}")
     if (runtime or "torch").lower() not in RUNTIMES:
         raise ModelError(f"unknown model.runtime '{runtime}': use one of {', '.join(RUNTIMES)}")
-    bb: Backbone = compile_backbone(
-        cls(weights=weights, device=device), runtime, Path(cache) if cache is not None else None
-    )
+    if pooling == "gap":
+        # Plug-in backbones need not know about pooling: the default passes nothing.
+        torch_bb = cls(weights=weights, device=device)
+    elif "pooling" not in inspect.signature(cls).parameters:
+        raise ModelError(f"backbone '{name}' offers no model.pooling={pooling}; use --set model.pooling=gap")
+    else:
+        torch_bb = cls(weights=weights, device=device, pooling=pooling, gem_p=gem_p)
+    bb: Backbone = compile_backbone(torch_bb, runtime, Path(cache) if cache is not None else None)
     return bb

@@ -89,6 +89,7 @@ def export_key(bb: TorchBackbone) -> str:
         "input_size": list(pre.input_size),
         "mean": list(pre.mean),
         "std": list(pre.std),
+        "pooling": pre.pooling,  # GAP / GeM p: part of the graph
         "torch": torch.__version__,
         "export_version": EXPORT_VERSION,
         "opset": OPSET,

@@ -456,7 +456,8 @@ def relocalize_bag(
             spin = {
                 "query_t_ns": stage.query_t_ns,
                 "query_desc": stage.query_desc,
-                "db_desc": np.asarray(vpr.db.descriptors, dtype=np.float32),
+                # the rows retrieval searched (whitened like the queries when retrieval.whitening)
+                "db_desc": vpr.descriptors if vpr.descriptors is not None else np.asarray(vpr.db.descriptors),
                 "db_poses": np.asarray(vpr.db.poses, dtype=np.float64),
                 "metric": cfg.retrieval.metric,
             }

@@ -20,6 +20,7 @@ from vprtool.config import Config
 from vprtool.core.clustering import Hypothesis, cluster_matches, hypotheses_default, initial_pose_thesis
 from vprtool.core.retrieval import Index, Matches, make_index
 from vprtool.core.scan import OdomAt
+from vprtool.core.whitening import PcaWhitening, fit_whitening
 from vprtool.errors import ConfigError, RunError
 
 
@@ -30,6 +31,9 @@ class VprContext:
     db: Any
     index: Index
     backbone: Any
+    whitening: PcaWhitening | None = None  # applied to the queries when retrieval.whitening
+    reranker: Any = None  # vprtool.models.rerank.Reranker when retrieval.rerank is orb | sift
+    descriptors: NDArray[np.float32] | None = None  # the searched (whitened) database rows
 
 
 @dataclass
@@ -51,11 +55,19 @@ def load_vpr(db_dir: Path, cfg: Config) -> VprContext:
     """The database at ``db_dir``, its search index and the backbone that built it."""
     from vprtool.io.database import load_database
     from vprtool.models import load_backbone
+    from vprtool.models.pooling import parse_pooling
 
     db = load_database(db_dir)
     meta = db.meta
+    # Queries are pooled the way the database was (meta.json), whatever model.pooling says now.
+    pooling, gem_p = parse_pooling((meta.get("preprocessing") or {}).get("pooling"))
     backbone = load_backbone(
-        meta["backbone"], cfg.model.weights or meta.get("weights_path"), cfg.model.device, cfg.model.runtime
+        meta["backbone"],
+        weights=cfg.model.weights or meta.get("weights_path"),
+        device=cfg.model.device,
+        runtime=cfg.model.runtime,
+        pooling=pooling,
+        gem_p=gem_p,
     )
     want = meta.get("weights_sha256")
     if want and backbone.weights_sha256 != want:
@@ -65,8 +77,42 @@ def load_vpr(db_dir: Path, cfg: Config) -> VprContext:
             "or rebuild the database"
         )
     r = cfg.retrieval
-    index = make_index(np.asarray(db.descriptors, dtype=np.float32), r.metric, r.backend, r.faiss_min_rows)
-    return VprContext(db=db, index=index, backbone=backbone)
+    whitening = database_whitening(db) if r.whitening else None
+    descriptors = np.asarray(db.descriptors, dtype=np.float32)
+    if whitening is not None:
+        descriptors = whitening.transform(descriptors, r.whiten_dim, r.whiten_power)
+    index = make_index(descriptors, r.metric, r.backend, r.faiss_min_rows)
+    reranker = None
+    if r.rerank != "none":
+        from vprtool.models.rerank import Reranker
+
+        reranker = Reranker(
+            db.read_rgb,
+            r.rerank,
+            r.rerank_geometry,
+            r.rerank_min_inliers,
+            r.rerank_ratio,
+            r.rerank_threshold_px,
+            weight=r.rerank_weight,
+        )
+    return VprContext(
+        db=db, index=index, backbone=backbone, whitening=whitening, reranker=reranker, descriptors=descriptors
+    )
+
+
+def database_whitening(db: Any) -> PcaWhitening:
+    """The database's PCA-whitening: its ``whitening.npz``, else fitted on its descriptors now
+    (databases built before whitening, or sparsified ones). ConfigError when it cannot be."""
+    try:
+        if db.whitening is not None:
+            w = PcaWhitening.from_arrays(**db.whitening)
+            if w.in_dim == db.dim:
+                return w
+        return fit_whitening(np.asarray(db.descriptors, dtype=np.float64))
+    except ValueError as e:
+        raise ConfigError(
+            f"database {db.path}: no whitening can be fitted ({e}); use --set retrieval.whitening=false"
+        ) from None
 
 
 def query_images(
@@ -100,8 +146,8 @@ def vpr_stage(
 ) -> VprStage:
     """Query images of the spin → embeddings → top-N matches → DBSCAN → hypotheses at
     ``t_ref``; the seconds of each stage in ``timings`` (query_images_s, embed_s,
-    retrieval_s, cluster_s). ``camera_yaw`` (rad): the query camera's heading relative to
-    the base, for a database of camera headings (the hypotheses are base poses)."""
+    retrieval_s, rerank_s, cluster_s). ``camera_yaw`` (rad): the query camera's heading relative
+    to the base, for a database of camera headings (the hypotheses are base poses)."""
     timings: dict[str, float] = {}
     clock = time.perf_counter()
 
@@ -117,10 +163,19 @@ def vpr_stage(
             f"{bag.path}: no decodable image on {image_topic} during the spin; check --image-topic"
         )
     lap("query_images_s")
-    desc = ctx.backbone.embed(q_imgs)
+    desc = np.asarray(ctx.backbone.embed(q_imgs), dtype=np.float32)
     lap("embed_s")
-    matches = ctx.index.search(np.asarray(desc, dtype=np.float32), cfg.retrieval.top_n)
+    r = cfg.retrieval
+    if ctx.whitening is not None:
+        desc = ctx.whitening.transform(desc, r.whiten_dim, r.whiten_power)
+    k = max(r.top_n, r.rerank_top) if ctx.reranker is not None else r.top_n
+    matches = ctx.index.search(desc, k)
     lap("retrieval_s")
+    if ctx.reranker is not None:
+        from vprtool.models.rerank import rerank_matches
+
+        matches, _ = rerank_matches(ctx.reranker, matches, q_imgs, r.top_n, desc, ctx.descriptors)
+        lap("rerank_s")
     matched = np.asarray(ctx.db.poses, dtype=np.float64)[matches.db_idx]
     c = cfg.cluster
     result = cluster_matches(
