@@ -57,7 +57,7 @@ from vprtool.sim.robot import (
     trial_motion,
 )
 from vprtool.sim.world import RouteParams
-from vprtool.sim.worlds import make_world
+from vprtool.sim.worlds import make_world, place_positions
 
 Progress = Callable[[str, int, "int | None"], None]
 
@@ -180,7 +180,12 @@ def simulate(
     n_trials = int(cfg.trials)
     if n_trials:
         try:
-            positions = trial_positions(pg, n_trials, layout, clearance=0.5)
+            # Worlds that name their rooms spread the positions over the rooms.
+            positions = (
+                place_positions(pg, world.places, n_trials, layout, clearance=0.5)
+                if world.places
+                else trial_positions(pg, n_trials, layout, clearance=0.5)
+            )
         except ValueError:
             raise SimError(
                 f"world {cfg.world!r} has no free space 0.5 m from obstacles for trial positions"
@@ -368,6 +373,10 @@ def simulate(
                         "light_gain": round(content.light.gain, 6),
                     }
                 )
+                if world.places:
+                    # Which room the robot was kidnapped into, and its twins (benchmarks/honesty.py).
+                    place = world.place_at(np.array(pose[:2]))
+                    manifest_trials[-1]["place"] = place.to_dict() if place is not None else None
                 t_cursor = rec.end_ns + int(TRIAL_GAP_S * 1e9)
                 report("trials", len(manifest_trials), n_trials * len(envs))
         timings["trials_s"] = time.perf_counter() - t

@@ -500,11 +500,46 @@ class RouteParams:
     max_waypoints: int | None = None  # keep only the first k waypoints of the tour (short test runs)
 
 
+@dataclass(frozen=True)
+class Place:
+    """A named region of a world: an axis-aligned box ``(x0, y0, x1, y1)`` in ``map`` (m).
+
+    ``kind``: "room" | "corridor" | "lobby" | "kitchen". ``twin_of``: ids of the places identical
+    to this one in geometry *and* appearance (up to a rigid motion): from inside, truly
+    indistinguishable. ``same_geometry_as``: same walls and furniture, other textures;
+    ``same_appearance_as``: same textures, other furniture layout.
+    """
+
+    id: str
+    kind: str
+    box: tuple[float, float, float, float]
+    twin_of: tuple[str, ...] = ()
+    same_geometry_as: tuple[str, ...] = ()
+    same_appearance_as: tuple[str, ...] = ()
+
+    def contains(self, xy: F64) -> NDArray[np.bool_]:
+        """Which points (…, 2) lie inside the box."""
+        p = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        x0, y0, x1, y1 = self.box
+        return np.asarray((p[:, 0] >= x0) & (p[:, 0] <= x1) & (p[:, 1] >= y0) & (p[:, 1] <= y1))
+
+    def to_dict(self) -> dict[str, object]:
+        return {
+            "room_id": self.id,
+            "kind": self.kind,
+            "box": [round(float(v), 6) for v in self.box],
+            "twin_of": list(self.twin_of),
+            "same_geometry_as": list(self.same_geometry_as),
+            "same_appearance_as": list(self.same_appearance_as),
+        }
+
+
 @dataclass
 class World:
     """A simulated environment: static structure and furniture, textures, where runs start.
 
-    ``start_pose`` (x, y, yaw) is where the mapping run begins (map frame).
+    ``start_pose`` (x, y, yaw) is where the mapping run begins (map frame). ``places``: named
+    regions (rooms, corridors) where a world defines them (the procedural world), else empty.
     """
 
     name: str
@@ -520,6 +555,14 @@ class World:
     route: RouteParams = field(default_factory=RouteParams)
     # Map worlds: the source map's known-free cells (same lattice as the structure grid).
     known_free: NDArray[np.bool_] | None = None
+    places: list[Place] = field(default_factory=list)
+
+    def place_at(self, xy: F64) -> Place | None:
+        """The first place whose box contains the point (x, y), or None."""
+        for p in self.places:
+            if bool(p.contains(xy)[0]):
+                return p
+        return None
 
     def scene(self, furniture: list[Prism] | None = None, people: list[Person] | None = None) -> Scene:
         return Scene(
