@@ -256,3 +256,25 @@ def test_bad_settings_write_nothing(tmp_path: Path) -> None:
     with pytest.raises(SimError, match="not empty"):
         simulate(full, _cfg(), seed=1)
     assert (full / "x").read_text() == "keep me"
+
+
+def test_procedural_trials_name_their_room(tmp_path: Path, sim_set: Path) -> None:
+    from vprtool.sim.worlds import make_world
+
+    out = tmp_path / "proc"
+    simulate(
+        out, _cfg(world="procedural", trials=3, env="static"), seed=1, route=RouteParams(4.0, 0, 0.45, 1)
+    )
+    m = _manifest(out)
+    world = make_world("procedural", np.random.default_rng(np.random.SeedSequence(1).spawn(6)[0]))
+    rooms = {p.id: p for p in world.places}
+    seen = set()
+    for t in m["trials"]:
+        place = t["place"]
+        p = rooms[place["room_id"]]
+        k = t["kidnap_pose"]
+        assert p.contains(np.array([k["x"], k["y"]]))[0] and p.kind != "corridor"
+        assert place["twin_of"] == list(p.twin_of) and place["kind"] == p.kind
+        seen.add(p.id)
+    assert len(seen) == 3  # three positions, three rooms
+    assert all("place" not in t for t in _manifest(sim_set)["trials"])  # worlds without rooms
