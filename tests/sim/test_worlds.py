@@ -251,5 +251,9 @@ def test_procedural_kidnap_positions_are_free_and_spread_over_rooms(proc_worlds:
     places = [w.place_at(p) for p in pos]
     assert all(p is not None and p.kind != "corridor" for p in places)
     assert len({p.id for p in places if p is not None}) == 10  # ten different rooms
+    # Rooms with and without a twin alternate while both last.
+    has_twin = [bool(p.twin_of) for p in places if p is not None]
+    n_twins = sum(bool(p.twin_of) for p in w.places)
+    assert has_twin[: 2 * min(n_twins, 5)] == [True, False] * min(n_twins, 5)
     again = place_positions(pg, w.places, 10, np.random.default_rng(5), clearance=0.5)
     np.testing.assert_array_equal(pos, again)

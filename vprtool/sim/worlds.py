@@ -782,17 +782,23 @@ def procedural_world(rng: np.random.Generator) -> World:
 def place_positions(
     pg: PlanningGrid, places: list[Place], n: int, rng: np.random.Generator, clearance: float = 0.5
 ) -> NDArray[np.float64]:
-    """``n`` kidnap positions (x, y, map) spread over a world's places: one per room (lobby and
-    kitchen count as rooms) in random order, corridors last, then again round the places
-    (farthest from the positions already in that place); each ≥ ``clearance`` m from obstacles.
+    """``n`` kidnap positions (x, y, map) spread over a world's places, each ≥ ``clearance`` m
+    from obstacles: one per room (lobby and kitchen count as rooms) in random order, alternating
+    between rooms that have a twin and rooms that do not (so both cases get measured), corridors
+    last; then round the places again, farthest from the positions already in that place.
     Raises ValueError when no place has such free space."""
     rr, cc = np.nonzero(pg.clearance >= clearance)
     pts = pg.center(rr, cc)
-    rooms = [p for p in places if p.kind != "corridor"]
-    corr = [p for p in places if p.kind == "corridor"]
-    order = [rooms[int(i)] for i in rng.permutation(len(rooms))] + [
-        corr[int(i)] for i in rng.permutation(len(corr))
-    ]
+
+    def shuffled(ps: list[Place]) -> list[Place]:
+        return [ps[int(i)] for i in rng.permutation(len(ps))]
+
+    twins = shuffled([p for p in places if p.kind != "corridor" and p.twin_of])
+    others = shuffled([p for p in places if p.kind != "corridor" and not p.twin_of])
+    order: list[Place] = []
+    for k in range(max(len(twins), len(others))):
+        order += [*twins[k : k + 1], *others[k : k + 1]]
+    order += shuffled([p for p in places if p.kind == "corridor"])
     inside = [pts[p.contains(pts)] for p in order]
     usable = [k for k in range(len(order)) if inside[k].shape[0] > 0]
     if not usable or pts.shape[0] == 0:
