@@ -32,6 +32,7 @@ Data sets always hold 10 positions (``--positions`` above 10: that many) and the
 (``benchmarks/.cache/{sim,db}``, keyed like ``accuracy.py``'s; ``--fresh`` rebuilds).
 Relocalizations are always recomputed. Written to ``--out`` (default ``out/honesty``):
 ``results.json`` (every run's outcome and the tables), ``summary.md``, ``runs/``.
+``--compare OLD/results.json`` puts every number beside an earlier run's (e.g. today's code).
 
 RESULT lines: first ``honesty_vpr_worst_confident_wrong`` (the worst confident-wrong rate over
 the worlds, vpr mode); then per world and mode ``honesty_<world>_<mode>_confident_wrong``,
@@ -379,6 +380,23 @@ def table_lines(groups: dict[str, Any]) -> list[str]:
     return lines
 
 
+def compare_lines(groups: dict[str, Any], before: dict[str, Any]) -> list[str]:
+    """Each (world, mode) beside the same group of an earlier run's results.json ("today's number")."""
+    old = before.get("groups", {})
+    lines = [
+        "| world | mode | runs (before) | success % (before) | confident wrong % (before) | ambiguous % (before) |",
+        "|" + "---|" * 6,
+    ]
+    for key, g in groups.items():
+        a, b = g["all"], old.get(key, {}).get("all")
+        if b is None:
+            continue
+
+        pairs = [f"{_f(a[k])} ({_f(b[k])})" for k in ("success_pct", "confident_wrong_pct", "ambiguous_pct")]
+        lines.append(f"| {g['world']} | {g['mode']} | {a['runs']} ({b['runs']}) | {' | '.join(pairs)} |")
+    return lines if len(lines) > 2 else []
+
+
 def stage_lines(groups: dict[str, Any]) -> list[str]:
     lines = []
     for g in groups.values():
@@ -402,7 +420,11 @@ def result_lines(groups: dict[str, Any]) -> list[str]:
 
 
 def summary_markdown(
-    groups: dict[str, Any], plan: dict[str, Any], info: dict[str, Any], wall_s: float
+    groups: dict[str, Any],
+    plan: dict[str, Any],
+    info: dict[str, Any],
+    wall_s: float,
+    before: dict[str, Any] | None,
 ) -> str:
     seeds = ", ".join(f"{w} {plan['seeds'][w]}" for w in plan["worlds"])
     md = [
@@ -436,6 +458,9 @@ def summary_markdown(
             )
         for err in g["all"]["errors"]:
             md.append(f"- {g['world']} {g['mode']} error: {err}")
+    if before is not None:
+        md += ["", f"Beside an earlier run ({before.get('machine', {}).get('date', '?')}, in brackets):", ""]
+        md += compare_lines(groups, before)
     md += ["", *stage_lines(groups), ""]
     return "\n".join(md)
 
@@ -461,7 +486,9 @@ def main() -> int:
     ap.add_argument("--set", action="append", metavar="KEY=VALUE", help="config override (repeatable)")
     ap.add_argument("--out", type=Path, help="output folder (default out/honesty)")
     ap.add_argument("--fresh", action="store_true", help="re-simulate and rebuild the databases")
+    ap.add_argument("--compare", type=Path, help="an earlier run's results.json: print each number beside it")
     args = ap.parse_args()
+    before = json.loads(args.compare.read_text()) if args.compare else None
     plan = make_plan(args)
     info = machine_info()
     print(machine_line(info), flush=True)
@@ -555,7 +582,11 @@ def main() -> int:
         out / "results.json",
         {"plan": plan, "machine": info, "wall_s": wall, "targets": TARGETS, "groups": groups, "runs": rows},
     )
-    (out / "summary.md").write_text(summary_markdown(groups, plan, info, wall))
+    if before is not None:
+        print()
+        for line in compare_lines(groups, before):
+            print(line)
+    (out / "summary.md").write_text(summary_markdown(groups, plan, info, wall, before))
     print(f"\nwrote {out / 'results.json'} and {out / 'summary.md'} ({wall:.0f} s)")
     for line in result_lines(groups):
         print(line)
