@@ -576,7 +576,7 @@ def main() -> int:
     for g in groups.values():
         if "confident_wrong_in_twin" in g:
             print(
-                f"- {g['world']} {g['mode']}: {g['confident_wrong_in_twin']} confident-wrong runs in a twin room"
+                f"- {g['world']} {g['mode']}: {g['confident_wrong_in_twin']} confident-wrong runs ended in a twin of the kidnap room"
             )
     write_json(
         out / "results.json",
