@@ -18,12 +18,13 @@ outcomes by whether that room has a twin (a room identical in geometry and appea
 ``ambiguous`` is the only right answer) and say how many confident-wrong runs landed in a twin.
 
 Seeds: each seed is its own simulated data set (new textures, positions, people; for
-``procedural`` a new floor plan). Default ``--seeds 3``: seeds 0, 1, 2 for lab/office/willow and
-100, 101, 102 for procedural (no test uses those). ``--final``: held-out seeds 900, 901, ...
+``procedural`` a new floor plan). ``--seeds N`` (default 3): seeds 0, 1, 2 for lab/office/willow
+and 100, 101, 102 for procedural (no test uses those); ``--seed-list`` names them instead. ``--final``: held-out seeds 900, 901, ...
 for every world — for the final measurement only; do not tune on them.
 
     python benchmarks/honesty.py --quick                  # lab + procedural, 1 seed, 3 positions
     python benchmarks/honesty.py --worlds office,procedural --seeds 1 --positions 10
+    python benchmarks/honesty.py --worlds procedural --seed-list 101,102
     python benchmarks/honesty.py                          # all worlds, 3 seeds, 10 positions
     python benchmarks/honesty.py --final                  # the held-out seeds
 
@@ -85,14 +86,12 @@ def available_modes() -> list[str]:
     return [m for m in ("vpr", "global", "scan") if m in MODES]
 
 
-def seeds_for(world: str, n_or_list: str, final: bool) -> list[int]:
-    """Seeds of one world: ``n_or_list`` is a count (``3``) or an explicit list (``0,7``)."""
-    text = n_or_list.strip()
-    if "," in text:
-        return [int(s) for s in text.split(",") if s.strip()]
-    n = int(text)
+def seeds_for(world: str, n: int, final: bool, explicit: str | None = None) -> list[int]:
+    """Seeds of one world: ``explicit`` (``"101,102"``) as given, else ``n`` from the world's base."""
+    if explicit:
+        return [int(s) for s in explicit.split(",") if s.strip()]
     if n < 1:
-        raise SystemExit("--seeds: give a count >= 1 or a comma-separated list of seeds")
+        raise SystemExit("--seeds: give a count >= 1 (or --seed-list with the seeds themselves)")
     base = FINAL_SEED0 if final else PROCEDURAL_SEED0 if world == "procedural" else 0
     return list(range(base, base + n))
 
@@ -101,7 +100,7 @@ def make_plan(args: argparse.Namespace) -> dict[str, Any]:
     quick = args.quick or smoke()
     # Smoke (tests/test_benchmarks.py): the new world only, one position, a short mapping run.
     worlds = ["procedural"] if smoke() else ["lab", "procedural"] if quick else list(WORLDS)
-    seeds_arg = "1" if quick else "3"
+    n_seeds = 1 if quick else 3
     positions = 1 if smoke() else 3 if quick else 10
     if args.worlds:
         worlds = [w.strip() for w in args.worlds.split(",") if w.strip()]
@@ -109,7 +108,7 @@ def make_plan(args: argparse.Namespace) -> dict[str, Any]:
         if bad or not worlds:
             raise SystemExit(f"--worlds: {', '.join(bad) or 'nothing'} not in {', '.join(WORLDS)}")
     if args.seeds:
-        seeds_arg = args.seeds
+        n_seeds = int(args.seeds)
     if args.positions:
         positions = int(args.positions)
     have = available_modes()
@@ -122,11 +121,11 @@ def make_plan(args: argparse.Namespace) -> dict[str, Any]:
                 f"--modes: {', '.join(bad) or 'nothing'} not in this checkout's {', '.join(have)}"
             )
     label = "final" if args.final else "smoke" if smoke() else "quick" if quick else "full"
-    if args.worlds or args.seeds or args.positions:
+    if args.worlds or args.seeds or args.seed_list or args.positions:
         label += "-custom"
     return {
         "worlds": worlds,
-        "seeds": {w: seeds_for(w, seeds_arg, args.final) for w in worlds},
+        "seeds": {w: seeds_for(w, n_seeds, args.final, args.seed_list) for w in worlds},
         "positions": positions,
         "sim_positions": positions if smoke() else max(positions, SIM_POSITIONS),
         "modes": modes,
@@ -471,7 +470,8 @@ def summary_markdown(
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--worlds", help=f"comma-separated, from {', '.join(WORLDS)} (default: all)")
-    ap.add_argument("--seeds", help="a count (default 3) or a comma-separated list of seeds")
+    ap.add_argument("--seeds", type=int, help="seeds per world (default 3; from 0, procedural from 100)")
+    ap.add_argument("--seed-list", help="the seeds themselves, comma-separated (every world), e.g. 101,102")
     ap.add_argument("--positions", type=int, help="kidnap positions per data set (default 10)")
     ap.add_argument(
         "--modes", help="comma-separated relocalize modes (default: every mode this checkout has)"
