@@ -359,6 +359,7 @@ def simulate(
                         pose,
                     )
                 )
+                place = world.place_at(np.array(pose[:2])) if world.places else None
                 manifest_trials.append(
                     ManifestTrial(
                         name=name,
@@ -373,12 +374,10 @@ def simulate(
                         duration_s=round(motion.duration_s, 6),
                         people=len(content.walkers),
                         light_gain=round(content.light.gain, 6),
+                        # which room the robot was kidnapped into, and its twins (benchmarks/honesty.py)
+                        extra={"place": place.to_dict() if place is not None else None} if world.places else {},
                     )
                 )
-                if world.places:
-                    # Which room the robot was kidnapped into, and its twins (benchmarks/honesty.py).
-                    place = world.place_at(np.array(pose[:2]))
-                    manifest_trials[-1]["place"] = place.to_dict() if place is not None else None
                 t_cursor = rec.end_ns + int(TRIAL_GAP_S * 1e9)
                 report("trials", len(manifest_trials), n_trials * len(envs))
         timings["trials_s"] = time.perf_counter() - t
