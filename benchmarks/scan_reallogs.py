@@ -159,10 +159,12 @@ def main() -> int:
                     )
                     gwall = time.perf_counter() - t
                 fp = r.final_pose
-                ge, gey = near(t_s, gt, fp["t_s"], (fp["x"], fp["y"], fp["yaw"]))
+                assert fp is not None
+                ge, gey = near(t_s, gt, fp.t_s, (fp.x, fp.y, fp.yaw))
                 gwithin = ge <= lo and gey <= lo_yaw
                 row.update(global_wall_s=gwall, global_error_m=ge, global_error_deg=gey)
-                row["global"] = ("success" if gwithin else "wrong") if r.converged else "not converged"
+                # the same honest outcome as every mode: converged (right or wrong), ambiguous, failed
+                row["global"] = ("success" if gwithin else "wrong") if r.converged else r.status
                 msg += f" | global {row['global']} ({ge:.2f} m, {gey:.0f} deg) {gwall:.1f} s"
             print(msg, flush=True)
             trials.append(row)
@@ -179,6 +181,7 @@ def main() -> int:
             summ.update(
                 global_success=share(trials, "global", "success"),
                 global_wrong=share(trials, "global", "wrong"),
+                global_ambiguous=share(trials, "global", "ambiguous"),
                 global_time_s=med(trials, "global_wall_s"),
             )
         print(
@@ -188,8 +191,8 @@ def main() -> int:
             + (
                 ""
                 if args.no_global
-                else f" | global success {summ['global_success']:.0%}, wrong {summ['global_wrong']:.0%}, "
-                f"median {summ['global_time_s']:.1f} s"
+                else f" | global success {summ['global_success']:.0%}, confident wrong {summ['global_wrong']:.0%}, "
+                f"ambiguous {summ['global_ambiguous']:.0%}, median {summ['global_time_s']:.1f} s"
             ),
             flush=True,
         )
