@@ -49,8 +49,18 @@ def spin_bag(path: Path, grid: OccupancyGrid, at: np.ndarray, seconds: float = 6
             if k % 4 == 0:
                 pose = np.array([at[0], at[1], at[2] + turn])
                 r = raycast(grid, pose, ang, 12.0)
+                # every beam cast from one pose: an instantaneous sweep, said so in the timing
+                # (without it, the driver rule takes the sweep period from the stamps)
                 scan = LaserScan(
-                    t_ns, "base_link", float(ang[0]), float(ang[1] - ang[0]), 0.05, 12.0, r.astype(np.float32)
+                    t_ns,
+                    "base_link",
+                    float(ang[0]),
+                    float(ang[1] - ang[0]),
+                    0.05,
+                    12.0,
+                    r.astype(np.float32),
+                    scan_time=1e-6,
+                    time_increment=1e-6 / len(ang),
                 )
                 bw.write_scan("/scan", scan)
                 if 1.0 < t <= 1.0 + seconds:
