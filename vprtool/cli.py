@@ -270,6 +270,13 @@ def sim_cmd(
             help="default | nav2 (base_footprint, reversed lidar, yawed camera, 2 odom topics) | nav2-flipped."
         ),
     ] = None,
+    scenario: Annotated[
+        str,
+        typer.Option(
+            help="trials (each bag starts after the kidnap: stand, spin) | kidnap (each bag drives, "
+            "is carried elsewhere, stands, spins: for detect → relocalize --after-event)."
+        ),
+    ] = "trials",
     seed: SeedOpt = None,
     config: ConfigOpt = None,
     sets: SetOpt = None,
@@ -299,7 +306,7 @@ def sim_cmd(
             raise ConfigError(f"--image-size {image_size!r} must look like WxH, e.g. 320x240") from None
         sc.image_width, sc.image_height = w, h
     with RichProgress() as progress:
-        result = simulate(out_dir, sc, cfg.seed, progress=progress)
+        result = simulate(out_dir, sc, cfg.seed, progress=progress, scenario=scenario)
     write_effective_config(cfg, out_dir)
     out.print(f"wrote {out_dir} ({result.summary()})")
     out.print(f"manifest: {out_dir / 'manifest.json'}")

@@ -9,6 +9,10 @@ Output folder layout (paths in ``manifest.json`` are relative to it)::
                              right after the kidnap (``kidnap_time_s`` = 0: the robot stands at
                              ``kidnap_pose`` from the first message), stands 1 s, then spins
                              (``spin_start_s`` .. ``spin_end_s``, seconds from the first message)
+    bags/kidnap_01_static ... with ``scenario="kidnap"`` instead: the robot starts localised
+                             (one ``map→odom``), drives 8 s, is carried to ``kidnap_pose`` at
+                             ``kidnap_time_s``, turns, stands 2 s and spins: what ``vprtool detect`` and
+                             ``relocalize --after-event`` are for
     gt/<run>.csv             Vicon-like ground truth (Vicon frame ≠ map) [+ .start.json]
     truth/                   hidden truth for tests only: vicon_to_map.json, true map-frame
                              trajectories, the world layout; evaluation must not read it
@@ -29,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from vprtool.config import SimConfig
+from vprtool.core.geometry import se2_compose, se2_inverse
 from vprtool.core.trajectory import Trajectory
 from vprtool.errors import SimError
 from vprtool.io.files import atomic_dir, atomic_write_json
@@ -37,6 +42,7 @@ from vprtool.io.maps import save_map
 from vprtool.io.runs import Manifest, ManifestRun, ManifestTrial, write_manifest
 from vprtool.sim.camera import CameraModel, Light
 from vprtool.sim.dynamic import make_walkers, rearrange_furniture, trial_positions
+from vprtool.sim.kidnap_nav import kidnap_spin_motion
 from vprtool.sim.lidar import LidarModel
 from vprtool.sim.mapbuild import OccupancyMapper
 from vprtool.sim.odometry import SlamError
@@ -69,6 +75,7 @@ TRIAL_GAP_S = 30.0
 ENVS = ("static", "dynamic", "both")
 FORMATS = ("mcap", "sqlite3", "ros1")
 GT_FORMATS = ("timestamped", "vicon-tracker")
+SCENARIOS = ("trials", "kidnap")
 
 
 @dataclass
@@ -144,6 +151,7 @@ def simulate(
     overwrite: bool = False,
     raw_images: bool | None = None,
     route: RouteParams | None = None,
+    scenario: str = "trials",
 ) -> SimResult:
     """Simulate the world of ``cfg`` and write map, bags, ground truth and manifest to ``out_dir``.
 
@@ -152,9 +160,13 @@ def simulate(
     or be empty unless ``overwrite``; the folder appears whole or not at all.
     ``raw_images`` also writes raw ``Image`` messages (default: ``cfg.raw_images`` if the
     config has it, else off); ``route`` replaces the world's mapping-route parameters (e.g. a
-    short tour for tests or a small sample set). Raises SimError for impossible settings.
+    short tour for tests or a small sample set). ``scenario``: ``trials`` (each trial bag starts
+    after the kidnap) or ``kidnap`` (each bag drives, is kidnapped, then spins; the same
+    mapping run and map as ``trials`` for the same seed). Raises SimError for impossible settings.
     """
     _check(cfg)
+    if scenario not in SCENARIOS:
+        raise SimError(f"--scenario must be one of {', '.join(SCENARIOS)}, got {scenario!r}")
     out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise SimError(f"{out_dir} exists and is not a folder; choose another output folder")
@@ -304,9 +316,22 @@ def simulate(
                 float(misc.uniform(-np.pi, np.pi)),
             )
             prng = np.random.default_rng(people_seeds[k])
+            # kidnap scenario: the same route seed in both envs (same start where it is free)
+            route_ss = ss_misc.spawn(1)[0]
             for env in envs:
-                name = f"trial_{k + 1:02d}_{env}"
-                motion = trial_motion(t_cursor, pose)
+                map_odom: tuple[float, float, float] | None = None
+                if scenario == "kidnap":
+                    name = f"kidnap_{k + 1:02d}_{env}"
+                    pg_env = planning_dyn if env == "dynamic" and planning_dyn is not None else pg
+                    kmotion = kidnap_spin_motion(pg_env, t_cursor, pose, np.random.default_rng(route_ss))
+                    m2o = se2_compose(kmotion.poses(kmotion.t0_ns)[0], se2_inverse(np.asarray(odom_start)))
+                    map_odom = (float(m2o[0]), float(m2o[1]), float(m2o[2]))
+                    motion = kmotion
+                    kidnap_t = kmotion.kidnap_time_s
+                else:
+                    name = f"trial_{k + 1:02d}_{env}"
+                    motion = trial_motion(t_cursor, pose)
+                    kidnap_t = 0.0
                 if env == "static":
                     content = RunContent(list(world.furniture), [], Light(float(misc.uniform(0.97, 1.03))))
                 else:
@@ -338,7 +363,7 @@ def simulate(
                 bag = tmp / "bags" / _bag_name(name, fmt)
                 rec = record_run(
                     bag, fmt, name, world, motion, content, rig, lidar, camera, cfg.camera_rate_hz, alphas, streams,
-                    odom_start, raw_images=raw,
+                    odom_start, raw_images=raw, map_odom_once=map_odom,
                 )  # fmt: skip
                 gt_path = gt_write(name, motion, rec, streams.vicon)
                 spin0, spin1 = motion.spins[0]
@@ -361,7 +386,7 @@ def simulate(
                         bag=str(bag.relative_to(tmp)),
                         gt=str(gt_path.relative_to(tmp)),
                         kidnap_pose=(round(pose[0], 6), round(pose[1], 6), round(pose[2], 6)),
-                        kidnap_time_s=0.0,
+                        kidnap_time_s=round(kidnap_t, 6),
                         position=k + 1,
                         spin_start_s=round(spin0, 6),
                         spin_end_s=round(spin1, 6),
@@ -389,7 +414,7 @@ def simulate(
             topics=dict(rig.topics()),
             frames=dict(rig.frames()),
             sim=dataclasses.asdict(cfg),
-            extra={"profile": rig.profile},
+            extra={"profile": rig.profile, **({"scenario": scenario} if scenario != "trials" else {})},
         )
         write_manifest(tmp / "manifest.json", manifest)
         atomic_write_json(

@@ -47,9 +47,11 @@ Progress = Callable[[str, int, "int | None"], None]
 
 __all__ = [
     "DEFAULT_RUNS",
+    "KidnapMotion",
     "KidnapRun",
     "KidnapSet",
     "RunSpec",
+    "kidnap_spin_motion",
     "make_kidnap_set",
     "navigation_motion",
     "random_free_pose",
@@ -216,6 +218,80 @@ class _Truth:
                 rel = se2_compose(se2_inverse(put), self.b.poses(t[after]))
                 out[after] = se2_compose(lift, rel)
         return out
+
+
+class KidnapMotion(Motion):
+    """The true motion of a kidnap-and-spin run, usable wherever a :class:`Motion` is.
+
+    Motion ``a`` (navigation) until ``kidnap_ns``, then motion ``b``, which starts at the pose
+    the robot was put down at. :meth:`poses`/:meth:`state` give the truth (what lidar, camera
+    and Vicon see); :meth:`felt` gives what the wheels feel (the carry itself is not felt), to
+    be integrated into odometry. ``spins`` are b's spins on this motion's clock (s from
+    ``t0_ns``).
+    """
+
+    def __init__(self, a: Motion, b: Motion, kidnap_ns: int) -> None:
+        super().__init__(a.t0_ns, a.start)
+        self.a, self.b, self.kidnap_ns = a, b, int(kidnap_ns)
+        off = (self.kidnap_ns - a.t0_ns) * 1e-9
+        self.spins = [(s + off, e + off) for s, e in b.spins]
+
+    @property
+    def duration_s(self) -> float:
+        return (self.b.end_ns - self.t0_ns) * 1e-9
+
+    @property
+    def end_ns(self) -> int:
+        return self.b.end_ns
+
+    @property
+    def kidnap_time_s(self) -> float:
+        """Seconds from ``t0_ns`` to the kidnap."""
+        return (self.kidnap_ns - self.t0_ns) * 1e-9
+
+    def state(self, t_ns: NDArray[np.int64] | list[int] | int) -> tuple[F64, F64, F64]:
+        t = np.atleast_1d(np.asarray(t_ns, dtype=np.int64))
+        p, v, w = self.a.state(t)
+        after = t >= self.kidnap_ns
+        if np.any(after):
+            pb, vb, wb = self.b.state(t[after])
+            p[after], v[after], w[after] = pb, vb, wb
+        return p, v, w
+
+    def felt(self, t_ns: NDArray[np.int64] | list[int] | int) -> F64:
+        """Poses (n, 3) the wheels integrate: b's motion continued from where the robot was
+        lifted."""
+        t = np.atleast_1d(np.asarray(t_ns, dtype=np.int64))
+        return _Truth(self.a, self.b, self.kidnap_ns).felt(t)
+
+
+def kidnap_spin_motion(
+    pg: PlanningGrid,
+    t0_ns: int,
+    put_down: tuple[float, float, float],
+    rng: np.random.Generator,
+    drive_s: float = 8.0,
+    notice_s: float = 2.0,
+    extra_s: float = 10.0,
+    w: float = 1.0,
+    aw: float = 2.0,
+    min_jump_m: float = 3.0,
+) -> KidnapMotion:
+    """The thesis scenario in one run: the robot navigates from a random free pose at least
+    ``min_jump_m`` m from ``put_down`` for ``drive_s`` s, is carried to ``put_down`` (x, y, yaw
+    in ``map``) at that instant, turns 30–50° on towards its route (its localisation notices
+    the kidnap), stands ``notice_s`` s, then spins 360° at ``w`` rad/s and ``extra_s`` s more (like a trial), and stands 1 s."""
+    start = random_free_pose(pg, rng, away_from=np.asarray(put_down[:2]), min_dist=min_jump_m)
+    a = navigation_motion(pg, t0_ns, start, drive_s + 1.0, rng)
+    k_ns = int(t0_ns) + int(round(drive_s * 1e9))
+    b = Motion(k_ns, put_down)
+    # It turns on towards its old route (the wheels move, so a tracking filter updates and
+    # sees the scans no longer fit), stops when it notices, then spins.
+    b.turn(float(rng.choice([-1.0, 1.0]) * rng.uniform(0.5, 0.9)), MotionLimits())
+    b.wait(notice_s)
+    b.spin(2.0 * math.pi + w * extra_s, w, aw)
+    b.wait(1.0)
+    return KidnapMotion(a, b, k_ns)
 
 
 # ============================================================================ map

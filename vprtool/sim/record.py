@@ -195,11 +195,14 @@ def record_run(
     raw_images: bool = False,
     jpeg_quality: int = JPEG_QUALITY,
     progress: Progress | None = None,
+    map_odom_once: tuple[float, float, float] | None = None,
 ) -> RunRecord:
     """Simulate and write one run into a new bag at ``bag_path`` (format ``fmt``).
 
     ``slam``: on mapping runs, the SLAM pose error; ``map→odom`` is then published and, with
-    ``mapper``, keyframe scans (at SLAM poses) are added to the map.
+    ``mapper``, keyframe scans (at SLAM poses) are added to the map. ``map_odom_once``: one
+    ``map→odom`` (x, y, yaw) with the first odometry message (a robot that starts localised).
+    A motion with a ``felt(t_ns)`` method (a kidnap) gives the odometry from that, not the truth.
     """
     from vprtool.io.bags import BagWriter
 
@@ -221,7 +224,7 @@ def record_run(
         else np.zeros(0, np.int64)
     )
 
-    true_odom_t = motion.poses(t_odom)
+    true_odom_t = getattr(motion, "felt", motion.poses)(t_odom)
     odo = simulate_odometry(t_odom, true_odom_t, alphas, streams.odom, odom_start)
     m2o = map_to_odom(slam.apply(t_odom, true_odom_t), odo.poses) if slam is not None else None
 
@@ -292,6 +295,9 @@ def record_run(
                 tfs = [Transform(t, rig.odom_frame, rig.base_frame, float(x), float(y), float(yaw))]
                 if m2o is not None:
                     mx, my, myaw = m2o[i]
+                    tfs.append(Transform(t, rig.map_frame, rig.odom_frame, float(mx), float(my), float(myaw)))
+                elif map_odom_once is not None and i == 0:
+                    mx, my, myaw = map_odom_once
                     tfs.append(Transform(t, rig.map_frame, rig.odom_frame, float(mx), float(my), float(myaw)))
                 bag.write_tf(tfs)
                 rec.odometry += 1
