@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import sys
+import time
 import traceback
 from datetime import datetime, timezone
 from pathlib import Path
@@ -126,19 +127,28 @@ def _config(config: str | None, sets: list[str] | None, seed: int | None = None,
 
 
 class RichProgress:
-    """Adapter from the pipeline's ``progress(stage, done, total)`` callback to rich bars."""
+    """Adapter from the pipeline's ``progress(stage, done, total)`` callback to rich bars.
 
-    def __init__(self) -> None:
+    On a terminal: one bar per stage. Otherwise (a log file, CI): one line per stage on
+    stderr when it finishes (or when the command ends), with its count and elapsed time, so a
+    log shows where the time went.
+    """
+
+    def __init__(self, console: Console | None = None) -> None:
+        self._console = console or err
+        self._tty = self._console.is_terminal
         self._p = Progress(
             TextColumn("{task.description:<22}"),
             BarColumn(),
             MofNCompleteColumn(),
             TimeElapsedColumn(),
-            console=err,
+            console=self._console,
             transient=False,
-            disable=not err.is_terminal,
+            disable=not self._tty,
         )
         self._tasks: dict[str, Any] = {}
+        # stage -> [start time (s), done, total, reported]
+        self._lines: dict[str, list[Any]] = {}
 
     def __enter__(self) -> RichProgress:
         self._p.__enter__()
@@ -146,8 +156,29 @@ class RichProgress:
 
     def __exit__(self, *exc: object) -> None:
         self._p.__exit__(*exc)  # type: ignore[arg-type]
+        if not self._tty:
+            for stage, st in self._lines.items():
+                if not st[3]:
+                    self._line(stage, st, finished=exc[0] is None)
+
+    def _line(self, stage: str, st: list[Any], finished: bool = True) -> None:
+        st[3] = True
+        done, total = st[1], st[2]
+        count = f"{done}/{total}" if total is not None else f"{done}"
+        word = "done" if finished else "stopped"
+        self._console.print(
+            f"{stage}: {word}, {count} in {time.perf_counter() - st[0]:.1f} s", markup=False, highlight=False
+        )
 
     def __call__(self, stage: str, done: int, total: int | None = None) -> None:
+        if not self._tty:
+            st = self._lines.get(stage)
+            if st is None:
+                st = self._lines[stage] = [time.perf_counter(), done, total, False]
+            st[1], st[2] = done, total
+            if total is not None and done >= total and not st[3]:
+                self._line(stage, st)
+            return
         task = self._tasks.get(stage)
         if task is None:
             task = self._p.add_task(stage, total=total)

@@ -83,7 +83,9 @@ class RunMetrics:
     """Errors of one relocalization run against ground truth.
 
     Errors in metres and degrees (None where the run has no such pose or the pose has no
-    yaw); ``time_to_converge_s`` in seconds (None when not converged).
+    yaw); ``time_to_converge_s`` in seconds (None when not converged), split into
+    ``spin_time_s`` (trigger → end of the query spin, when the filter is seeded; 0 for modes
+    that start the filter at the trigger) and ``filter_time_s`` (seeding → convergence).
     """
 
     name: str
@@ -97,6 +99,8 @@ class RunMetrics:
     converged: bool
     time_to_converge_s: float | None
     success: bool
+    spin_time_s: float | None = None
+    filter_time_s: float | None = None
 
 
 def _one_error(est: ArrayLike | None, gt: ArrayLike | None) -> tuple[float | None, float | None]:
@@ -124,14 +128,23 @@ def run_metrics(
     time_to_converge_s: float | None,
     success_dist: float,
     success_yaw_deg: float,
+    spin_time_s: float | None = None,
 ) -> RunMetrics:
     """Per-run metrics from estimated and true poses (``map`` frame, m/rad) at the times the
-    estimates refer to. An estimate with NaN yaw means "heading unknown" (no yaw error)."""
+    estimates refer to. An estimate with NaN yaw means "heading unknown" (no yaw error).
+    ``spin_time_s``: seconds of ``time_to_converge_s`` spent before the filter was seeded
+    (the query spin); the rest is the filter's."""
     ie, iy = _one_error(initial_est, initial_gt)
     fe, fy = _one_error(final_est, final_gt)
     ttc = time_to_converge_s if converged and time_to_converge_s is not None else None
     if ttc is not None and not math.isfinite(ttc):
         ttc = None
+    spin_t: float | None = None
+    filter_t: float | None = None
+    if ttc is not None:
+        spin_t = 0.0 if spin_time_s is None or not math.isfinite(spin_time_s) else spin_time_s
+        spin_t = min(max(spin_t, 0.0), ttc)
+        filter_t = ttc - spin_t
     return RunMetrics(
         name=name,
         mode=mode,
@@ -144,6 +157,8 @@ def run_metrics(
         converged=bool(converged),
         time_to_converge_s=ttc,
         success=is_success(bool(converged), fe, fy, success_dist, success_yaw_deg),
+        spin_time_s=spin_t,
+        filter_time_s=filter_t,
     )
 
 
@@ -313,9 +328,9 @@ def table51(
     def ystat(attr: str) -> CellFn:
         return lambda phase, sel: _stat(summarize([yaw(r, phase) for r in sel]), attr)
 
-    def tstat(attr: str) -> CellFn:
+    def tstat(attr: str, field: str = "time_to_converge_s") -> CellFn:
         return lambda phase, sel: (
-            _stat(summarize([r.time_to_converge_s for r in sel]), attr) if phase == "final" else None
+            _stat(summarize([getattr(r, field) for r in sel]), attr) if phase == "final" else None
         )
 
     def count(phase: str, sel: list[RunMetrics]) -> float | None:
@@ -330,12 +345,16 @@ def table51(
         Row("yaw_median_deg", "Yaw median (deg)", 1, cells(ystat("median"))),
         Row("ttc_mean_s", "Time to converge, mean (s)", 2, cells(tstat("mean"))),
         Row("ttc_max_s", "Time to converge, max (s)", 2, cells(tstat("max"))),
+        Row("spin_mean_s", "  of it trigger → spin end, mean (s)", 2, cells(tstat("mean", "spin_time_s"))),
+        Row("filter_mean_s", "  of it spin end → converged, mean (s)", 2, cells(tstat("mean", "filter_time_s"))),
         Row("runs", "Runs (n)", 0, cells(count)),
     )
     notes = (
         "Distance error = Euclidean distance between the estimated and the ground-truth "
         "position at the time the estimate refers to; yaw error = absolute wrapped heading difference.",
-        "Success = converged and final error within the success thresholds; time to converge over converged runs.",
+        "Success = converged and final error within the success thresholds; time to converge over converged runs, "
+        "from the trigger: the query spin (VPR needs its 360° of images before it seeds the filter; global and "
+        "scan modes start the filter at the trigger), then the filter's time from the spin end to convergence.",
     )
     return GroupedTable(title=title, columns=tuple(columns), rows=rows, notes=notes, primary_rows=4)
 
@@ -346,7 +365,8 @@ def comparison_table(
     """Mode-against-mode comparison (thesis Fig. 5.13: VPR-seeded filter vs global MCL).
 
     Columns ``<mode>_<env>`` for each environment present and ``<mode>_all``; rows
-    ``success_pct``, ``converged_pct``, ``ttc_mean_s`` (converged runs), ``final_mean_m``,
+    ``success_pct``, ``converged_pct``, ``ttc_mean_s`` (converged runs) and its parts
+    ``spin_mean_s`` (trigger → spin end) and ``filter_mean_s`` (spin end → converged), ``final_mean_m``,
     ``final_median_m`` and ``runs``.
     """
     present = [e for e in table_envs(runs) if any(r.env == e for r in runs)]
@@ -369,6 +389,18 @@ def comparison_table(
             "Time to converge, mean (s)",
             2,
             lambda s: _stat(summarize([r.time_to_converge_s for r in s]), "mean"),
+        ),
+        row(
+            "spin_mean_s",
+            "  of it trigger → spin end, mean (s)",
+            2,
+            lambda s: _stat(summarize([r.spin_time_s for r in s]), "mean"),
+        ),
+        row(
+            "filter_mean_s",
+            "  of it spin end → converged, mean (s)",
+            2,
+            lambda s: _stat(summarize([r.filter_time_s for r in s]), "mean"),
         ),
         row(
             "final_mean_m",

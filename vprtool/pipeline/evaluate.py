@@ -204,6 +204,16 @@ def _gt_at(
         raise GroundTruthError(f"ground truth {gt_path}, run '{rec.name}': {e}") from None
 
 
+def _spin_time_s(res: Any) -> float | None:
+    """Seconds from the trigger to the filter's start: VPR seeds the filter at the end of its
+    query spin (the initial pose's time); global/scan modes start it at the trigger (0)."""
+    if res.trigger_t_s is None:
+        return None
+    if res.mode != "vpr" or res.initial_pose is None:
+        return 0.0
+    return max(0.0, float(res.initial_pose.t_s) - float(res.trigger_t_s))
+
+
 def _evaluate_run(
     rec: RunFolder, traj: Trajectory, gt_path: Path, entry: GtEntry | None, cal: Calibration, cfg: EvalConfig
 ) -> RunEvaluation:
@@ -234,6 +244,7 @@ def _evaluate_run(
         final_gt=fgt,
         converged=res.converged,
         time_to_converge_s=res.time_to_converge_s,
+        spin_time_s=_spin_time_s(res),
         success_dist=cfg.success_dist,
         success_yaw_deg=cfg.success_yaw_deg,
     )

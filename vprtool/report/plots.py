@@ -157,9 +157,20 @@ def plot_position_errors(
 # --------------------------------------------------------------------------- comparison
 
 
+def _row_values(table: GroupedTable, key: str, mode: str, groups: Sequence[str]) -> NDArray[np.float64] | None:
+    """A row's values for one mode across the groups (NaN where missing); None if no such row."""
+    try:
+        vals = [table.get(key, f"{mode}_{g}") for g in groups]
+    except (KeyError, ValueError):
+        return None
+    return np.asarray([np.nan if v is None else v for v in vals], dtype=np.float64)
+
+
 def plot_comparison(table: GroupedTable, out_png: Path | str) -> Path:
     """Bar chart of the mode comparison (thesis Fig. 5.13): success rate, mean time to
     converge and mean final error, bars per mode grouped by environment, values on the bars.
+    The time bars are split (when the table has ``spin_mean_s``): hatched the time from the
+    trigger to the spin end, solid the filter's time from there to convergence.
 
     ``table`` is :func:`vprtool.core.metrics.comparison_table`'s output (column keys
     ``<mode>_<env>``)."""
@@ -173,7 +184,7 @@ def plot_comparison(table: GroupedTable, out_png: Path | str) -> Path:
             groups.append(grp)
     panels = [
         ("success_pct", "Success rate", "success (%)"),
-        ("ttc_mean_s", "Time to converge (mean of converged)", "time (s)"),
+        ("ttc_mean_s", "Time to converge (mean of converged):\nhatched = trigger → spin end, solid = spin end → converged", "time (s)"),
         ("final_mean_m", "Final position error (mean)", "error (m)"),
     ]
     fig = Figure(figsize=(12.0, 4.0), layout="constrained")
@@ -190,18 +201,28 @@ def plot_comparison(table: GroupedTable, out_png: Path | str) -> Path:
                 vals.append(np.nan if v is None else v)
             arr = np.asarray(vals, dtype=np.float64)
             xs = x + (j - (len(modes) - 1) / 2) * width
-            bars = ax.bar(
-                xs,
-                np.nan_to_num(arr),
-                width * 0.92,
-                label=mode_label(mode),
-                color=MODE_COLORS.get(mode, CLUSTER_COLORS[(j + 2) % len(CLUSTER_COLORS)]),
-            )
+            color = MODE_COLORS.get(mode, CLUSTER_COLORS[(j + 2) % len(CLUSTER_COLORS)])
+            spin = _row_values(table, "spin_mean_s", mode, groups) if key == "ttc_mean_s" else None
+            if spin is not None:
+                # The query spin is time VPR must spend before it can seed the filter; drawn
+                # apart so a slower total is not read as a slower filter.
+                spin = np.minimum(np.nan_to_num(spin), np.nan_to_num(arr))
+                ax.bar(xs, spin, width * 0.92, color=color, alpha=0.35, hatch="//", edgecolor=color)
+                bars = ax.bar(
+                    xs, np.nan_to_num(arr) - spin, width * 0.92, bottom=spin, label=mode_label(mode), color=color
+                )
+                for b, sp, v in zip(bars, spin, arr, strict=True):
+                    if math.isfinite(v) and sp > 0.05 * max(float(np.nanmax(arr)), 1e-9):
+                        ax.annotate(
+                            f"{sp:.1f}", (b.get_x() + b.get_width() / 2, sp / 2), ha="center", va="center", fontsize=7
+                        )
+            else:
+                bars = ax.bar(xs, np.nan_to_num(arr), width * 0.92, label=mode_label(mode), color=color)
             for b, v in zip(bars, arr, strict=True):
                 txt = "–" if not math.isfinite(v) else f"{v:.{row.decimals}f}"
                 ax.annotate(
                     txt,
-                    (b.get_x() + b.get_width() / 2, b.get_height()),
+                    (b.get_x() + b.get_width() / 2, b.get_y() + b.get_height()),
                     xytext=(0, 2),
                     textcoords="offset points",
                     ha="center",

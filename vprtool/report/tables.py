@@ -123,6 +123,8 @@ RUN_FIELDS: tuple[str, ...] = (
     "final_yaw_error_deg",
     "converged",
     "time_to_converge_s",
+    "spin_time_s",
+    "filter_time_s",
     "success",
 )
 
