@@ -16,6 +16,7 @@ from typing import Annotated, Any
 
 import typer
 from rich.console import Console
+from typer.core import TyperArgument, TyperCommand
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
@@ -30,10 +31,10 @@ err = Console(stderr=True, highlight=False)
 EPILOG = """\b
 Examples:
   vprtool demo                                  whole chain on the bundled samples
-  vprtool sim out/lab --world lab --trials 10   simulated bags, map, Vicon ground truth
-  vprtool build-db out/lab/bags/mapping --out db     image database from a mapping bag
-  vprtool relocalize out/lab/manifest.json --db db --map out/lab/map.yaml --out runs/vpr
-  vprtool evaluate runs/vpr --gt out/lab/manifest.json --out report
+  vprtool sim work/lab --world lab --trials 10   simulated bags, map, Vicon ground truth
+  vprtool build-db work/lab/bags/mapping --out db     image database from a mapping bag
+  vprtool relocalize work/lab/manifest.json --db db --map work/lab/map.yaml --out runs/vpr
+  vprtool evaluate runs/vpr --gt work/lab/manifest.json --out report
   vprtool detect run.bag --map map.yaml         kidnap events in a recorded run
   vprtool bag info run.bag                      topics, types, counts and rates
   vprtool map info map.yaml                     size, resolution, free/occupied/unknown
@@ -282,7 +283,7 @@ def map_info_cmd(map_yaml: Annotated[Path, typer.Argument(help="map_server YAML 
     "sim",
     short_help="Simulate bags, a saved map and Vicon ground truth.",
     help="Write realistic bags, a saved map and Vicon ground truth (static + dynamic trials). "
-    "Example: vprtool sim out/lab --world lab --trials 10 --seed 1",
+    "Example: vprtool sim work/lab --world lab --trials 10 --seed 1",
 )
 def sim_cmd(
     out_dir: Annotated[Path, typer.Argument(help="Output folder (must not exist, or be empty).")],
@@ -348,7 +349,7 @@ def sim_cmd(
     "build-db",
     short_help="Build the image database from a mapping bag.",
     help="Build an image/pose database from a mapping bag (extract, sparsify 15 cm / 10 deg, embed). "
-    "Example: vprtool build-db out/lab/bags/mapping --out db",
+    "Example: vprtool build-db work/lab/bags/mapping --out db",
 )
 def build_db_cmd(
     bag: Annotated[Path, typer.Argument(help="Mapping bag (ROS 1 .bag, ROS 2 folder, or .mcap).")],
@@ -409,7 +410,7 @@ def build_db_cmd(
     "relocalize",
     short_help="Relocalize kidnapped robots (VPR + DBSCAN + particle filter).",
     help="Relocalize kidnapped robots: query spin, top-N retrieval, DBSCAN, particle filter on the map. "
-    "Example: vprtool relocalize out/lab/manifest.json --db db --map out/lab/map.yaml --out runs/vpr",
+    "Example: vprtool relocalize work/lab/manifest.json --db db --map work/lab/map.yaml --out runs/vpr",
 )
 def relocalize_cmd(
     bags: Annotated[list[Path], typer.Argument(help="Query bags, or a simulator manifest.json.")],
@@ -483,7 +484,7 @@ def relocalize_cmd(
     "evaluate",
     short_help="Score runs against ground truth: Table 5.1 and plots.",
     help="Score relocalization runs against (Vicon) ground truth: Table 5.1, error plots, vpr vs global. "
-    "Example: vprtool evaluate runs/vpr runs/global --gt out/lab/manifest.json --out report",
+    "Example: vprtool evaluate runs/vpr runs/global --gt work/lab/manifest.json --out report",
 )
 def evaluate_cmd(
     run_dirs: Annotated[list[Path], typer.Argument(help="Run folders written by relocalize.")],
@@ -593,7 +594,9 @@ def detect_cmd(
     initial_pose: Annotated[
         str | None, typer.Option(help="x,y,yaw at the first scan (default: from the bag's TF map→base_link).")
     ] = None,
-    detector: Annotated[str | None, typer.Option(help="max-weight | entropy | wfast-wslow.")] = None,
+    detector: Annotated[
+        str | None, typer.Option(help="scan-fit | max-weight (thesis) | entropy | wfast-wslow.")
+    ] = None,
     threshold: Annotated[
         float | None, typer.Option(help="Detector threshold (default: the detector's own).")
     ] = None,
@@ -793,6 +796,99 @@ def db_plot_cmd(
         dense = dense_poses(bag, _config(None, None))
     plot_database(grid, dense, out_png, sparse_poses=database.poses)
     out.print(f"wrote {out_png} ({len(database.poses)} database poses)")
+
+
+# --- help: readable metavars and the config's defaults -----------------------------------------
+# Metavars by parameter name (typer's own read like code: <list[Path]>); the rest by type.
+_METAVARS: dict[str, str] = {
+    "bags": "BAG", "bag": "BAG", "out_dir": "DIR", "map_yaml": "MAP", "db": "DB", "config": "FILE|NAME",
+    "sets": "KEY=VALUE", "seed": "N", "world": "NAME|MAP", "trials": "N", "env": "ENV", "fmt": "FORMAT",
+    "image_size": "WxH", "camera_rate": "HZ", "gt_format": "FORMAT", "profile": "NAME", "scenario": "NAME",
+    "scan_topic": "TOPIC", "odom_topic": "TOPIC|tf", "image_topic": "TOPIC", "base_frame": "FRAME",
+    "map_frame": "FRAME", "pose_source": "tf|TOPIC", "rate": "HZ", "min_dist": "M", "min_yaw_deg": "DEG",
+    "backbone": "NAME", "weights": "FILE", "device": "DEVICE", "batch_size": "N", "mode": "MODE",
+    "start": "S", "end": "S", "after_event": "EVENTS", "run_dirs": "RUN", "gt": "GT",
+    "calibration": "FILE", "calibrate": "GT", "calibrate_bag": "BAG", "success_dist": "M",
+    "success_yaw_deg": "DEG", "gt_start": "S", "rotation": "NAME", "samples": "DIR", "simulate": "N",
+    "initial_pose": "X,Y,YAW", "detector": "NAME", "threshold": "X", "truth": "T1,T2,...", "log": "LOG",
+    "fov_deg": "DEG", "odom_noise": "A1,A2,A3,A4", "resolution": "M", "scan_rate": "HZ", "out_png": "PNG",
+}  # fmt: skip
+_BY_TYPE: dict[Any, str] = {Path: "PATH", int: "N", float: "X", str: "TEXT"}
+# Options whose default comes from the config: (command, parameter) -> config key.
+_CONFIG_DEFAULTS: dict[tuple[str, str], str] = {
+    ("sim", "world"): "sim.world", ("sim", "trials"): "sim.trials", ("sim", "env"): "sim.env",
+    ("sim", "fmt"): "sim.format", ("sim", "camera_rate"): "sim.camera_rate_hz",
+    ("sim", "gt_format"): "sim.gt_format", ("sim", "profile"): "sim.profile",
+    ("build-db", "pose_source"): "database.pose_source", ("build-db", "rate"): "database.rate_hz",
+    ("build-db", "min_dist"): "database.min_dist", ("build-db", "min_yaw_deg"): "database.min_yaw_deg",
+    ("build-db", "backbone"): "model.backbone", ("build-db", "device"): "model.device",
+    ("build-db", "batch_size"): "model.batch_size", ("evaluate", "success_dist"): "eval.success_dist",
+    ("evaluate", "success_yaw_deg"): "eval.success_yaw_deg", ("detect", "detector"): "detect.detector",
+}  # fmt: skip
+
+
+def _config_value(cfg: Any, key: str) -> Any:
+    for part in key.split("."):
+        cfg = getattr(cfg, part)
+    return cfg
+
+
+class _ReadableCommand(TyperCommand):
+    """A command whose arguments show their metavar only (typer adds ``<list[Path]>``)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        for p in self.params:
+            if isinstance(p, TyperArgument) and p.metavar:
+                p.display_type_rich = lambda ctx: None  # type: ignore[method-assign]
+
+
+def _polish_help() -> None:
+    """Give every parameter a readable metavar and show the effective default (from
+    configs/default.yaml) of the options that take theirs from the config."""
+    import typing
+
+    from typer.models import ParameterInfo
+
+    try:
+        from vprtool.config import load_config
+
+        defaults: Any = load_config("default")
+    except Exception:  # a broken default.yaml must not break --help; its error shows on use
+        defaults = None
+    for typer_app in (app, bag_app, map_app, db_app, import_app):
+        for cmd in typer_app.registered_commands:
+            cb = cmd.callback
+            if cb is None:
+                continue
+            name = cmd.name or cb.__name__
+            if cmd.cls in (None, TyperCommand):
+                cmd.cls = _ReadableCommand
+            # Evaluated once and stored back: the string annotations (``from __future__ import
+            # annotations``) would otherwise give typer fresh, unpolished parameter infos.
+            hints = typing.get_type_hints(cb, include_extras=True)
+            cb.__annotations__ = hints
+            for pname, hint in hints.items():
+                args = typing.get_args(hint)
+                infos = [a for a in args[1:] if isinstance(a, ParameterInfo)]
+                if not infos:
+                    continue
+                info = infos[0]
+                if info.metavar is None:
+                    base = [t for t in typing.get_args(args[0]) if t is not type(None)] or [args[0]]
+                    inner = typing.get_args(base[0]) or base
+                    info.metavar = _METAVARS.get(pname, _BY_TYPE.get(inner[0], "VALUE"))
+                if pname == "seed" and defaults is not None and info.help and "[default" not in info.help:
+                    info.help += f"  [default: {defaults.seed}, config seed]"
+                key = _CONFIG_DEFAULTS.get((name, pname))
+                if key and defaults is not None and info.help and "[default" not in info.help:
+                    info.help += f"  [default: {_config_value(defaults, key)}, config {key}]"
+                if (name, pname) == ("sim", "image_size") and defaults is not None and info.help:
+                    sc = defaults.sim
+                    info.help += f"  [default: {sc.image_width}x{sc.image_height}, config sim.image_*]"
+
+
+_polish_help()
 
 
 # --- entry point ------------------------------------------------------------------------------

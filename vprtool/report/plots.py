@@ -390,19 +390,28 @@ def plot_database(
     Without ``sparse_poses`` the given poses themselves are drawn as arrows too."""
     dense = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
     sparse = dense if sparse_poses is None else np.asarray(sparse_poses, dtype=np.float64).reshape(-1, 3)
-    fig, ax = _map_axes(grid, [dense, sparse], title or "Image database on the map")
+    fig, ax = _map_axes(
+        grid,
+        [dense, sparse],
+        title or f"Image database on the map: {len(sparse)} of {len(dense)} images kept",
+    )
+    if sparse.shape[0]:
+        # Light and thin, under the path: where the database images lie and which way they
+        # look, without hiding the route (the arrows pile up at every 360-degree turn).
+        _arrows(
+            ax, sparse, 0.6 * _arrow_len(grid), "#1f5fbf", f"database images ({len(sparse)})",
+            zorder=3, width=0.0025, alpha=0.45,
+        )  # fmt: skip
     if dense.shape[0]:
         ax.plot(
             dense[:, 0],
             dense[:, 1],
             "-",
             color="#d62728",
-            linewidth=1.5,
-            label=f"path ({len(dense)} poses)",
-            zorder=2,
+            linewidth=1.1,
+            label=f"dense path ({len(dense)} images)",
+            zorder=4,
         )
-    if sparse.shape[0]:
-        _arrows(ax, sparse, _arrow_len(grid), "#1f5fbf", f"database images ({len(sparse)})")
     _legend(ax)
     return _save(fig, out_png)
 
