@@ -16,9 +16,9 @@ from typing import Annotated, Any
 
 import typer
 from rich.console import Console
-from typer.core import TyperArgument, TyperCommand
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
+from typer.core import TyperArgument, TyperCommand
 
 from vprtool import __version__
 from vprtool.config import write_effective_config
@@ -418,7 +418,10 @@ def relocalize_cmd(
     out_dir: Annotated[Path, typer.Option("--out", "-o", help="Run folder; one sub-folder per bag.")],
     db: Annotated[Path | None, typer.Option("--db", help="Image database (required in vpr mode).")] = None,
     mode: Annotated[
-        str, typer.Option(help="vpr (VPR seeds the filter) | global (lidar only, uniform cloud) | scan (lidar only, global scan matching).")
+        str,
+        typer.Option(
+            help="vpr (VPR seeds the filter) | global (lidar only, uniform cloud) | scan (lidar only, global scan matching)."
+        ),
     ] = "vpr",
     start: Annotated[
         float | None, typer.Option(help="Query window start, seconds from the bag's first message.")

@@ -135,3 +135,22 @@ def test_comparison_table() -> None:
     d = c.to_dict()
     assert d["rows"][0]["values"]["vpr_static"] == 100.0  # type: ignore[index]
     assert np.isfinite(c.get("final_mean_m", "vpr_static"))
+
+
+def test_time_to_converge_splits_into_spin_and_filter() -> None:
+    kw = {"success_dist": 0.5, "success_yaw_deg": 15.0}
+    pose = [1.0, 2.0, 0.1]
+    m = run_metrics("a", "vpr", "static", "1", pose, pose, pose, pose, True, 6.9, spin_time_s=6.4, **kw)
+    assert m.spin_time_s == pytest.approx(6.4) and m.filter_time_s == pytest.approx(0.5)
+    # global mode: the filter starts at the trigger
+    g = run_metrics("a", "global", "static", "1", None, None, pose, pose, True, 2.2, spin_time_s=0.0, **kw)
+    assert g.spin_time_s == 0.0 and g.filter_time_s == pytest.approx(2.2)
+    # a spin longer than the whole time cannot be: clamped, the filter part never negative
+    c = run_metrics("a", "vpr", "static", "1", pose, pose, pose, pose, True, 3.0, spin_time_s=5.0, **kw)
+    assert c.spin_time_s == pytest.approx(3.0) and c.filter_time_s == 0.0
+    # not converged: no times at all
+    f = run_metrics("a", "vpr", "static", "1", pose, pose, pose, pose, False, 6.9, spin_time_s=6.4, **kw)
+    assert f.time_to_converge_s is None and f.spin_time_s is None and f.filter_time_s is None
+    t = table51([m, g], "Table 5.1")
+    assert t.get("spin_mean_s", "final_static") == pytest.approx(3.2)
+    assert t.get("filter_mean_s", "final_static") == pytest.approx(1.35)

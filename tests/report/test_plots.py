@@ -79,3 +79,66 @@ def test_map_plots(tmp_path: Path, grid: OccupancyGrid) -> None:
         plots.plot_matches_on_map(grid, m, labels[:5], tmp_path / "bad.png")
     with pytest.raises(ValueError, match="out_png"):
         plots.plot_particles(grid, parts)
+
+
+def test_position_errors_show_every_run_and_go_log_when_errors_span_decades() -> None:
+    t_static = np.linspace(0, 7, 15)
+    t_dyn = np.linspace(0, 11, 23)
+    series = [
+        plots.ErrorSeries("p2_static", "global", "static", t_static, np.linspace(6.0, 0.2, 15), 7.0, True),
+        plots.ErrorSeries("p2_static", "vpr", "static", t_static[10:], np.full(5, 0.01), 7.0, True),
+        # converged (wrongly) at 11.2 s, later than anything in the static panel
+        plots.ErrorSeries("p2_dynamic", "global", "dynamic", t_dyn, np.full(23, 3.0), 11.2, False),
+    ]
+    fig = plots.position_errors_figure("2", series, success_dist=0.5)
+    axes = fig.get_axes()
+    assert len(axes) == 2
+    for ax in axes:
+        assert ax.get_xlim()[1] >= 11.2  # the dynamic run and its marker are on the plot
+        assert ax.get_yscale() == "log"  # 1 cm next to 6 m
+        assert ax.get_ylim()[0] < 0.01 < 6.0 < ax.get_ylim()[1]
+    title = fig.texts[0].get_text()
+    assert "p2_dynamic" in title and "p2_static" in title and "VPR" in title
+    # small spans keep the linear scale
+    lin = plots.position_errors_figure("1", [series[0]], success_dist=0.5)
+    assert lin.get_axes()[0].get_yscale() == "linear"
+
+
+def test_comparison_splits_time_into_spin_and_filter() -> None:
+    runs = [
+        RunMetrics("a", "vpr", "static", "1", 0.5, None, 0.1, 1.0, True, 6.9, True, 6.4, 0.5),
+        RunMetrics("a", "global", "static", "1", None, None, 0.2, 2.0, True, 2.2, True, 0.0, 2.2),
+    ]
+    table = comparison_table(runs, ["vpr", "global"])
+    assert table.get("spin_mean_s", "vpr_static") == pytest.approx(6.4)
+    assert table.get("filter_mean_s", "vpr_static") == pytest.approx(0.5)
+    fig = plots.comparison_figure(table)
+    time_ax = fig.get_axes()[1]
+    # the VPR bar is two stacked patches: 6.4 s hatched spin, then 0.5 s of filter on top
+    heights = sorted(round(p.get_height(), 3) for p in time_ax.patches if p.get_height() > 0)
+    assert heights == [0.5, 2.2, 6.4]
+    spin_bar = [p for p in time_ax.patches if round(p.get_height(), 3) == 6.4][0]
+    assert spin_bar.get_hatch() == "//"
+    filt = [p for p in time_ax.patches if round(p.get_height(), 3) == 0.5][0]
+    assert filt.get_y() == pytest.approx(6.4)
+
+
+def test_relocalization_figures_take_titles_seed_and_estimate(tmp_path: Path, grid: OccupancyGrid) -> None:
+    rng = np.random.default_rng(1)
+    xy = rng.normal([1.5, 1.5], 0.3, (40, 2))
+    labels = np.r_[np.zeros(25, int), np.ones(10, int), -np.ones(5, int)]
+    parts = np.column_stack([rng.normal(1.5, 0.3, (300, 2)), rng.uniform(-3, 3, 300)])
+    plots.plot_relocalization(tmp_path, grid, xy, labels, parts, parts[:50], rng.normal(1.5, 1.0, (60, 2)))
+    names = sorted(p.name for p in tmp_path.glob("*.png"))
+    assert names == ["clusters.png", "matches.png", "particles_final.png", "particles_init.png"]
+    out = tmp_path / "titled"
+    out.mkdir()
+    plots.plot_relocalization(
+        out, grid, xy, labels, parts, parts[:50], None, name="trial_01_static", mode="vpr",
+        init_t_s=7.6, final_t_s=8.1, seed=[1.5, 1.5, 0.2], estimate=[1.52, 1.49, 0.21], status="converged",
+    )  # fmt: skip
+    for n in names:
+        w, h = _png_size(out / n)
+        assert 600 < w < 1400 and 300 < h < 1500
+    with pytest.raises(ValueError, match="labels"):
+        plots.plot_matches_on_map(grid, xy, labels[:3], tmp_path / "bad.png")

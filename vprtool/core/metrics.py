@@ -345,8 +345,13 @@ def table51(
         Row("yaw_median_deg", "Yaw median (deg)", 1, cells(ystat("median"))),
         Row("ttc_mean_s", "Time to converge, mean (s)", 2, cells(tstat("mean"))),
         Row("ttc_max_s", "Time to converge, max (s)", 2, cells(tstat("max"))),
-        Row("spin_mean_s", "  of it trigger → spin end, mean (s)", 2, cells(tstat("mean", "spin_time_s"))),
-        Row("filter_mean_s", "  of it spin end → converged, mean (s)", 2, cells(tstat("mean", "filter_time_s"))),
+        Row("spin_mean_s", "Trigger → spin end, mean (s)", 2, cells(tstat("mean", "spin_time_s"))),
+        Row(
+            "filter_mean_s",
+            "Spin end → converged, mean (s)",
+            2,
+            cells(tstat("mean", "filter_time_s")),
+        ),
         Row("runs", "Runs (n)", 0, cells(count)),
     )
     notes = (
@@ -392,13 +397,13 @@ def comparison_table(
         ),
         row(
             "spin_mean_s",
-            "  of it trigger → spin end, mean (s)",
+            "Trigger → spin end, mean (s)",
             2,
             lambda s: _stat(summarize([r.spin_time_s for r in s]), "mean"),
         ),
         row(
             "filter_mean_s",
-            "  of it spin end → converged, mean (s)",
+            "Spin end → converged, mean (s)",
             2,
             lambda s: _stat(summarize([r.filter_time_s for r in s]), "mean"),
         ),

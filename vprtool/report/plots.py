@@ -79,15 +79,37 @@ def plot_position_errors(
     success_dist: float | None = None,
     envs: Sequence[str] = ("static", "dynamic"),
 ) -> Path:
+    """Write :func:`position_errors_figure` to ``out_png``."""
+    return _save(position_errors_figure(position, series, success_dist, envs), out_png)
+
+
+def position_errors_figure(
+    position: str,
+    series: Sequence[ErrorSeries],
+    success_dist: float | None = None,
+    envs: Sequence[str] = ("static", "dynamic"),
+) -> Figure:
     """Distance error over time at one kidnap position, one panel per environment (static left,
     dynamic right, shared axes), like thesis Figs 5.3–5.12. Each run is a line, one colour per
     run name (VPR solid, global dashed); a dot marks convergence; the red dash-dot line is
-    the success distance. Legends move under the panels when they hold many runs."""
+    the success distance. Legends move under the panels when they hold many runs. Time runs
+    from the trigger; one x-range shows every run to its end; errors spanning more than 30×
+    get a log scale; the VPR query spin (before its filter starts) is shaded."""
     env_list = list(envs) + sorted({s.env for s in series} - set(envs))
     env_list = [e for e in env_list if e in envs or any(s.env == e for s in series)]
     fig = Figure(figsize=(5.2 * len(env_list), 4.0), layout="constrained")
     axes = fig.subplots(1, len(env_list), sharex=True, sharey=True, squeeze=False)[0]
     ymax = max([float(np.nanmax(s.error_m)) for s in series if s.error_m.size] + [success_dist or 0.0, 0.1])
+    # One x-range for every panel that shows every run to its end (and its convergence).
+    ends = [float(s.t_s[-1]) for s in series if s.t_s.size]
+    ends += [float(s.converge_t_s) for s in series if s.converge_t_s is not None]
+    xmax = max(ends + [1.0]) * 1.03
+    # Errors spanning orders of magnitude (a converged VPR run at 2 cm beside a global run
+    # 6 m off) would sit flat on zero on a linear scale.
+    positive = [float(np.nanmin(s.error_m[s.error_m > 0])) for s in series if np.any(s.error_m > 0)]
+    ymin_pos = max(min(positive + [ymax]), 1e-3)
+    log_y = ymax / ymin_pos > 30.0
+    vpr_starts = [float(s.t_s[0]) for s in series if s.mode == "vpr" and s.t_s.size]
     order = list(MODE_LINESTYLES)
     modes = sorted({x.mode for x in series}, key=lambda m: (order.index(m) if m in order else len(order), m))
     for ax, env in zip(axes, env_list, strict=True):
@@ -104,18 +126,30 @@ def plot_position_errors(
             # A convergence time well outside the trace cannot be placed on the curve; a few
             # ms off (trace.csv rounds its times) is clamped onto it.
             tc = s.converge_t_s
-            if tc is not None and s.t_s.size and s.t_s[0] - 0.05 <= tc <= s.t_s[-1] + 0.05:
-                tc = float(np.clip(tc, s.t_s[0], s.t_s[-1]))
-                yc = float(np.interp(tc, s.t_s, s.error_m))
+            if tc is not None and s.t_s.size and s.t_s[0] - 0.05 <= tc:
+                yc = float(np.interp(float(np.clip(tc, s.t_s[0], s.t_s[-1])), s.t_s, s.error_m))
+                if log_y:
+                    yc = max(yc, ymin_pos)
                 ax.plot([tc], [yc], "o", color=color, markersize=6, markeredgecolor="black", zorder=5)
         if success_dist is not None:
             ax.axhline(success_dist, color="#b22222", linestyle="-.", linewidth=1.0, alpha=0.8)
         ax.set_title(env_label(env).replace(" Env.", " environment"))
-        ax.set_xlabel("time since relocalization start (s)")
+        ax.set_xlabel("time since the trigger (s)")
         ax.grid(True, alpha=0.3)
-        ax.set_ylim(0.0, ymax * 1.08)
+        if log_y:
+            ax.set_yscale("log")
+            ax.set_ylim(ymin_pos * 0.5, ymax * 1.5)
+        else:
+            ax.set_ylim(0.0, ymax * 1.08)
         starts = [float(s.t_s[0]) for s in series if s.t_s.size]
-        ax.set_xlim(left=min([0.0] + starts))
+        ax.set_xlim(min([0.0] + starts), xmax)
+        if vpr_starts and min(vpr_starts) > 0.5:
+            # VPR's filter starts only when the 360-degree query spin is complete.
+            ax.axvspan(0.0, min(vpr_starts), color="#1f77b4", alpha=0.07, lw=0)
+            ax.text(
+                0.5 * min(vpr_starts), 0.97, "VPR query spin", transform=ax.get_xaxis_transform(),
+                ha="center", va="top", fontsize=8, color="#1f5fbf",
+            )  # fmt: skip
         if not sel:
             ax.text(0.5, 0.5, "no runs", transform=ax.transAxes, ha="center", va="center", color="0.5")
             continue
@@ -149,15 +183,21 @@ def plot_position_errors(
                 ncols=3,
                 frameon=False,
             )
-    axes[0].set_ylabel("distance error (m)")
-    fig.suptitle(f"Distance error in position {position}", fontweight="bold")
-    return _save(fig, out_png)
+    axes[0].set_ylabel("distance error (m)" + (", log scale" if log_y else ""))
+    trials = ", ".join(sorted({s.name for s in series})) or "no runs"
+    fig.suptitle(
+        f"Distance error at kidnap position {position}: {trials} ({', '.join(mode_label(m) for m in modes)})",
+        fontweight="bold",
+    )
+    return fig
 
 
 # --------------------------------------------------------------------------- comparison
 
 
-def _row_values(table: GroupedTable, key: str, mode: str, groups: Sequence[str]) -> NDArray[np.float64] | None:
+def _row_values(
+    table: GroupedTable, key: str, mode: str, groups: Sequence[str]
+) -> NDArray[np.float64] | None:
     """A row's values for one mode across the groups (NaN where missing); None if no such row."""
     try:
         vals = [table.get(key, f"{mode}_{g}") for g in groups]
@@ -167,6 +207,11 @@ def _row_values(table: GroupedTable, key: str, mode: str, groups: Sequence[str])
 
 
 def plot_comparison(table: GroupedTable, out_png: Path | str) -> Path:
+    """Write :func:`comparison_figure` to ``out_png``."""
+    return _save(comparison_figure(table), out_png)
+
+
+def comparison_figure(table: GroupedTable) -> Figure:
     """Bar chart of the mode comparison (thesis Fig. 5.13): success rate, mean time to
     converge and mean final error, bars per mode grouped by environment, values on the bars.
     The time bars are split (when the table has ``spin_mean_s``): hatched the time from the
@@ -184,7 +229,11 @@ def plot_comparison(table: GroupedTable, out_png: Path | str) -> Path:
             groups.append(grp)
     panels = [
         ("success_pct", "Success rate", "success (%)"),
-        ("ttc_mean_s", "Time to converge (mean of converged):\nhatched = trigger → spin end, solid = spin end → converged", "time (s)"),
+        (
+            "ttc_mean_s",
+            "Time to converge (mean of converged):\nhatched = trigger → spin end, solid = spin end → converged",
+            "time (s)",
+        ),
         ("final_mean_m", "Final position error (mean)", "error (m)"),
     ]
     fig = Figure(figsize=(12.0, 4.0), layout="constrained")
@@ -209,12 +258,21 @@ def plot_comparison(table: GroupedTable, out_png: Path | str) -> Path:
                 spin = np.minimum(np.nan_to_num(spin), np.nan_to_num(arr))
                 ax.bar(xs, spin, width * 0.92, color=color, alpha=0.35, hatch="//", edgecolor=color)
                 bars = ax.bar(
-                    xs, np.nan_to_num(arr) - spin, width * 0.92, bottom=spin, label=mode_label(mode), color=color
+                    xs,
+                    np.nan_to_num(arr) - spin,
+                    width * 0.92,
+                    bottom=spin,
+                    label=mode_label(mode),
+                    color=color,
                 )
                 for b, sp, v in zip(bars, spin, arr, strict=True):
                     if math.isfinite(v) and sp > 0.05 * max(float(np.nanmax(arr)), 1e-9):
                         ax.annotate(
-                            f"{sp:.1f}", (b.get_x() + b.get_width() / 2, sp / 2), ha="center", va="center", fontsize=7
+                            f"{sp:.1f}",
+                            (b.get_x() + b.get_width() / 2, sp / 2),
+                            ha="center",
+                            va="center",
+                            fontsize=7,
                         )
             else:
                 bars = ax.bar(xs, np.nan_to_num(arr), width * 0.92, label=mode_label(mode), color=color)
@@ -241,7 +299,7 @@ def plot_comparison(table: GroupedTable, out_png: Path | str) -> Path:
         handles, labels, loc="outside lower center", ncols=max(len(modes), 1), fontsize=9, frameon=False
     )
     fig.suptitle("Relocalization: VPR-seeded filter vs global localization", fontweight="bold")
-    return _save(fig, out_png)
+    return fig
 
 
 # --------------------------------------------------------------------------- map plots
@@ -419,21 +477,26 @@ def plot_database(
 def plot_matches_on_map(
     grid: OccupancyGrid,
     matched_xy: ArrayLike,
-    labels: ArrayLike,
+    labels: ArrayLike | None,
     out_png: Path | str,
     db_xy: ArrayLike | None = None,
     centroids: ArrayLike | None = None,
     true_pose: ArrayLike | None = None,
     title: str | None = None,
+    seed: ArrayLike | None = None,
 ) -> Path:
     """Retrieved database poses on the map coloured by DBSCAN cluster (thesis Figs 3.6, 3.8).
 
     ``matched_xy`` ``(N, 2+)``: positions of the top-N matches (m, ``map``); ``labels`` (N,):
-    DBSCAN labels, -1 = noise (grey crosses). Optional: all database positions ``db_xy`` as
-    small dots, cluster ``centroids`` ``(K, 2|3)`` as stars (with heading if given) and the
-    ``true_pose`` ``(x, y, yaw)``."""
+    DBSCAN labels, -1 = noise (grey crosses); ``labels=None``: all matches in one colour,
+    before clustering. Optional: all database positions ``db_xy`` as small dots, cluster
+    ``centroids`` ``(K, 2|3)`` as stars (with heading if given), the chosen ``seed`` (x, y,
+    yaw: the pose the filter was seeded at) and the ``true_pose`` ``(x, y, yaw)``."""
     m = _points(matched_xy)
-    lab = np.asarray(labels).reshape(-1)
+    if labels is None:
+        lab = np.full(m.shape[0], -2, dtype=np.int64)
+    else:
+        lab = np.asarray(labels).reshape(-1)
     if lab.size != m.shape[0]:
         raise ValueError(f"labels has {lab.size} entries for {m.shape[0]} matches")
     extra: list[ArrayLike] = [m]
@@ -443,7 +506,12 @@ def plot_matches_on_map(
     if db_xy is not None:
         d = _points(db_xy)
         ax.plot(d[:, 0], d[:, 1], ".", color="0.55", markersize=3, label="database poses", zorder=1)
-    noise = lab < 0
+    if labels is None and m.shape[0]:
+        ax.plot(
+            m[:, 0], m[:, 1], "o", color="#1f77b4", markersize=5, alpha=0.7, markeredgecolor="black",
+            markeredgewidth=0.4, label=f"retrieved matches ({m.shape[0]}, before DBSCAN)", zorder=4,
+        )  # fmt: skip
+    noise = lab == -1
     if noise.any():
         ax.plot(
             m[noise, 0],
@@ -454,7 +522,7 @@ def plot_matches_on_map(
             label=f"noise ({int(noise.sum())})",
             zorder=3,
         )
-    sizes = {int(k): int((lab == k).sum()) for k in np.unique(lab[~noise])}
+    sizes = {int(k): int((lab == k).sum()) for k in np.unique(lab[lab >= 0])}
     for i, k in enumerate(sorted(sizes, key=lambda k: -sizes[k])):
         sel = lab == k
         color = CLUSTER_COLORS[i % len(CLUSTER_COLORS)]
@@ -474,6 +542,8 @@ def plot_matches_on_map(
     if centroids is not None:
         for j, row in enumerate(_points(centroids)):
             _pose_marker(ax, row, "#ffd700", "cluster centroid" if j == 0 else "_", L * 1.5, marker="*")
+    if seed is not None:
+        _pose_marker(ax, seed, "#ff7f0e", "chosen seed", L * 1.5, marker="D")
     if true_pose is not None:
         _pose_marker(ax, true_pose, "#2ca02c", "true pose", L * 1.5)
     _legend(ax)
@@ -489,11 +559,14 @@ def plot_particles(
     weights: ArrayLike | None = None,
     estimate: ArrayLike | None = None,
     title: str | None = None,
+    seed: ArrayLike | None = None,
+    estimate_label: str = "estimate",
 ) -> Path:
     """Particle cloud on the map (thesis Figs 3.9–3.11): particles ``(N, 3)`` as short arrows
     (coloured by ``weights`` if given), the laser scan ``scan_xy`` ``(M, 2)`` already in the
-    ``map`` frame as red dots, the filter ``estimate`` and the ``true_pose``. ``out_png`` is
-    required (it has a default only so the signature can keep this argument order)."""
+    ``map`` frame as red dots, the filter ``estimate`` (labelled ``estimate_label``), the VPR
+    ``seed`` and the ``true_pose``. ``out_png`` is required (it has a default only so the
+    signature can keep this argument order)."""
     if out_png is None:
         raise ValueError("plot_particles needs out_png")
     p = _points(particles)
@@ -519,8 +592,10 @@ def plot_particles(
     if scan_xy is not None:
         s = np.asarray(scan_xy, dtype=np.float64).reshape(-1, 2)
         ax.plot(s[:, 0], s[:, 1], ".", color="#d62728", markersize=3, label="laser scan", zorder=4)
+    if seed is not None:
+        _pose_marker(ax, seed, "#ff7f0e", "VPR seed", L * 2.5, marker="D")
     if estimate is not None:
-        _pose_marker(ax, estimate, "#ff7f0e", "estimate", L * 2.5)
+        _pose_marker(ax, estimate, "#9467bd", estimate_label, L * 2.5)
     if true_pose is not None:
         _pose_marker(ax, true_pose, "#2ca02c", "true pose", L * 2.5)
     _legend(ax)
@@ -535,18 +610,52 @@ def plot_relocalization(
     init_particles: ArrayLike,
     particles: ArrayLike,
     scan_xy: ArrayLike | None,
+    *,
+    name: str | None = None,
+    mode: str | None = None,
+    init_t_s: float | None = None,
+    final_t_s: float | None = None,
+    seed: ArrayLike | None = None,
+    estimate: ArrayLike | None = None,
+    status: str | None = None,
+    truth: ArrayLike | None = None,
 ) -> None:
     """The per-run figures of ``relocalize`` in ``folder``: ``matches.png`` and
     ``clusters.png`` (vpr mode: retrieved database positions, all, then by DBSCAN label),
     ``particles_init.png`` and ``particles_final.png`` (with the deskewed scan at the
-    final pose)."""
+    final pose).
+
+    Optional, for the titles and markers: the run's ``name`` and ``mode``; ``init_t_s`` /
+    ``final_t_s``, bag times (s from the first message) of the two particle clouds; the
+    chosen VPR ``seed`` and the filter's final ``estimate`` (x, y, yaw in ``map``); the run's
+    ``status`` (converged | ambiguous | failed); ``truth`` (x, y, yaw), the true pose when known.
+    """
     folder = Path(folder)
+    who = " ".join(p for p in (name, f"({mode_label(mode)})" if mode else None) if p) or "relocalization"
+
+    def at(t: float | None) -> str:
+        return f", t = {t:.1f} s" if t is not None else ""
+
     if matched_xy is not None and labels is not None:
         xy = np.asarray(matched_xy, dtype=np.float64).reshape(-1, 2)
-        plot_matches_on_map(grid, xy, np.zeros(len(xy), dtype=np.int64), folder / "matches.png")
-        plot_matches_on_map(grid, xy, labels, folder / "clusters.png")
-    plot_particles(grid, init_particles, out_png=folder / "particles_init.png")
-    plot_particles(grid, particles, scan_xy=scan_xy, out_png=folder / "particles_final.png")
+        plot_matches_on_map(
+            grid, xy, None, folder / "matches.png", true_pose=truth, seed=seed,
+            title=f"{who}: {len(xy)} retrieved matches of the query spin{at(init_t_s)}",
+        )  # fmt: skip
+        plot_matches_on_map(
+            grid, xy, labels, folder / "clusters.png", true_pose=truth, seed=seed,
+            title=f"{who}: DBSCAN clusters of the matches{at(init_t_s)}",
+        )  # fmt: skip
+    plot_particles(
+        grid, init_particles, out_png=folder / "particles_init.png", seed=seed, true_pose=truth,
+        title=f"{who}: particles at the start of the filter{at(init_t_s)}",
+    )  # fmt: skip
+    word = f" ({status})" if status else ""
+    plot_particles(
+        grid, particles, scan_xy=scan_xy, out_png=folder / "particles_final.png", estimate=estimate,
+        true_pose=truth, estimate_label=f"final estimate{word}",
+        title=f"{who}: final particles and scan{at(final_t_s)}{word}",
+    )  # fmt: skip
 
 
 def plot_score(

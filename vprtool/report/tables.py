@@ -123,9 +123,9 @@ RUN_FIELDS: tuple[str, ...] = (
     "final_yaw_error_deg",
     "converged",
     "time_to_converge_s",
+    "success",
     "spin_time_s",
     "filter_time_s",
-    "success",
 )
 
 
