@@ -256,3 +256,33 @@ def test_bad_settings_write_nothing(tmp_path: Path) -> None:
     with pytest.raises(SimError, match="not empty"):
         simulate(full, _cfg(), seed=1)
     assert (full / "x").read_text() == "keep me"
+
+
+def test_kidnap_scenario_drives_is_kidnapped_and_spins(tmp_path: Path) -> None:
+    tiny = RouteParams(spacing=4.0, spin_every=1, max_waypoints=1)
+    res = simulate(tmp_path / "k", _cfg(trials=1, env="static"), seed=3, route=tiny, scenario="kidnap")
+    man = json.loads(res.manifest.read_text())
+    (tr,) = man["trials"]
+    assert tr["name"] == "kidnap_01_static" and tr["kidnap_time_s"] == 8.0
+    assert 8.0 + 2.0 < tr["spin_start_s"] < tr["spin_end_s"] and man["scenario"] == "kidnap"
+    truth = read_trajectory(
+        tmp_path / "k" / "truth" / "trajectories" / "kidnap_01_static.csv", frame_id="map"
+    )
+    with open_bag(tmp_path / "k" / tr["bag"]) as bag:
+        bag_start = bag.start_ns
+    rel = (truth.t_ns - bag_start) * 1e-9  # seconds from the bag's first message, like the manifest
+    steps = np.hypot(*np.diff(truth.poses[:, :2], axis=0).T)
+    jump = int(np.argmax(steps))
+    assert steps[jump] >= 3.0 and abs(rel[jump + 1] - 8.0) < 0.06
+    k = tr["kidnap_pose"]
+    np.testing.assert_allclose(truth.poses[jump + 1, :2], [k["x"], k["y"]], atol=1e-6)
+    with open_bag(tmp_path / "k" / tr["bag"]) as bag:
+        tf = bag.read_tf()
+        od = np.array([m.pose for _, _, m in bag.messages("/odom")])
+        start = bag.start_ns
+    # starts localised (one map->odom), and the odometry never jumps
+    t_first = int(np.searchsorted(truth.t_ns, start))
+    np.testing.assert_allclose(tf.lookup("map", "base_link", start)[:2], truth.poses[t_first, :2], atol=0.05)
+    assert np.hypot(*np.diff(od[:, :2], axis=0).T).max() < 0.05
+    with pytest.raises(SimError, match="scenario"):
+        simulate(tmp_path / "bad", _cfg(trials=1), seed=3, route=tiny, scenario="teleport")

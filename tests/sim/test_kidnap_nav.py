@@ -81,3 +81,32 @@ def test_planning_helpers() -> None:
     assert m.duration_s >= 15.0 and not m.spins
     with pytest.raises(SimError, match="away"):
         random_free_pose(pg, rng, away_from=np.array(p[:2]), min_dist=100.0)
+
+
+def test_kidnap_spin_motion_truth_jumps_wheels_do_not() -> None:
+    from vprtool.sim.kidnap_nav import kidnap_spin_motion
+
+    w = make_world("lab", np.random.default_rng(0))
+    pg = PlanningGrid.from_grid(w.truth_grid(0.05), 0.1)
+    put = (2.0, 1.0, 0.5)
+    t0 = 1_000_000_000
+    m = kidnap_spin_motion(pg, t0, put, np.random.default_rng(3), drive_s=6.0, notice_s=2.0, extra_s=1.0)
+    assert m.kidnap_time_s == pytest.approx(6.0)
+    t = t0 + np.arange(0, int(m.duration_s * 1e9), 50_000_000, dtype=np.int64)
+    truth, felt = m.poses(t), m.felt(t)
+    k = int(np.searchsorted(t, m.kidnap_ns))
+    # before: the same; at the kidnap the truth jumps >= 3 m to the put-down pose, the wheels do not
+    np.testing.assert_allclose(truth[:k], felt[:k])
+    assert np.hypot(*(truth[k, :2] - truth[k - 1, :2])) >= 3.0
+    np.testing.assert_allclose(truth[k], put, atol=1e-9)
+    assert np.hypot(*(felt[k, :2] - felt[k - 1, :2])) < 0.05
+    # after the kidnap it only turns in place: the truth stays at the put-down point
+    assert np.abs(truth[k:, :2] - np.asarray(put[:2])).max() < 1e-9
+    # one spin of 360 deg + 1 s at 1 rad/s, after the turn and the 2 s pause
+    ((s0, s1),) = m.spins
+    assert s0 > 6.0 + 2.0 and s1 > s0 + 2 * np.pi
+    _, _, wz = m.state(t)
+    spinning = (t - t0) * 1e-9 > s0 + 1.0
+    spinning &= (t - t0) * 1e-9 < s1 - 1.0
+    np.testing.assert_allclose(np.abs(wz[spinning]), 1.0, atol=1e-6)
+    assert np.all(pg.clearance_at(truth[:, :2]) > 0.2)

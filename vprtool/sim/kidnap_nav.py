@@ -277,13 +277,21 @@ def kidnap_spin_motion(
     aw: float = 2.0,
     min_jump_m: float = 3.0,
 ) -> KidnapMotion:
-    """The thesis scenario in one run: the robot navigates from a random free pose at least
-    ``min_jump_m`` m from ``put_down`` for ``drive_s`` s, is carried to ``put_down`` (x, y, yaw
+    """The thesis scenario in one run: the robot navigates from a random free pose for
+    ``drive_s`` s, is lifted at least ``min_jump_m`` m from ``put_down`` and carried to ``put_down`` (x, y, yaw
     in ``map``) at that instant, turns 30–50° on towards its route (its localisation notices
     the kidnap), stands ``notice_s`` s, then spins 360° at ``w`` rad/s and ``extra_s`` s more (like a trial), and stands 1 s."""
-    start = random_free_pose(pg, rng, away_from=np.asarray(put_down[:2]), min_dist=min_jump_m)
-    a = navigation_motion(pg, t0_ns, start, drive_s + 1.0, rng)
     k_ns = int(t0_ns) + int(round(drive_s * 1e9))
+    for _ in range(50):
+        start = random_free_pose(pg, rng, away_from=np.asarray(put_down[:2]), min_dist=min_jump_m)
+        a = navigation_motion(pg, t0_ns, start, drive_s + 1.0, rng)
+        # the carry must be a real kidnap: far from where the robot was lifted
+        if np.hypot(*(a.poses(np.array([k_ns]))[0, :2] - np.asarray(put_down[:2]))) >= min_jump_m:
+            break
+    else:
+        raise SimError(
+            f"no route ends {min_jump_m} m away from the kidnap pose {put_down}; use a larger world"
+        )
     b = Motion(k_ns, put_down)
     # It turns on towards its old route (the wheels move, so a tracking filter updates and
     # sees the scans no longer fit), stops when it notices, then spins.
