@@ -568,9 +568,8 @@ def demo_cmd(
     write_effective_config(cfg, out_dir)
     for renderable in result.evaluation.renderables():
         out.print(renderable)
-    total = sum(result.timings.values())
-    out.print(f"database: {result.db_dir}   runs: {', '.join(str(p) for p in result.run_dirs.values())}")
-    out.print(f"report and plots: {result.report_dir / 'report.md'}   ({total:.0f} s)")
+    for line in result.closing_lines():
+        out.print(line, markup=False, soft_wrap=True)
 
 
 # --- detect ---------------------------------------------------------------------------------

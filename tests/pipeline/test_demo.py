@@ -31,6 +31,14 @@ def test_demo_runs_the_whole_chain(lab: Path, tmp_path: Path) -> None:
         runs = sorted(p.name for p in res.run_dirs[mode].iterdir() if p.is_dir())
         assert runs == ["trial_01_dynamic", "trial_01_static", "trial_02_dynamic", "trial_02_static"]
     assert (res.db_dir / "descriptors.npy").exists()
+    # the last words: how it went, where report.md is and what it shows
+    done, where, figures = res.closing_lines()
+    n_ok = sum(m.success for m in res.evaluation.metrics if m.mode == "vpr")
+    assert done.startswith("demo done in ") and f"VPR + PF {n_ok} of 4 runs succeeded" in done
+    assert str(res.report_dir / "report.md") in where and "Table 5.1" in where
+    assert str(res.run_dirs["vpr"]) in figures
+    report = (res.report_dir / "report.md").read_text()
+    assert "![comparison](comparison.png)" in report and report.count("How to read") >= 2
 
 
 def test_demo_cli_reports_bad_samples(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

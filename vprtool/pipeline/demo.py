@@ -30,6 +30,28 @@ class DemoResult:
     evaluation: Any
     timings: dict[str, float] = field(default_factory=dict)
 
+    def closing_lines(self) -> list[str]:
+        """What the demo tells the user at the end: how it went, where ``report.md`` is and
+        what is in it."""
+        from vprtool.core.metrics import mode_label
+
+        runs = list(self.evaluation.metrics)
+        per_mode = []
+        for mode in dict.fromkeys(r.mode for r in runs):
+            sel = [r for r in runs if r.mode == mode]
+            per_mode.append(f"{mode_label(mode)} {sum(r.success for r in sel)} of {len(sel)} runs succeeded")
+        total = sum(self.timings.values())
+        report = self.report_dir / "report.md"
+        return [
+            f"demo done in {total:.0f} s: " + "; ".join(per_mode) + ".",
+            f"open {report}: Table 5.1 (errors of the VPR seed and of the filter, static and dynamic), "
+            "the VPR vs global comparison (success, time to converge split into the query spin and the "
+            "filter, final error) and one error-over-time plot per kidnap position, each with a sentence "
+            "on how to read it.",
+            f"database: {self.db_dir}; each run's matches, clusters and particle figures: "
+            + ", ".join(f"{p}/<trial>/" for p in self.run_dirs.values()),
+        ]
+
 
 def run_demo(
     out_dir: Path,

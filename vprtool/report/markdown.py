@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import re
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -192,7 +193,7 @@ def write_report(
         "files": sorted(files),
     }
     atomic_write_json(folder / "results.json", jsonable(doc))
-    atomic_write_text(folder / "report.md", report_markdown(res, cfg, pos_files, set(files)))
+    atomic_write_text(folder / "report.md", report_markdown(res, cfg, pos_files, set(files), folder))
     return files
 
 
@@ -215,12 +216,54 @@ def _calibration_lines(res: EvalResult) -> list[str]:
     return lines
 
 
+COMPARISON_HOWTO = (
+    "How to read it: left, the share of runs that converged within the success thresholds; middle, "
+    "the mean time from the trigger to convergence, hatched the query spin (VPR needs the images of a "
+    "whole turn before it can seed the filter; global and scan modes start the filter at the trigger) "
+    "and solid the filter's time from the spin end on; right, the mean final position error."
+)
+ERROR_HOWTO = (
+    "How to read them: each line is one run's distance between the filter's estimate and the ground "
+    "truth, over the time since the trigger (solid VPR + PF, dashed global); a dot marks convergence, "
+    "the red dash-dot line the success distance, the shaded band VPR's query spin before its filter "
+    "starts; the distance axis is logarithmic when the errors span more than 30×."
+)
+RUN_FIGURES_HOWTO = (
+    "In each run's folder: `matches.png` (where the retrieved database images of the query spin lie, "
+    "and the chosen seed), `clusters.png` (the same matches by DBSCAN cluster; crosses are noise), "
+    "`particles_init.png` (the cloud the filter starts from) and `particles_final.png` (the last "
+    "cloud, its estimate and the scan drawn from it: a scan on the walls means the pose fits)."
+)
+RUN_FIGURES = ("matches.png", "clusters.png", "particles_init.png", "particles_final.png")
+
+
+def _run_figures(res: EvalResult, folder: Path | None) -> list[str]:
+    """One line per run with links to the per-run PNGs that exist, relative to ``folder``."""
+    if folder is None:
+        return []
+    lines = []
+    for e in res.runs:
+        there = [f for f in RUN_FIGURES if (Path(e.folder) / f).is_file()]
+        if not there:
+            continue
+        rel = Path(os.path.relpath(Path(e.folder).resolve(), Path(folder).resolve()))
+        links = ", ".join(f"[{f[:-4]}]({(rel / f).as_posix()})" for f in there)
+        lines.append(f"- `{e.metrics.name}` ({mode_label(e.metrics.mode)}): {links}")
+    return lines
+
+
 def report_markdown(
-    res: EvalResult, cfg: EvalConfig, pos_files: Sequence[tuple[str, str]], files: set[str]
+    res: EvalResult,
+    cfg: EvalConfig,
+    pos_files: Sequence[tuple[str, str]],
+    files: set[str],
+    folder: Path | None = None,
 ) -> str:
     """Text of ``report.md``: per-mode Table 5.1, the comparison, error plots per position
-    (``pos_files``: (position, png)), the runs, the pairing, the calibration and notes;
-    ``files``: the names written, so only existing files are linked."""
+    (``pos_files``: (position, png)), the runs, links to each run's figures (when ``folder``,
+    the report's folder, is given), the pairing, the calibration and notes; each figure comes
+    with a sentence on how to read it. ``files``: the names written, so only existing files
+    are linked."""
     from vprtool.report.tables import pairing_markdown, runs_markdown, table_markdown
 
     L: list[str] = ["# Relocalization evaluation", ""]
@@ -247,11 +290,13 @@ def report_markdown(
             table_markdown(res.comparison),
             "![comparison](comparison.png)" if "comparison.png" in files else "",
             "",
+            COMPARISON_HOWTO if "comparison.png" in files else "",
+            "",
             "Files: [comparison.md](comparison.md), [comparison.csv](comparison.csv)",
             "",
         ]
     if pos_files:
-        L += ["## Distance error over time per position (Figs 5.3–5.12)", ""]
+        L += ["## Distance error over time per position (Figs 5.3–5.12)", "", ERROR_HOWTO, ""]
         for pos, f in pos_files:
             L += [f"### Position {position_title(pos)}", "", f"![error at {pos}]({f})", ""]
     L += [
@@ -261,6 +306,9 @@ def report_markdown(
         "Machine-readable: [runs.csv](runs.csv), [results.json](results.json)",
         "",
     ]
+    figs = _run_figures(res, folder)
+    if figs:
+        L += ["## Per-run figures", "", RUN_FIGURES_HOWTO, ""] + figs + [""]
     L += ["## Pairing", "", pairing_markdown(res.missing)]
     L += ["## Calibration (Vicon → map)", ""] + _calibration_lines(res)
     L += ["", "File: [calibration.yaml](calibration.yaml); effective config: [config.yaml](config.yaml)", ""]
