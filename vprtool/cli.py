@@ -29,15 +29,16 @@ out = Console(highlight=False, width=None if sys.stdout.isatty() else 120)
 err = Console(stderr=True, highlight=False)
 
 EPILOG = """\b
-Examples:
-  vprtool demo                                  whole chain on the bundled samples
-  vprtool sim work/lab --world lab --trials 10   simulated bags, map, Vicon ground truth
-  vprtool build-db work/lab/bags/mapping --out db     image database from a mapping bag
-  vprtool relocalize work/lab/manifest.json --db db --map work/lab/map.yaml --out runs/vpr
-  vprtool evaluate runs/vpr --gt work/lab/manifest.json --out report
-  vprtool detect run.bag --map map.yaml         kidnap events in a recorded run
-  vprtool bag info run.bag                      topics, types, counts and rates
-  vprtool map info map.yaml                     size, resolution, free/occupied/unknown
+Examples (the README's "Worked examples" has the whole set):
+  vprtool demo                                          whole chain on the bundled samples
+  vprtool sim work/lab --world lab --trials 10          simulated bags, map, Vicon ground truth
+  vprtool build-db work/lab/bags/mapping --out work/db  image database from a mapping bag
+  vprtool relocalize work/lab/manifest.json --db work/db --map work/lab/map.yaml --out work/runs/vpr
+  vprtool evaluate work/runs/vpr --gt work/lab/manifest.json --out work/report
+  vprtool sim work/kidnap --scenario kidnap --trials 1  runs that drive, are kidnapped, spin
+  vprtool detect run.bag --map map.yaml --out work/detect   kidnap events in a recorded run
+  vprtool bag info run.bag                              topics, types, counts and rates
+  vprtool map info map.yaml                             size, resolution, free/occupied/unknown
 """
 
 app = typer.Typer(
@@ -283,7 +284,8 @@ def map_info_cmd(map_yaml: Annotated[Path, typer.Argument(help="map_server YAML 
     "sim",
     short_help="Simulate bags, a saved map and Vicon ground truth.",
     help="Write realistic bags, a saved map and Vicon ground truth (static + dynamic trials). "
-    "Example: vprtool sim work/lab --world lab --trials 10 --seed 1",
+    "Example: vprtool sim work/lab --world lab --trials 10 --seed 1; "
+    "vprtool sim work/kidnap --scenario kidnap --trials 1 --env static",
 )
 def sim_cmd(
     out_dir: Annotated[Path, typer.Argument(help="Output folder (must not exist, or be empty).")],
@@ -349,7 +351,7 @@ def sim_cmd(
     "build-db",
     short_help="Build the image database from a mapping bag.",
     help="Build an image/pose database from a mapping bag (extract, sparsify 15 cm / 10 deg, embed). "
-    "Example: vprtool build-db work/lab/bags/mapping --out db",
+    "Example: vprtool build-db work/lab/bags/mapping --out work/db",
 )
 def build_db_cmd(
     bag: Annotated[Path, typer.Argument(help="Mapping bag (ROS 1 .bag, ROS 2 folder, or .mcap).")],
@@ -410,7 +412,7 @@ def build_db_cmd(
     "relocalize",
     short_help="Relocalize kidnapped robots (VPR + DBSCAN + particle filter).",
     help="Relocalize kidnapped robots: query spin, top-N retrieval, DBSCAN, particle filter on the map. "
-    "Example: vprtool relocalize work/lab/manifest.json --db db --map work/lab/map.yaml --out runs/vpr",
+    "Example: vprtool relocalize work/lab/manifest.json --db work/db --map work/lab/map.yaml --out work/runs/vpr",
 )
 def relocalize_cmd(
     bags: Annotated[list[Path], typer.Argument(help="Query bags, or a simulator manifest.json.")],
@@ -487,7 +489,7 @@ def relocalize_cmd(
     "evaluate",
     short_help="Score runs against ground truth: Table 5.1 and plots.",
     help="Score relocalization runs against (Vicon) ground truth: Table 5.1, error plots, vpr vs global. "
-    "Example: vprtool evaluate runs/vpr runs/global --gt work/lab/manifest.json --out report",
+    "Example: vprtool evaluate work/runs/vpr work/runs/global --gt work/lab/manifest.json --out work/report",
 )
 def evaluate_cmd(
     run_dirs: Annotated[list[Path], typer.Argument(help="Run folders written by relocalize.")],
