@@ -143,7 +143,7 @@ def position_errors_figure(
             ax.set_ylim(0.0, ymax * 1.08)
         starts = [float(s.t_s[0]) for s in series if s.t_s.size]
         ax.set_xlim(min([0.0] + starts), xmax)
-        if vpr_starts and min(vpr_starts) > 0.5:
+        if sel and vpr_starts and min(vpr_starts) > 0.5:
             # VPR's filter starts only when the 360-degree query spin is complete.
             ax.axvspan(0.0, min(vpr_starts), color="#1f77b4", alpha=0.07, lw=0)
             ax.text(
