@@ -553,3 +553,14 @@ def test_cli_evaluate_refuses_a_used_out_then_force_replaces_it(
     code, _, err = run([*args, "--force"], capsys)
     assert code == 0, err
     assert not (out / "mine.txt").exists() and (out / "table51.md").is_file()
+
+
+def test_spin_time_is_trigger_to_the_initial_pose() -> None:
+    from types import SimpleNamespace
+
+    from vprtool.pipeline.evaluate import _spin_time_s
+
+    vpr = SimpleNamespace(trigger_t_s=11.25, initial_pose=SimpleNamespace(t_s=17.65))
+    assert _spin_time_s(vpr) == pytest.approx(6.4)  # VPR seeds the filter at the end of its spin
+    assert _spin_time_s(SimpleNamespace(trigger_t_s=3.0, initial_pose=None)) == 0.0  # global
+    assert _spin_time_s(SimpleNamespace(trigger_t_s=None, initial_pose=None)) is None  # old results

@@ -358,8 +358,8 @@ def table51(
         "Distance error = Euclidean distance between the estimated and the ground-truth "
         "position at the time the estimate refers to; yaw error = absolute wrapped heading difference.",
         "Success = converged and final error within the success thresholds; time to converge over converged runs, "
-        "from the trigger: the query spin (VPR needs its 360° of images before it seeds the filter; global and "
-        "scan modes start the filter at the trigger), then the filter's time from the spin end to convergence.",
+        "from the trigger: the query spin (VPR needs its 360° of images before it seeds the filter, scan mode "
+        "answers at the end of its window; global mode starts its filter at the trigger), then the filter's time from the spin end to convergence.",
     )
     return GroupedTable(title=title, columns=tuple(columns), rows=rows, notes=notes, primary_rows=4)
 

@@ -205,11 +205,12 @@ def _gt_at(
 
 
 def _spin_time_s(res: Any) -> float | None:
-    """Seconds from the trigger to the filter's start: VPR seeds the filter at the end of its
-    query spin (the initial pose's time); global/scan modes start it at the trigger (0)."""
+    """Seconds from the trigger to the end of the query spin: the initial pose's time (VPR
+    seeds the filter there; scan mode answers there); 0 without an initial pose (global mode
+    starts its filter at the trigger)."""
     if res.trigger_t_s is None:
         return None
-    if res.mode != "vpr" or res.initial_pose is None:
+    if res.initial_pose is None:
         return 0.0
     return max(0.0, float(res.initial_pose.t_s) - float(res.trigger_t_s))
 

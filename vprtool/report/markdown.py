@@ -219,7 +219,7 @@ def _calibration_lines(res: EvalResult) -> list[str]:
 COMPARISON_HOWTO = (
     "How to read it: left, the share of runs that converged within the success thresholds; middle, "
     "the mean time from the trigger to convergence, hatched the query spin (VPR needs the images of a "
-    "whole turn before it can seed the filter; global and scan modes start the filter at the trigger) "
+    "whole turn before it can seed the filter; global mode starts its filter at the trigger) "
     "and solid the filter's time from the spin end on; right, the mean final position error."
 )
 ERROR_HOWTO = (
