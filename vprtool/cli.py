@@ -29,7 +29,7 @@ out = Console(highlight=False, width=None if sys.stdout.isatty() else 120)
 err = Console(stderr=True, highlight=False)
 
 EPILOG = """\b
-Examples (the README's "Worked examples" has the whole set):
+Examples:
   vprtool demo                                          whole chain on the bundled samples
   vprtool sim work/lab --world lab --trials 10          simulated bags, map, Vicon ground truth
   vprtool build-db work/lab/bags/mapping --out work/db  image database from a mapping bag
@@ -39,6 +39,7 @@ Examples (the README's "Worked examples" has the whole set):
   vprtool detect run.bag --map map.yaml --out work/detect   kidnap events in a recorded run
   vprtool bag info run.bag                              topics, types, counts and rates
   vprtool map info map.yaml                             size, resolution, free/occupied/unknown
+  (the README's "Worked examples" has the whole set, writing into work/)
 """
 
 app = typer.Typer(
