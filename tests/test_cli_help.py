@@ -50,7 +50,7 @@ def test_relocalize_help_names_its_arguments(capsys: pytest.CaptureFixture[str])
 def test_progress_off_a_terminal_is_one_line_per_stage() -> None:
     buf = io.StringIO()
     console = Console(file=buf, force_terminal=False, width=200)
-    with RichProgress(console) as progress:
+    with RichProgress(console, min_s=0.0) as progress:
         for i in range(1, 6):
             progress("mapping", i, 5)
         progress("embed", 3, 10)  # never finished: reported when the command ends
@@ -60,10 +60,12 @@ def test_progress_off_a_terminal_is_one_line_per_stage() -> None:
     assert re.fullmatch(r"embed: done, 3/10 in \d+\.\d s", lines[1])
 
 
-def test_progress_reports_a_stopped_stage() -> None:
+def test_progress_stays_quiet_for_short_stages_and_errors() -> None:
     buf = io.StringIO()
     console = Console(file=buf, force_terminal=False, width=200)
-    with pytest.raises(RuntimeError), RichProgress(console) as progress:
+    with RichProgress(console) as progress:  # default: stages under 1 s print nothing
+        progress("map", 1, 1)
+    with pytest.raises(RuntimeError), RichProgress(console, min_s=0.0) as progress:
         progress("trials", 1, 4)
-        raise RuntimeError("boom")
-    assert re.fullmatch(r"trials: stopped, 1/4 in \d+\.\d s\n", buf.getvalue())
+        raise RuntimeError("boom")  # the error line says what happened; no "trials" line
+    assert buf.getvalue() == ""

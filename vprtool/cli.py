@@ -134,10 +134,12 @@ class RichProgress:
 
     On a terminal: one bar per stage. Otherwise (a log file, CI): one line per stage on
     stderr when it finishes (or when the command ends), with its count and elapsed time, so a
-    log shows where the time went.
+    log shows where the time went. Stages shorter than ``min_s`` seconds and stages cut short
+    by an error print nothing: bad input stays one line on stderr.
     """
 
-    def __init__(self, console: Console | None = None) -> None:
+    def __init__(self, console: Console | None = None, min_s: float = 1.0) -> None:
+        self._min_s = min_s
         self._console = console or err
         self._tty = self._console.is_terminal
         self._p = Progress(
@@ -159,19 +161,19 @@ class RichProgress:
 
     def __exit__(self, *exc: object) -> None:
         self._p.__exit__(*exc)  # type: ignore[arg-type]
-        if not self._tty:
+        if not self._tty and exc[0] is None:
             for stage, st in self._lines.items():
                 if not st[3]:
-                    self._line(stage, st, finished=exc[0] is None)
+                    self._line(stage, st)
 
-    def _line(self, stage: str, st: list[Any], finished: bool = True) -> None:
+    def _line(self, stage: str, st: list[Any]) -> None:
         st[3] = True
+        elapsed = time.perf_counter() - st[0]
+        if elapsed < self._min_s:
+            return
         done, total = st[1], st[2]
         count = f"{done}/{total}" if total is not None else f"{done}"
-        word = "done" if finished else "stopped"
-        self._console.print(
-            f"{stage}: {word}, {count} in {time.perf_counter() - st[0]:.1f} s", markup=False, highlight=False
-        )
+        self._console.print(f"{stage}: done, {count} in {elapsed:.1f} s", markup=False, highlight=False)
 
     def __call__(self, stage: str, done: int, total: int | None = None) -> None:
         if not self._tty:
