@@ -124,6 +124,8 @@ RUN_FIELDS: tuple[str, ...] = (
     "converged",
     "time_to_converge_s",
     "success",
+    "spin_time_s",
+    "filter_time_s",
 )
 
 
