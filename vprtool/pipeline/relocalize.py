@@ -248,7 +248,17 @@ def run_filter(
 
             yield t, odom.at_or_none(t), beams
 
-    pf.anchor(odom.at(t0_ns)[0])
+    p0 = odom.at_or_none(t0_ns)
+    if p0 is None:
+        # no odometry sample near t0 (a sparse log): anchor at the first sample after it
+        later = odom.t_ns[odom.t_ns >= t0_ns]
+        if later.size == 0:
+            raise RunError(
+                f"no odometry after {(t0_ns - bag_start_ns) * 1e-9:.2f} s: nothing to run the filter on"
+            )
+        t0_ns = int(later[0])
+        p0 = odom.at(t0_ns)[0]
+    pf.anchor(p0)
     rule = ConvergenceRule(f.converge_score, f.converge_spread, f.converge_updates)
     run = FilterRun([], pf.estimate().pose, False, t0_ns, None, 0)
     seeded_ns = t0_ns
@@ -504,7 +514,22 @@ def relocalize_bag(
 
             xy = stage.matched[:, :2] if stage is not None else None
             labels = stage.labels if stage is not None else None
-            plot_relocalization(tmp, grid, xy, labels, init_particles, pf.particles, run.scan_xy)
+            plot_relocalization(
+                tmp,
+                grid,
+                xy,
+                labels,
+                init_particles,
+                pf.particles,
+                run.scan_xy,
+                name=job.name,
+                mode=mode,
+                init_t_s=(t_ref - bag_start) * 1e-9,
+                final_t_s=(run.t_final - bag_start) * 1e-9,
+                seed=initial.xyz() if initial is not None else None,
+                estimate=np.asarray(final, dtype=np.float64),
+                status=status,
+            )
         timings["write_s"] = time.perf_counter() - t3
         timings["total_s"] = time.perf_counter() - t_start
         write_result(tmp, result)
