@@ -144,7 +144,7 @@ def test_confident_wrong_ambiguous_precision_and_recall_rows():
         conv = status == "converged"
         est = None if err is None else (err, 0.0, 0.0)
         return run_metrics(
-            name, "vpr", "static", name, None, None, est, (0.0, 0.0, 0.0), conv, 1.0, 0.5, 15.0, status
+            name, "vpr", "static", name, None, None, est, (0.0, 0.0, 0.0), conv, 1.0, 0.5, 15.0, status=status
         )
 
     runs = [
