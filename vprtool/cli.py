@@ -758,31 +758,69 @@ def db_plot_cmd(
 
 
 # --- entry point ------------------------------------------------------------------------------
+class _Interrupted(BaseException):
+    """Ctrl-C or SIGTERM. Not a KeyboardInterrupt: typer turns those into a silent exit 130
+    before main() sees them; this one passes through, so cleanup (``finally``, staged
+    output folders) runs and main() prints one line."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _raise_interrupted(signum: int, _frame: Any) -> None:
+    raise _Interrupted(signum)
+
+
+# An error line longer than this is cut: a message quoting a whole garbage file must not flood
+# the terminal (the cut keeps the start, which says what and where).
+_MAX_ERROR_CHARS = 400
+
+
+def _one_line(text: str) -> str:
+    msg = " ".join(str(text).split())
+    if len(msg) > _MAX_ERROR_CHARS:
+        msg = msg[: _MAX_ERROR_CHARS - 1].rstrip() + "…"
+    return msg
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Run the CLI; returns the exit code (0 ok, 1 bad input, 2 usage error)."""
+    """Run the CLI; returns the exit code (0 ok, 1 bad input, 2 usage error, 130 Ctrl-C,
+    143 SIGTERM)."""
+    import signal
+    import threading
+
     args = list(sys.argv[1:] if argv is None else argv)
     _state["debug"] = "--debug" in args
+    saved: dict[int, Any] = {}
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            saved[sig] = signal.signal(sig, _raise_interrupted)
     try:
         # standalone mode lets typer/click render usage errors (exit 2) and --help itself
         app(args=args, prog_name="vprtool")
     except SystemExit as e:
         code = e.code
         return code if isinstance(code, int) else (0 if code is None else 1)
-    except KeyboardInterrupt:
-        err.print("interrupted")
-        return 130
+    except (_Interrupted, KeyboardInterrupt) as e:
+        signum = e.signum if isinstance(e, _Interrupted) else signal.SIGINT
+        name = "interrupted" if signum == signal.SIGINT else "terminated"
+        print(name, file=sys.stderr)
+        return 128 + int(signum)
     except VprError as e:
         if _state["debug"]:
             traceback.print_exc()
-        msg = " ".join(str(e).split())
-        print(f"error: {msg}", file=sys.stderr)
+        print(f"error: {_one_line(str(e))}", file=sys.stderr)
         return 1
     except OSError as e:
         if _state["debug"]:
             traceback.print_exc()
         where = f" ({e.filename})" if getattr(e, "filename", None) else ""
-        print(f"error: {e.strerror or e}{where}", file=sys.stderr)
+        print(f"error: {_one_line(f'{e.strerror or e}{where}')}", file=sys.stderr)
         return 1
+    finally:
+        for sig, handler in saved.items():
+            signal.signal(sig, handler)
     return 0
 
 

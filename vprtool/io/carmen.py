@@ -38,6 +38,7 @@ from numpy.typing import NDArray
 
 from vprtool.core.types import LaserScan
 from vprtool.errors import BagError
+from vprtool.io.files import require_regular
 
 __all__ = [
     "DEFAULT_NO_RETURN_M",
@@ -147,6 +148,7 @@ def _open_text(path: Path) -> IO[str]:
         raise BagError(f"CARMEN log not found: {path}; give the path of a .log or .log.gz file")
     if path.is_dir():
         raise BagError(f"{path} is a folder; give the path of a CARMEN .log or .log.gz file")
+    require_regular(path, "CARMEN log", BagError)
     try:
         with path.open("rb") as f:
             head = f.read(2)

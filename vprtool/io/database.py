@@ -11,7 +11,7 @@ A database is a folder::
       meta.json        backbone, weights SHA-256, preprocessing, dim, dtype, source bag,
                        thresholds, effective config, vprtool version, created (UTC)
 
-Folders are written with :func:`vprtool.io.files.atomic_dir`: everything goes into a hidden
+Folders are written with :func:`vprtool.io.files.staged_output`: everything goes into a hidden
 sibling folder that is renamed into place only when complete, so an interrupted build never
 leaves a folder that loads as a database.
 
@@ -43,7 +43,7 @@ from numpy.typing import NDArray
 from vprtool import __version__
 from vprtool.core.sparsify import sparsify_poses
 from vprtool.errors import DatabaseError
-from vprtool.io.files import atomic_dir, atomic_write_bytes, atomic_write_json
+from vprtool.io.files import atomic_write_bytes, atomic_write_json, require_regular, staged_output
 
 FORMAT = "vprtool-image-database"
 FORMAT_VERSION = 1
@@ -154,7 +154,9 @@ class DatabaseWriter:
         self._finished = False
 
     def __enter__(self) -> DatabaseWriter:
-        self._ctx = atomic_dir(self.target, overwrite=self.overwrite)
+        # The --out rule of every command: refused unless overwrite, one writer at a time,
+        # temporaries of a killed build cleaned up, errors naming the folder, not the temp.
+        self._ctx = staged_output(self.target, force=self.overwrite, what="database")
         self.tmp = self._ctx.__enter__()
         (self.tmp / "images").mkdir()
         return self
@@ -165,12 +167,7 @@ class DatabaseWriter:
             err = DatabaseError("database writer closed without finish(); nothing was written")
             ctx.__exit__(DatabaseError, err, None)  # discards the temporary folder
             raise err
-        try:
-            ctx.__exit__(exc_type, exc, tb)
-        except FileExistsError:
-            raise DatabaseError(
-                f"{self.target} appeared while the database was written; not replacing it"
-            ) from None
+        ctx.__exit__(exc_type, exc, tb)
 
     def add(
         self, t_ns: int, pose: Sequence[float], data: bytes, ext: str, frame_id: int | None = None
@@ -265,6 +262,7 @@ def read_meta(path: Path) -> dict[str, Any]:
     """``meta.json`` of a database folder (DatabaseError when missing or not a database)."""
     path = Path(path)
     mp = path / "meta.json"
+    require_regular(mp, "database file", DatabaseError)
     try:
         meta = json.loads(mp.read_text())
     except FileNotFoundError:
@@ -292,6 +290,7 @@ def _read_poses(path: Path) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArr
     ts: list[int] = []
     xyz: list[tuple[float, float, float]] = []
     names: list[str] = []
+    require_regular(path, "database file", DatabaseError)
     with open(path, newline="") as f:
         rows = csv.reader(f)
         header = next(rows, None)
@@ -339,6 +338,7 @@ def load_database(path: Path | str, mmap: bool = False, check_images: bool = Tru
         )
     meta = read_meta(path)
     ids, t_ns, poses, names = _read_poses(path / "poses.csv")
+    require_regular(path / "descriptors.npy", "database file", DatabaseError)
     try:
         desc = np.load(path / "descriptors.npy", mmap_mode="r" if mmap else None, allow_pickle=False)
     except (OSError, ValueError) as e:

@@ -13,13 +13,40 @@ import json
 import os
 import re
 import shutil
+import stat
 import tempfile
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager, suppress
 from pathlib import Path
 from typing import Any
 
-from vprtool.errors import RunError
+from vprtool.errors import RunError, VprError
+
+
+def require_regular(path: Path, what: str, error: type[VprError] = VprError) -> None:
+    """Refuse anything but a regular file (symlinks to one are fine) before reading it.
+
+    A named pipe would block the reader forever, a device or socket never ends; a folder
+    gives a confusing OS error. Missing files are left to the caller's own message.
+    ``what``: how the message names the file ("ground-truth file", ...).
+    """
+    try:
+        st = os.stat(path)
+    except OSError:
+        return
+    if stat.S_ISREG(st.st_mode):
+        return
+    if stat.S_ISFIFO(st.st_mode):
+        kind = "a named pipe"
+    elif stat.S_ISDIR(st.st_mode):
+        kind = "a folder"
+    elif stat.S_ISCHR(st.st_mode) or stat.S_ISBLK(st.st_mode):
+        kind = "a device"
+    elif stat.S_ISSOCK(st.st_mode):
+        kind = "a socket"
+    else:
+        kind = "not a regular file"
+    raise error(f"{what} {path} is {kind}; give a regular file")
 
 
 def _umask() -> int:

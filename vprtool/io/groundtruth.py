@@ -44,7 +44,7 @@ from numpy.typing import NDArray
 from vprtool.core.geometry import quaternion_from_yaw, wrap_angle, yaw_from_quaternion
 from vprtool.core.trajectory import Trajectory
 from vprtool.errors import GroundTruthError
-from vprtool.io.files import atomic_write_json, atomic_write_text
+from vprtool.io.files import atomic_write_json, atomic_write_text, require_regular
 
 FORMATS = ("auto", "vicon-tracker", "timestamped", "tum")
 ROTATIONS = ("euler-xyz", "helical")
@@ -210,6 +210,7 @@ def _read_text(path: Path) -> list[str]:
         raise GroundTruthError(f"ground-truth file {path} does not exist")
     if path.is_dir():
         raise GroundTruthError(f"{path} is a directory; give a ground-truth file (CSV or TUM)")
+    require_regular(path, "ground-truth file", GroundTruthError)
     try:
         return path.read_text(encoding="utf-8-sig").splitlines()
     except UnicodeDecodeError:
@@ -369,6 +370,7 @@ def _read_vicon(
                 f"a Vicon CSV holds no absolute time: give its start time (--gt-start) or put "
                 f'{{"start_time_ns": ...}} in {side.name} beside it',
             )
+        require_regular(side, "ground-truth sidecar", GroundTruthError)
         try:
             meta = json.loads(side.read_text())
             start = int(meta["start_time_ns"])

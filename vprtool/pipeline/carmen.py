@@ -39,7 +39,7 @@ from vprtool.core.types import Odometry, PoseStamped, Transform
 from vprtool.errors import BagError, RunError
 from vprtool.io.bags import BagWriter
 from vprtool.io.carmen import CarmenLaser, flaser_geometry, iter_carmen, laser_to_scan
-from vprtool.io.files import atomic_dir, atomic_write_json
+from vprtool.io.files import atomic_write_json, staged_output
 from vprtool.io.maps import save_map
 
 Progress = Callable[[str, int, "int | None"], None]
@@ -439,7 +439,7 @@ def import_carmen(
     bag_name = stem + ".bag" if fmt == "ros1" else stem
     lo = LogOddsMap.covering((bounds[0], bounds[1], bounds[2], bounds[3]), prm, margin=1.0)
     no_ret = 0
-    with atomic_dir(out, overwrite=True) as tmp:
+    with staged_output(out, force=overwrite, what="import", inputs=[src]) as tmp:
         # ---- pass 2: bag and map.
         with BagWriter(tmp / bag_name, fmt=fmt) as bw:
             bw.write_tf([Transform(int(t_ns[0]), "base_link", "laser", 0.0, 0.0, 0.0)], static=True)

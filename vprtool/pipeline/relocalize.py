@@ -102,6 +102,9 @@ def query_window(
     the first in-place spin (after ``--start`` when given)."""
     win_start = bag_start + int(q.start_s * 1e9) if q.start_s is not None else None
     win_end = bag_start + int(q.end_s * 1e9) if q.end_s is not None else None
+    from vprtool.pipeline.scanmode import past_end
+
+    past_end(win_start, q.start_s, int(odom.t_ns[-1]), bag_start, bag_path)
     spin_info: Spin | None = None
     if win_start is None or win_end is None:
         p = odom.poses

@@ -173,6 +173,16 @@ def _track(
     return new, info
 
 
+def past_end(lo_ns: int | None, start_s: float | None, last_ns: int, bag_start_ns: int, bag: Path) -> None:
+    """RunError when the query window starts after the bag's last odometry message (``lo_ns``,
+    ``last_ns``, ``bag_start_ns``: bag time in ns; ``start_s``: the user's --start, s)."""
+    if lo_ns is not None and lo_ns > last_ns:
+        raise RunError(
+            f"--start {start_s:g} s is past the end of {bag} (its odometry ends at "
+            f"{(last_ns - bag_start_ns) * 1e-9:.2f} s); give a --start inside the bag"
+        )
+
+
 def _window(
     bag: Any, odom: Any, cfg: Config, start_s: float | None, end_s: float | None
 ) -> tuple[int, int, str]:
@@ -180,6 +190,7 @@ def _window(
     t0 = int(bag.start_ns)
     lo = t0 + int(start_s * 1e9) if start_s is not None else None
     hi = t0 + int(end_s * 1e9) if end_s is not None else None
+    past_end(lo, start_s, int(odom.t_ns[-1]), t0, Path(bag.path))
     if lo is not None and hi is not None:
         if hi < lo:
             raise ConfigError(f"--end ({end_s}) is before --start ({start_s})")

@@ -31,7 +31,7 @@ import numpy as np
 from vprtool.config import SimConfig
 from vprtool.core.trajectory import Trajectory
 from vprtool.errors import SimError
-from vprtool.io.files import atomic_dir, atomic_write_json
+from vprtool.io.files import atomic_write_json, staged_output
 from vprtool.io.groundtruth import write_timestamped_csv
 from vprtool.io.maps import save_map
 from vprtool.io.runs import Manifest, ManifestRun, ManifestTrial, write_manifest
@@ -228,7 +228,7 @@ def simulate(
     manifest_trials: list[ManifestTrial] = []
     people_truth: dict[str, Any] = {}
 
-    with atomic_dir(out_dir, overwrite=overwrite) as tmp:
+    with staged_output(out_dir, force=overwrite, what="simulated data set") as tmp:
         (tmp / "bags").mkdir()
         (tmp / "gt").mkdir()
         (tmp / "truth" / "trajectories").mkdir(parents=True)

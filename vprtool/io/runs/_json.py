@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from vprtool.errors import RunError, VprError
+from vprtool.io.files import require_regular
 
 JsonObject = dict[str, Any]
 RERUN = "re-run vprtool relocalize"
@@ -63,6 +64,7 @@ def jsonable(o: Any) -> Any:
 def load_json(path: Path, what: str, fix: str, error: type[VprError] = RunError) -> JsonObject:
     """The JSON object in ``path`` (``what`` it should hold); one-line ``error`` when the file is
     missing, unreadable, not JSON or not an object, ending with ``fix``."""
+    require_regular(path, "file", error)
     try:
         data = json.loads(path.read_text())
     except FileNotFoundError:

@@ -16,7 +16,7 @@ import yaml
 
 from vprtool.core.calibration import CALIB_SAMPLES, Se2Fit, fit_calibration_run
 from vprtool.errors import BagError, GroundTruthError
-from vprtool.io.files import atomic_write_text
+from vprtool.io.files import atomic_write_text, require_regular
 from vprtool.io.runs._json import JsonObject
 
 if TYPE_CHECKING:
@@ -65,6 +65,7 @@ def read_calibration(path: Path) -> Calibration:
     or the same keys nested under ``vicon_to_map:`` (as :func:`calibration_yaml` writes, so
     an estimated calibration can be reused). GroundTruthError for anything else.
     """
+    require_regular(Path(path), "calibration file", GroundTruthError)
     try:
         data = yaml.safe_load(Path(path).read_text())
     except OSError as e:

@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vprtool.errors import BagError, RunError
-from vprtool.io.files import atomic_write_json, atomic_write_text
+from vprtool.io.files import atomic_write_json, atomic_write_text, require_regular
 from vprtool.io.runs._json import (
     RERUN,
     JsonObject,
@@ -367,6 +367,7 @@ def read_trace(path: Path) -> Trace:
     """Read ``trace.csv`` (header ``t_s,x,y,yaw,score,spread,particles``; ``t_s``, ``x``,
     ``y`` required, ``yaw`` NaN when absent). RunError on missing columns, non-numeric cells,
     non-finite positions or decreasing time."""
+    require_regular(Path(path), "trace file", RunError)
     try:
         text = Path(path).read_text()
     except OSError as e:
