@@ -245,7 +245,21 @@ def scans(
                 s.t_ns = t
             yield t, s
 
-    yield from fill_scan_timing(raw())
+    # A window whose scans hold no usable beam (all NaN/inf or outside [range_min, range_max])
+    # would otherwise run a filter on nothing and end as "no convergence" or "no kidnap".
+    seen, usable, first, last = 0, False, 0, 0
+    for t, s in fill_scan_timing(raw()):
+        seen += 1
+        first, last = (t if seen == 1 else first), t
+        usable = usable or bool(np.any(s.valid()))
+        yield t, s
+    if seen and not usable:
+        t0 = int(getattr(bag, "start_ns", 0) or 0)
+        raise BagError(
+            f"scan topic {topic} has no valid ranges in {(first - t0) * 1e-9:.2f}…{(last - t0) * 1e-9:.2f} s "
+            f"({seen} scans, every beam NaN/inf or outside range_min…range_max); check the recording "
+            "or choose another --scan-topic"
+        )
 
 
 def scans_with_odometry(

@@ -47,6 +47,12 @@ class VprStage:
     timings: dict[str, float] = field(default_factory=dict)
 
 
+def _default_backbone() -> str:
+    from vprtool.config import load_config
+
+    return str(load_config("default").model.backbone)
+
+
 def load_vpr(db_dir: Path, cfg: Config) -> VprContext:
     """The database at ``db_dir``, its search index and the backbone that built it."""
     from vprtool.io.database import load_database
@@ -54,6 +60,15 @@ def load_vpr(db_dir: Path, cfg: Config) -> VprContext:
 
     db = load_database(db_dir)
     meta = db.meta
+    asked = cfg.model.backbone
+    if asked != meta["backbone"] and asked != _default_backbone():
+        # The database decides the descriptor; a config asking for another one is a mistake
+        # to report, not a request to ignore.
+        raise ConfigError(
+            f"the config asks for backbone {asked} but database {db_dir} was built with "
+            f"{meta['backbone']}; pass --set model.backbone={meta['backbone']} or rebuild the database "
+            f"with vprtool build-db --backbone {asked}"
+        )
     backbone = load_backbone(
         meta["backbone"], cfg.model.weights or meta.get("weights_path"), cfg.model.device, cfg.model.runtime
     )
