@@ -32,6 +32,7 @@ from vprtool.core.tf import TfBuffer
 from vprtool.core.types import Image, LaserScan, Odometry, PoseStamped, Transform
 from vprtool.errors import BagError, TfError
 from vprtool.io import bag_types as bt
+from vprtool.io.files import require_regular
 from vprtool.io.bag_types import (
     COMPRESSED_IMAGE,
     CORRUPT,
@@ -179,6 +180,31 @@ def _sniff(path: Path) -> Storage:
     )
 
 
+def _check_metadata(meta: Path) -> None:
+    """A ROS 2 bag's metadata.yaml must be YAML text describing a bag; say so in a short line
+    rather than let the YAML parser quote a garbage file's bytes."""
+    require_regular(meta, "bag metadata", BagError)
+    import yaml
+
+    fix = "copy the bag folder again, or delete metadata.yaml and point at the .mcap/.db3 file inside"
+    try:
+        raw = meta.read_bytes()
+    except OSError as err:
+        raise BagError(f"cannot read {meta}: {err.strerror or err}") from err
+    try:
+        text = raw.decode("utf-8")
+        data = yaml.safe_load(text) if "\x00" not in text else None
+    except (UnicodeDecodeError, yaml.YAMLError) as err:
+        where = ""
+        mark = getattr(err, "problem_mark", None)
+        if mark is not None:
+            where = f" (line {mark.line + 1})"
+        kind = "not UTF-8 text" if isinstance(err, UnicodeDecodeError) else f"not valid YAML{where}"
+        raise BagError(f"bag metadata {meta} is {kind}; {fix}") from None
+    if not isinstance(data, dict) or not isinstance(data.get("rosbag2_bagfile_information"), dict):
+        raise BagError(f"bag metadata {meta} has no rosbag2_bagfile_information section; {fix}")
+
+
 def _find_bag(path: Path) -> tuple[Path, Storage | None]:
     """Resolve what rosbags should open: a ROS 2 folder (storage None) or a single file."""
     if not os.path.lexists(path):
@@ -190,6 +216,7 @@ def _find_bag(path: Path) -> tuple[Path, Storage | None]:
         path = path.parent  # the user pointed inside the bag folder
     if path.is_dir():
         if (path / "metadata.yaml").is_file():
+            _check_metadata(path / "metadata.yaml")
             return path, None
         # A folder holding one bag file but no metadata.yaml (e.g. copied without it).
         files = sorted(p for p in path.iterdir() if p.suffix in (".mcap", ".db3", ".bag") and p.is_file())
