@@ -803,7 +803,7 @@ def main(argv: list[str] | None = None) -> int:
         code = e.code
         return code if isinstance(code, int) else (0 if code is None else 1)
     except (_Interrupted, KeyboardInterrupt) as e:
-        signum = e.signum if isinstance(e, _Interrupted) else signal.SIGINT
+        signum = int(e.signum) if isinstance(e, _Interrupted) else int(signal.SIGINT)
         name = "interrupted" if signum == signal.SIGINT else "terminated"
         print(name, file=sys.stderr)
         return 128 + int(signum)

@@ -32,7 +32,6 @@ from vprtool.core.tf import TfBuffer
 from vprtool.core.types import Image, LaserScan, Odometry, PoseStamped, Transform
 from vprtool.errors import BagError, TfError
 from vprtool.io import bag_types as bt
-from vprtool.io.files import require_regular
 from vprtool.io.bag_types import (
     COMPRESSED_IMAGE,
     CORRUPT,
@@ -52,6 +51,7 @@ from vprtool.io.bag_types import (
     decode_image,
     normalize_msgtype,
 )
+from vprtool.io.files import require_regular
 
 __all__ = [
     "BagFormat",

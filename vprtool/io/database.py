@@ -44,6 +44,7 @@ from vprtool import __version__
 from vprtool.core.sparsify import sparsify_poses
 from vprtool.errors import DatabaseError
 from vprtool.io.files import atomic_write_bytes, atomic_write_json, require_regular, staged_output
+from vprtool.io.quiet import captured_stderr
 
 FORMAT = "vprtool-image-database"
 FORMAT_VERSION = 1
@@ -88,7 +89,10 @@ class Database:
     def read_rgb(self, i: int) -> NDArray[np.uint8]:
         """Pixels of frame ``i`` as RGB uint8 (H, W, 3)."""
         p = self.image_path(i)
-        bgr = cv2.imdecode(np.fromfile(p, dtype=np.uint8), cv2.IMREAD_COLOR)
+        require_regular(p, "database image", DatabaseError)
+        # libjpeg/libpng report damage on fd 2; the DatabaseError below is the one line.
+        with captured_stderr():
+            bgr = cv2.imdecode(np.fromfile(p, dtype=np.uint8), cv2.IMREAD_COLOR)
         if bgr is None:
             raise DatabaseError(f"image {p} of database {self.path} cannot be decoded; rebuild the database")
         return np.ascontiguousarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
