@@ -819,8 +819,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {_one_line(f'{e.strerror or e}{where}')}", file=sys.stderr)
         return 1
     finally:
-        for sig, handler in saved.items():
-            signal.signal(sig, handler)
+        for signum_, handler in saved.items():
+            signal.signal(signum_, handler)
     return 0
 
 
