@@ -399,8 +399,13 @@ def load_config(
     cfg = base if base is not None else Config()
     if path is not None:
         p = resolve_config_path(path)
+        from vprtool.io.files import require_regular
+
+        require_regular(p, "config file", ConfigError)
         try:
             data = yaml.safe_load(p.read_text()) or {}
+        except UnicodeDecodeError:
+            raise ConfigError(f"config file {p} is not UTF-8 text; give a YAML config file") from None
         except yaml.YAMLError as e:
             raise ConfigError(f"config file {p} is not valid YAML: {str(e).splitlines()[0]}") from None
         except OSError as e:

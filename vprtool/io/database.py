@@ -478,11 +478,13 @@ def sparsify_database(
     """
     src, dst = Path(src), Path(dst)
     if src.resolve() == dst.resolve():
-        raise DatabaseError(f"sparsify writes a new database: give an output folder other than {src}")
-    if dst.exists() and not force:
+        raise DatabaseError(f"sparsify writes a new database: give an --out other than {src}")
+    if not (math.isfinite(min_dist) and min_dist >= 0 and math.isfinite(min_yaw_deg) and min_yaw_deg >= 0):
         raise DatabaseError(
-            f"{dst} already exists; choose another output folder or pass --force to replace it"
+            f"--min-dist and --min-yaw-deg must be finite and >= 0, got {min_dist} m and {min_yaw_deg} deg"
         )
+    if dst.exists() and not force:
+        raise DatabaseError(f"--out {dst} already exists; choose another --out or pass --force to replace it")
     db = load_database(src)
     keep = sparsify_poses(db.poses, min_dist, math.radians(min_yaw_deg))
     meta = {

@@ -48,10 +48,16 @@ def run_demo(
     from vprtool.pipeline.relocalize import relocalize
 
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    timings: dict[str, float] = {}
     src = Path(samples) if samples is not None else SAMPLES
     manifest = src / "manifest.json"
+    if samples is not None and simulate_trials is None and not manifest.is_file():
+        # An explicit --samples that is not simulator output is a mistake, not a cue to simulate.
+        raise RunError(
+            f"--samples {src} holds no manifest.json; give a folder written by vprtool sim, "
+            "or leave --samples out"
+        )
+    out_dir.mkdir(parents=True, exist_ok=True)
+    timings: dict[str, float] = {}
     if simulate_trials is not None or not manifest.exists():
         from vprtool.pipeline.sim import simulate
 

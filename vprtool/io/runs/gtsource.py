@@ -3,12 +3,14 @@ simulator manifest — resolved to a ground-truth file per run name."""
 
 from __future__ import annotations
 
+import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from vprtool.errors import GroundTruthError
+from vprtool.io.files import require_regular
 from vprtool.io.runs.manifest import MANIFEST_FILE, read_manifest
 
 if TYPE_CHECKING:
@@ -102,8 +104,9 @@ def read_gt(path: Path, rotation: str, gt_start_ns: int | None) -> Trajectory:
     GroundTruthError when it is missing or holds no pose."""
     from vprtool.io.groundtruth import read_trajectory
 
-    if not path.is_file():
+    if not os.path.lexists(path):
         raise GroundTruthError(f"ground-truth file {path} does not exist")
+    require_regular(path, "ground-truth file", GroundTruthError)
     traj = read_trajectory(path, fmt="auto", rotation=rotation, gt_start_ns=gt_start_ns)
     if len(traj) == 0:
         raise GroundTruthError(f"ground truth {path} holds no poses")
