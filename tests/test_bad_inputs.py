@@ -520,3 +520,57 @@ def test_bad_input(
     for p in outs:
         assert _snapshot(p) == out_before[p], f"--out {p} changed though the command failed"
         assert _leftovers(p) == [], f"temporaries left beside {p}"
+
+
+# --------------------------------------------------------------------------- interruptions
+
+
+@pytest.mark.parametrize(
+    ("sig", "code", "line"), [(signal.SIGINT, 130, "interrupted"), (signal.SIGTERM, 143, "terminated")]
+)
+@pytest.mark.parametrize("command", ["relocalize", "build-db"])
+def test_interrupt_prints_one_line_and_leaves_out_absent(
+    command: str, sig: int, code: int, line: str, inputs: dict[str, str], tmp_path: Path
+) -> None:
+    """Ctrl-C (SIGINT) or SIGTERM while the output is being written: one line, 128 + signal,
+    no --out and no hidden temporaries (the embedding cache a killed build-db resumes from
+    is the one thing allowed to stay)."""
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "out"
+    if command == "relocalize":
+        argv = [
+            "relocalize",
+            inputs["trial"],
+            "--map",
+            inputs["map"],
+            "--db",
+            inputs["db"],
+            "--out",
+            str(out),
+        ]
+    else:
+        argv = ["build-db", inputs["mapping"], "--out", str(out)]
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parent.parent))
+    before = _snapshot(Path(inputs["trial" if command == "relocalize" else "mapping"]))
+    p = subprocess.Popen(
+        [sys.executable, "-m", "vprtool", *argv],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    lock = tmp_path / ".out.lock"
+    t_end = time.monotonic() + 120
+    while not lock.exists() and p.poll() is None and time.monotonic() < t_end:
+        time.sleep(0.01)
+    assert p.poll() is None, "the command ended before it started writing --out"
+    p.send_signal(sig)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == code, err
+    assert [ln for ln in err.splitlines() if ln.strip()] == [line]
+    assert not out.exists()
+    assert [n for n in _leftovers(out) if n != ".out.cache"] == []
+    assert _snapshot(Path(inputs["trial" if command == "relocalize" else "mapping"])) == before

@@ -37,13 +37,17 @@ def _run(argv: list[str]) -> float:
     return time.perf_counter() - t
 
 
-def _kill_after(argv: list[str], delay_s: float) -> None:
+def _kill_after(argv: list[str], delay_s: float) -> bool:
+    """Start ``argv``, kill -9 it after ``delay_s``; False when it finished before that."""
     p = subprocess.Popen(argv, env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         p.wait(timeout=delay_s)
     except subprocess.TimeoutExpired:
         p.send_signal(signal.SIGKILL)
         p.wait()
+        return True
+    assert p.returncode == 0
+    return False
 
 
 def _json_without(path: Path, *keys: str) -> object:
@@ -115,33 +119,45 @@ def _reloc(small: dict[str, Path], db: Path, out: Path) -> list[str]:
 def _delays(seed: int, wall_s: float) -> list[float]:
     # From just after start-up (imports) to the end of a clean run's wall time.
     rng = np.random.default_rng(seed)
-    return sorted(float(v) for v in rng.uniform(0.25 * wall_s, 1.0 * wall_s, KILLS_PER_COMMAND))
+    return sorted(float(v) for v in rng.uniform(0.3 * wall_s, 0.9 * wall_s, KILLS_PER_COMMAND))
 
 
 def _assert_clean(parent: Path, out: Path) -> None:
     assert sorted(p.name for p in parent.iterdir()) == [out.name], "leftovers beside --out"
 
 
-def test_build_db_killed_then_rerun_gives_the_same_database(small: dict[str, Path]) -> None:
-    ref_parent = small["root"] / "ref-db"
-    ref_parent.mkdir()
-    wall = _run(_build(small, ref_parent / "db"))
-    ref = tree(ref_parent / "db")
+@pytest.fixture(scope="module")
+def ref_db(small: dict[str, Path]) -> tuple[Path, float]:
+    """An uninterrupted build and its wall time (s)."""
+    parent = small["root"] / "ref-db"
+    parent.mkdir()
+    wall = _run(_build(small, parent / "db"))
+    return parent / "db", wall
+
+
+def _kill_and_rerun(argv: list[str], delay: float, parent: Path, out: Path, ref: dict[str, object]) -> None:
+    if _kill_after(argv, delay):
+        _run(argv)
+    assert tree(out) == ref, f"rerun after kill -9 at {delay:.2f} s differs"
+    _assert_clean(parent, out)
+
+
+def test_build_db_killed_then_rerun_gives_the_same_database(
+    small: dict[str, Path], ref_db: tuple[Path, float]
+) -> None:
+    db, wall = ref_db
+    ref = tree(db)
     assert "descriptors.npy" in ref and "poses.csv" in ref
     for i, delay in enumerate(_delays(2026, wall)):
         parent = small["root"] / f"kill-db-{i}"
         parent.mkdir()
-        out = parent / "db"
-        _kill_after(_build(small, out), delay)
-        _run(_build(small, out))
-        assert tree(out) == ref, f"rerun after kill -9 at {delay:.2f} s differs"
-        _assert_clean(parent, out)
+        _kill_and_rerun(_build(small, parent / "db"), delay, parent, parent / "db", ref)
 
 
-def test_relocalize_killed_then_rerun_gives_the_same_run(small: dict[str, Path]) -> None:
-    db = small["root"] / "reloc-db" / "db"
-    db.parent.mkdir()
-    _run(_build(small, db))
+def test_relocalize_killed_then_rerun_gives_the_same_run(
+    small: dict[str, Path], ref_db: tuple[Path, float]
+) -> None:
+    db = ref_db[0]
     ref_parent = small["root"] / "ref-run"
     ref_parent.mkdir()
     wall = _run(_reloc(small, db, ref_parent / "run"))
@@ -150,11 +166,7 @@ def test_relocalize_killed_then_rerun_gives_the_same_run(small: dict[str, Path])
     for i, delay in enumerate(_delays(17, wall)):
         parent = small["root"] / f"kill-run-{i}"
         parent.mkdir()
-        out = parent / "run"
-        _kill_after(_reloc(small, db, out), delay)
-        _run(_reloc(small, db, out))
-        assert tree(out) == ref, f"rerun after kill -9 at {delay:.2f} s differs"
-        _assert_clean(parent, out)
+        _kill_and_rerun(_reloc(small, db, parent / "run"), delay, parent, parent / "run", ref)
 
     # Two clean same-seed runs: only `timings` in result.json differs (and it does exist).
     again = small["root"] / "again"

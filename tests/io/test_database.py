@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from vprtool.errors import DatabaseError
+from vprtool.errors import DatabaseError, RunError
 from vprtool.io.database import (
     DatabaseWriter,
     EmbeddingCache,
@@ -91,7 +91,7 @@ def test_interrupted_write_leaves_nothing(tmp_path: Path) -> None:
 
 def test_existing_target_needs_overwrite(tmp_path: Path) -> None:
     path, src = _make(tmp_path)
-    with pytest.raises(DatabaseError, match="appeared while"):
+    with pytest.raises(RunError, match="already holds files"):
         save_database(path, src["poses"], src["t_ns"], src["imgs"], src["desc"], {})
     save_database(
         path, src["poses"][:2], src["t_ns"][:2], src["imgs"][:2], src["desc"][:2], {}, overwrite=True
