@@ -24,6 +24,7 @@ def _wait_for(path: Path, proc: subprocess.Popen[str], timeout_s: float = 120.0)
 def _second_refused(argv: list[str], *accepted: str) -> None:
     p = subprocess.run(argv, env=_env(), capture_output=True, text=True, timeout=300)
     lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
+    assert "Traceback" not in p.stderr
     assert p.returncode == 1, p.stderr
     assert len(lines) == 1 and lines[0].startswith("error: "), p.stderr
     assert any(a in lines[0] for a in accepted), lines[0]
@@ -48,18 +49,25 @@ def test_second_relocalize_on_the_same_out_is_refused(
     assert sorted(p.name for p in parent.iterdir()) == ["run"]
 
 
-def test_second_build_db_on_the_same_out_is_refused(
-    small: dict[str, Path], ref_db: tuple[Path, float]
-) -> None:
+def test_second_build_db_on_the_same_out_is_refused(small: dict[str, Path]) -> None:
+    from vprtool.io.database import load_database
+
     parent = small["root"] / "two-dbs"
     parent.mkdir()
     out = parent / "db"
-    argv = _build(small, out)
+    # Every image, one per forward pass: a first writer slow enough for the second to meet it.
+    argv = [*_build(small, out)[:-4], "--min-dist", "0", "--min-yaw-deg", "0", "--batch-size", "1"]
     first = subprocess.Popen(argv, env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     _wait_for(parent / ".db.lock", first)
-    # The second either meets the lock, or (if the first finished while it loaded its model)
-    # the finished database: a refusal in one line either way, never a second writer.
-    _second_refused(argv, "another vprtool is writing", "already holds files")
+    second = subprocess.run(argv, env=_env(), capture_output=True, text=True, timeout=300)
     assert first.wait(timeout=300) == 0, first.stderr.read() if first.stderr else ""
-    assert tree(out) == tree(ref_db[0])
+    lines = [ln for ln in second.stderr.splitlines() if ln.strip()]
+    assert "Traceback" not in second.stderr
+    if second.returncode != 0:
+        # build-db takes the lock before it loads its model: the second one meets it...
+        assert second.returncode == 1 and len(lines) == 1, second.stderr
+        assert "another vprtool is writing" in lines[0], lines[0]
+    # ...unless the first had finished by then, when the same recipe is simply rebuilt.
+    db = load_database(out)
+    assert db.n == db.meta["counts"]["kept"] == db.meta["counts"]["with_pose"]
     assert sorted(p.name for p in parent.iterdir()) == ["db"]

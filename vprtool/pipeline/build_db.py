@@ -441,7 +441,9 @@ def build_db(
     recipe = _recipe(bag_path, cfg)
     replace = _check_output(out_dir, recipe, force)
 
-    with open_bag(bag_path) as bag:
+    # The --out lock and staging come first, so a second build-db on the same --out is
+    # refused at once rather than after its model has loaded.
+    with DatabaseWriter(out_dir, overwrite=replace) as writer, open_bag(bag_path) as bag:
         topic = _image_topic(bag, cfg)
         res.image_topic = topic
         total = bag.topics[topic].count
@@ -500,114 +502,113 @@ def build_db(
             sec["embed"] += time.perf_counter() - te
             report("embed", sum(v is not None for v in descs), None)
 
-        with DatabaseWriter(out_dir, overwrite=replace) as writer:
-            t_loop = time.perf_counter()
-            for _, t_rec, img in bag.messages(topic, decode_images=False):
-                res.images_seen += 1
-                if res.images_seen % 16 == 0 or res.images_seen == total:
-                    report("extract", res.images_seen, total)
-                t = message_time(t_rec, img, cfg.frames.time_source)
-                first_t = t if first_t is None else min(first_t, t)
-                if t < last_img_t:
-                    # A clock that jumped back: counted as such, and the rate limit starts
-                    # again from here instead of dropping everything until the clock catches up.
-                    res.out_of_order += 1
-                    last_t = None
-                last_img_t = max(last_img_t, t)
-                if period_ns and last_t is not None and t - last_t < period_ns * (1.0 - RATE_SLACK):
-                    res.skipped_rate += 1
-                    continue
-                last_t = t
-                img = decode_image(img)
-                if img.rgb is None:
-                    res.corrupt += 1
-                    continue
-                pose = lookup(t)
-                if pose is None:
-                    res.skipped_no_pose += 1
-                    continue
-                res.with_pose += 1
-                x, y, yaw = (float(v) for v in pose)
-                # The database heading is where the camera looked: a camera yawed on the base
-                # turns every heading (relocalize takes the query camera's yaw off again).
-                yaw = math.remainder(yaw + res.camera_yaw, 2.0 * math.pi)
-                if not sparsifier.offer(x, y, yaw):
-                    continue
-                data, ext = image_bytes_and_ext(img.format, img.encoded, img.rgb)
-                writer.add(t, (x, y, yaw), data, ext)
-                key = cache.key(data)
-                hit = cache.get(key)
-                descs.append(hit)
-                if hit is not None:
-                    res.reused += 1
-                else:
-                    pending.append((len(descs) - 1, key, img.rgb))
-                    # Batches hold only not-yet-cached frames, in order: a resumed build forms
-                    # the same batches as an uninterrupted one, so the floats come out identical.
-                    if len(pending) >= m.batch_size:
-                        flush()
-            flush()
-            report("extract", res.images_seen, total)
-            sec["extract"] = time.perf_counter() - t_loop - sec["embed"]
-            res.kept = len(descs)
-            noise = DECODER_NOISE.lines - noise_before
-            if noise:
-                res.decoder_messages = f"{noise} (first: {DECODER_NOISE.first})"
-            tried = res.images_seen - res.skipped_rate
-            if res.kept == 0 and tried > 0 and res.corrupt == tried:
-                raise DatabaseError(
-                    f"all {res.corrupt} images considered on {topic} are corrupt images (they cannot be "
-                    "decoded); check the recording, or choose another --image-topic"
-                )
-            if res.kept == 0:
-                span = f"images {(first_t or 0) * 1e-9:.3f}…{last_img_t * 1e-9:.3f} s"
-                raise DatabaseError(
-                    f"none of the {res.images_seen} images on {topic} has a pose within "
-                    f"{d.pose_tolerance_s} s ({span}; {lookup.coverage()}, corrupt: {res.corrupt}); "
-                    "check --pose-source, the frames, or database.pose_tolerance_s"
-                )
-            report("embed", res.kept, res.kept)
+        t_loop = time.perf_counter()
+        for _, t_rec, img in bag.messages(topic, decode_images=False):
+            res.images_seen += 1
+            if res.images_seen % 16 == 0 or res.images_seen == total:
+                report("extract", res.images_seen, total)
+            t = message_time(t_rec, img, cfg.frames.time_source)
+            first_t = t if first_t is None else min(first_t, t)
+            if t < last_img_t:
+                # A clock that jumped back: counted as such, and the rate limit starts
+                # again from here instead of dropping everything until the clock catches up.
+                res.out_of_order += 1
+                last_t = None
+            last_img_t = max(last_img_t, t)
+            if period_ns and last_t is not None and t - last_t < period_ns * (1.0 - RATE_SLACK):
+                res.skipped_rate += 1
+                continue
+            last_t = t
+            img = decode_image(img)
+            if img.rgb is None:
+                res.corrupt += 1
+                continue
+            pose = lookup(t)
+            if pose is None:
+                res.skipped_no_pose += 1
+                continue
+            res.with_pose += 1
+            x, y, yaw = (float(v) for v in pose)
+            # The database heading is where the camera looked: a camera yawed on the base
+            # turns every heading (relocalize takes the query camera's yaw off again).
+            yaw = math.remainder(yaw + res.camera_yaw, 2.0 * math.pi)
+            if not sparsifier.offer(x, y, yaw):
+                continue
+            data, ext = image_bytes_and_ext(img.format, img.encoded, img.rgb)
+            writer.add(t, (x, y, yaw), data, ext)
+            key = cache.key(data)
+            hit = cache.get(key)
+            descs.append(hit)
+            if hit is not None:
+                res.reused += 1
+            else:
+                pending.append((len(descs) - 1, key, img.rgb))
+                # Batches hold only not-yet-cached frames, in order: a resumed build forms
+                # the same batches as an uninterrupted one, so the floats come out identical.
+                if len(pending) >= m.batch_size:
+                    flush()
+        flush()
+        report("extract", res.images_seen, total)
+        sec["extract"] = time.perf_counter() - t_loop - sec["embed"]
+        res.kept = len(descs)
+        noise = DECODER_NOISE.lines - noise_before
+        if noise:
+            res.decoder_messages = f"{noise} (first: {DECODER_NOISE.first})"
+        tried = res.images_seen - res.skipped_rate
+        if res.kept == 0 and tried > 0 and res.corrupt == tried:
+            raise DatabaseError(
+                f"all {res.corrupt} images considered on {topic} are corrupt images (they cannot be "
+                "decoded); check the recording, or choose another --image-topic"
+            )
+        if res.kept == 0:
+            span = f"images {(first_t or 0) * 1e-9:.3f}…{last_img_t * 1e-9:.3f} s"
+            raise DatabaseError(
+                f"none of the {res.images_seen} images on {topic} has a pose within "
+                f"{d.pose_tolerance_s} s ({span}; {lookup.coverage()}, corrupt: {res.corrupt}); "
+                "check --pose-source, the frames, or database.pose_tolerance_s"
+            )
+        report("embed", res.kept, res.kept)
 
-            t0 = time.perf_counter()
-            report("write", 0, 1)
-            matrix = np.stack([v for v in descs if v is not None], axis=0)
-            meta = {
-                **backbone.describe(),
-                "source_bag": {
-                    "path": str(bag_path.resolve()),
-                    "name": bag_path.name,
-                    "storage": bag.storage,
-                    "start_ns": bag.start_ns,
-                    "end_ns": bag.end_ns,
-                },
-                "image_topic": topic,
-                "pose_source": d.pose_source,
-                "map_frame": map_frame,
-                "base_frame": base_frame,
-                "heading": "camera",  # yaw = base yaw + camera_yaw
-                "camera_yaw": res.camera_yaw,
-                "rate_hz": d.rate_hz,
-                "pose_tolerance_s": d.pose_tolerance_s,
-                "thresholds": {"min_dist": d.min_dist, "min_yaw_deg": d.min_yaw_deg},
-                "counts": {
-                    "images_seen": res.images_seen,
-                    "out_of_order": res.out_of_order,
-                    "skipped_rate": res.skipped_rate,
-                    "corrupt": res.corrupt,
-                    "skipped_no_pose": res.skipped_no_pose,
-                    "with_pose": res.with_pose,
-                    "kept": res.kept,
-                },
-                "recipe": recipe,
-                "config": cfg.to_dict(),
-            }
-            assert writer.tmp is not None
-            (writer.tmp / "config.yaml").write_text(config_to_yaml(cfg))
-            writer.finish(matrix, meta, m.dtype)
-        cache.clear()
+        t0 = time.perf_counter()
+        report("write", 0, 1)
+        matrix = np.stack([v for v in descs if v is not None], axis=0)
+        meta = {
+            **backbone.describe(),
+            "source_bag": {
+                "path": str(bag_path.resolve()),
+                "name": bag_path.name,
+                "storage": bag.storage,
+                "start_ns": bag.start_ns,
+                "end_ns": bag.end_ns,
+            },
+            "image_topic": topic,
+            "pose_source": d.pose_source,
+            "map_frame": map_frame,
+            "base_frame": base_frame,
+            "heading": "camera",  # yaw = base yaw + camera_yaw
+            "camera_yaw": res.camera_yaw,
+            "rate_hz": d.rate_hz,
+            "pose_tolerance_s": d.pose_tolerance_s,
+            "thresholds": {"min_dist": d.min_dist, "min_yaw_deg": d.min_yaw_deg},
+            "counts": {
+                "images_seen": res.images_seen,
+                "out_of_order": res.out_of_order,
+                "skipped_rate": res.skipped_rate,
+                "corrupt": res.corrupt,
+                "skipped_no_pose": res.skipped_no_pose,
+                "with_pose": res.with_pose,
+                "kept": res.kept,
+            },
+            "recipe": recipe,
+            "config": cfg.to_dict(),
+        }
+        assert writer.tmp is not None
+        (writer.tmp / "config.yaml").write_text(config_to_yaml(cfg))
+        writer.finish(matrix, meta, m.dtype)
         sec["write"] = time.perf_counter() - t0
         report("write", 1, 1)
 
+    cache.clear()  # only once the database is in place: a kill before keeps it resumable
     sec["total"] = time.perf_counter() - t_total
     res.seconds = sec
     return res
