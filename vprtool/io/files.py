@@ -197,17 +197,26 @@ def _out_lock(out: Path, label: Path) -> Iterator[None]:
             fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666 & ~_umask())
         except OSError as e:
             raise RunError(f"cannot write to --out {label}: {_why(e)}") from None
+        locked = False
         try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                raise RunError(
+                    f"another vprtool is writing {label}; wait for it to finish or choose another --out"
+                ) from None
+            locked = True
+            try:
+                same = os.stat(path).st_ino == os.fstat(fd).st_ino
+            except FileNotFoundError:
+                same = False
+        except BaseException:
+            # Ctrl-C while taking the lock: remove the lock file only if it is ours.
+            if locked:
+                with suppress(OSError):
+                    os.unlink(path)
             os.close(fd)
-            raise RunError(
-                f"another vprtool is writing {label}; wait for it to finish or choose another --out"
-            ) from None
-        try:
-            same = os.stat(path).st_ino == os.fstat(fd).st_ino
-        except FileNotFoundError:
-            same = False
+            raise
         if same:
             break
         os.close(fd)
@@ -261,16 +270,17 @@ def staged_output(
                     f"--out {label} already holds files; choose another --out, or pass --force to replace "
                     f"the whole folder with the new {what}"
                 )
+            tmp = out.parent / f".{out.name}.{_TAG}-{os.getpid()}-unset.partial"
             try:
-                tmp = Path(
-                    tempfile.mkdtemp(
-                        prefix=f".{out.name}.{_TAG}-{os.getpid()}-", suffix=".partial", dir=out.parent
+                try:
+                    tmp = Path(
+                        tempfile.mkdtemp(
+                            prefix=f".{out.name}.{_TAG}-{os.getpid()}-", suffix=".partial", dir=out.parent
+                        )
                     )
-                )
-                os.chmod(tmp, 0o777 & ~_umask())
-            except OSError as e:
-                raise RunError(f"cannot write to --out {label}: {_why(e)}") from None
-            try:
+                    os.chmod(tmp, 0o777 & ~_umask())
+                except OSError as e:
+                    raise RunError(f"cannot write to --out {label}: {_why(e)}") from None
                 try:
                     yield tmp
                 except OSError as e:
