@@ -33,7 +33,7 @@ import numpy as np
 import pytest
 
 from vprtool.cli import main
-from vprtool.core.types import LaserScan, Odometry, Transform
+from vprtool.core.types import Image, LaserScan, Odometry, Transform
 from vprtool.io.bags import BagWriter
 
 T0 = 1_700_000_000_000_000_000
@@ -69,6 +69,25 @@ def carmen_log(path: Path, n: int = 60) -> Path:
         beams = " ".join(f"{2.0 + 0.01 * ((i + k) % 7):.2f}" for k in range(181))
         lines.append(f"FLASER 181 {beams} {x:.2f} 0.0 0.0 {x:.2f} 0.0 0.0 {t:.2f} host {t:.2f}")
     path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def corrupt_jpeg_bag(path: Path) -> Path:
+    """A mapping bag whose every camera image is a JPEG cut after its first bytes (libjpeg
+    complains on fd 2 for each and decodes none)."""
+    import cv2
+
+    rng = np.random.default_rng(3)
+    ok, buf = cv2.imencode(".jpg", rng.integers(0, 255, (48, 64, 3), dtype=np.uint8))
+    assert ok
+    cut = buf.tobytes()[: len(buf) // 4]
+    with BagWriter(path, "mcap") as w:
+        for i in range(8):
+            t = T0 + i * 200_000_000
+            w.write_tf(
+                [Transform(t, "map", "odom", 0.0, 0.0, 0.0), Transform(t, "odom", "base_link", 0.3 * i, 0, 0)]
+            )
+            w.write_image("/cam", Image(t, "cam", None, "jpeg", cut))
     return path
 
 
@@ -146,6 +165,7 @@ def inputs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
         p[name] = d
     p["nan_bag"] = nan_bag(bad / "nan.mcap")
     p["inf_bag"] = nan_bag(bad / "inf.mcap", value=float("inf"))
+    p["jpeg_bag"] = corrupt_jpeg_bag(bad / "jpeg.mcap")
     # --- maps
     pgm = (lab / "map.pgm").read_bytes()
     (bad / "trunc.pgm").write_bytes(pgm[: len(pgm) // 3])
@@ -311,6 +331,7 @@ CASES: list[Case] = [
     C("build-garbage", "build-db {garbage} --out {out}", 1, "not a bag"),
     C("build-fifo", "build-db {fifo} --out {out}", 1, "regular"),
     C("build-meta-garbage", "build-db {meta_garbage} --out {out}", 1, "not utf-8"),
+    C("build-corrupt-jpeg", "build-db {jpeg_bag} --out {out}", 1, "corrupt"),
     C("build-topic", BUILD + " --image-topic /nope", 1, "/nope"),
     C("build-rate", BUILD + " --rate -1", 1, "rate"),
     C("build-min-dist", BUILD + " --min-dist -1", 1, "min_dist"),
