@@ -248,18 +248,18 @@ class Case:
 
     @property
     def command(self) -> str:
+        """The command a case exercises ("app" for the top level: unknown commands/options)."""
         a = self.argv
-        return (
-            f"{a[0]} {a[1]}"
-            if a and a[0] in ("bag", "map", "db", "import") and len(a) > 1
-            else (a[0] if a else "")
-        )
+        if a and a[0] in ("bag", "map", "db", "import") and len(a) > 1:
+            return f"{a[0]} {a[1]}"
+        return a[0] if a and a[0] in COMMANDS else "app"
 
 
 def C(id: str, argv: str, code: int = 1, fragment: str = "", stdout: bool = False) -> Case:
     return Case(id, tuple(argv.split()), code, fragment, stdout)
 
 
+COMMANDS = ("check", "sim", "build-db", "relocalize", "evaluate", "detect", "demo")
 RELOC = "relocalize {trial} --map {map} --db {db} --out {out}"
 RELOC_G = "relocalize {trial} --map {map} --mode global --out {out}"
 BUILD = "build-db {mapping} --out {out}"
