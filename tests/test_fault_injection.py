@@ -136,7 +136,9 @@ def ref_db(small: dict[str, Path]) -> tuple[Path, float]:
 
 
 def _kill_and_rerun(argv: list[str], delay: float, parent: Path, out: Path, ref: dict[str, object]) -> None:
-    if _kill_after(argv, delay):
+    # A kill after the final rename (while the process prints its table) leaves the finished
+    # --out: it must be whole, and a rerun without --force is then rightly refused.
+    if _kill_after(argv, delay) and not out.exists():
         _run(argv)
     assert tree(out) == ref, f"rerun after kill -9 at {delay:.2f} s differs"
     _assert_clean(parent, out)
