@@ -13,7 +13,7 @@ A database is a folder::
       whitening.npz    optional: PCA-whitening fitted on the descriptors (mean, components,
                        eigenvalues; :mod:`vprtool.core.whitening`); absent in older databases
 
-Folders are written with :func:`vprtool.io.files.atomic_dir`: everything goes into a hidden
+Folders are written with :func:`vprtool.io.files.staged_output`: everything goes into a hidden
 sibling folder that is renamed into place only when complete, so an interrupted build never
 leaves a folder that loads as a database.
 
@@ -45,7 +45,8 @@ from numpy.typing import NDArray
 from vprtool import __version__
 from vprtool.core.sparsify import sparsify_poses
 from vprtool.errors import DatabaseError
-from vprtool.io.files import atomic_dir, atomic_write_bytes, atomic_write_json
+from vprtool.io.files import atomic_write_bytes, atomic_write_json, require_regular, staged_output
+from vprtool.io.quiet import captured_stderr
 
 FORMAT = "vprtool-image-database"
 FORMAT_VERSION = 1
@@ -93,7 +94,10 @@ class Database:
     def read_rgb(self, i: int) -> NDArray[np.uint8]:
         """Pixels of frame ``i`` as RGB uint8 (H, W, 3)."""
         p = self.image_path(i)
-        bgr = cv2.imdecode(np.fromfile(p, dtype=np.uint8), cv2.IMREAD_COLOR)
+        require_regular(p, "database image", DatabaseError)
+        # libjpeg/libpng report damage on fd 2; the DatabaseError below is the one line.
+        with captured_stderr():
+            bgr = cv2.imdecode(np.fromfile(p, dtype=np.uint8), cv2.IMREAD_COLOR)
         if bgr is None:
             raise DatabaseError(f"image {p} of database {self.path} cannot be decoded; rebuild the database")
         return np.ascontiguousarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
@@ -159,7 +163,9 @@ class DatabaseWriter:
         self._finished = False
 
     def __enter__(self) -> DatabaseWriter:
-        self._ctx = atomic_dir(self.target, overwrite=self.overwrite)
+        # The --out rule of every command: refused unless overwrite, one writer at a time,
+        # temporaries of a killed build cleaned up, errors naming the folder, not the temp.
+        self._ctx = staged_output(self.target, force=self.overwrite, what="database")
         self.tmp = self._ctx.__enter__()
         (self.tmp / "images").mkdir()
         return self
@@ -170,12 +176,7 @@ class DatabaseWriter:
             err = DatabaseError("database writer closed without finish(); nothing was written")
             ctx.__exit__(DatabaseError, err, None)  # discards the temporary folder
             raise err
-        try:
-            ctx.__exit__(exc_type, exc, tb)
-        except FileExistsError:
-            raise DatabaseError(
-                f"{self.target} appeared while the database was written; not replacing it"
-            ) from None
+        ctx.__exit__(exc_type, exc, tb)
 
     def add(
         self, t_ns: int, pose: Sequence[float], data: bytes, ext: str, frame_id: int | None = None
@@ -282,6 +283,7 @@ def read_meta(path: Path) -> dict[str, Any]:
     """``meta.json`` of a database folder (DatabaseError when missing or not a database)."""
     path = Path(path)
     mp = path / "meta.json"
+    require_regular(mp, "database file", DatabaseError)
     try:
         meta = json.loads(mp.read_text())
     except FileNotFoundError:
@@ -309,6 +311,7 @@ def _read_poses(path: Path) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArr
     ts: list[int] = []
     xyz: list[tuple[float, float, float]] = []
     names: list[str] = []
+    require_regular(path, "database file", DatabaseError)
     with open(path, newline="") as f:
         rows = csv.reader(f)
         header = next(rows, None)
@@ -356,6 +359,7 @@ def load_database(path: Path | str, mmap: bool = False, check_images: bool = Tru
         )
     meta = read_meta(path)
     ids, t_ns, poses, names = _read_poses(path / "poses.csv")
+    require_regular(path / "descriptors.npy", "database file", DatabaseError)
     try:
         desc = np.load(path / "descriptors.npy", mmap_mode="r" if mmap else None, allow_pickle=False)
     except (OSError, ValueError) as e:
@@ -509,11 +513,13 @@ def sparsify_database(
     """
     src, dst = Path(src), Path(dst)
     if src.resolve() == dst.resolve():
-        raise DatabaseError(f"sparsify writes a new database: give an output folder other than {src}")
-    if dst.exists() and not force:
+        raise DatabaseError(f"sparsify writes a new database: give an --out other than {src}")
+    if not (math.isfinite(min_dist) and min_dist >= 0 and math.isfinite(min_yaw_deg) and min_yaw_deg >= 0):
         raise DatabaseError(
-            f"{dst} already exists; choose another output folder or pass --force to replace it"
+            f"--min-dist and --min-yaw-deg must be finite and >= 0, got {min_dist} m and {min_yaw_deg} deg"
         )
+    if dst.exists() and not force:
+        raise DatabaseError(f"--out {dst} already exists; choose another --out or pass --force to replace it")
     db = load_database(src)
     keep = sparsify_poses(db.poses, min_dist, math.radians(min_yaw_deg))
     meta = {

@@ -13,13 +13,40 @@ import json
 import os
 import re
 import shutil
+import stat
 import tempfile
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager, suppress
 from pathlib import Path
 from typing import Any
 
-from vprtool.errors import RunError
+from vprtool.errors import RunError, VprError
+
+
+def require_regular(path: Path, what: str, error: type[VprError] = VprError) -> None:
+    """Refuse anything but a regular file (symlinks to one are fine) before reading it.
+
+    A named pipe would block the reader forever, a device or socket never ends; a folder
+    gives a confusing OS error. Missing files are left to the caller's own message.
+    ``what``: how the message names the file ("ground-truth file", ...).
+    """
+    try:
+        st = os.stat(path)
+    except OSError:
+        return
+    if stat.S_ISREG(st.st_mode):
+        return
+    if stat.S_ISFIFO(st.st_mode):
+        kind = "a named pipe"
+    elif stat.S_ISDIR(st.st_mode):
+        kind = "a folder"
+    elif stat.S_ISCHR(st.st_mode) or stat.S_ISBLK(st.st_mode):
+        kind = "a device"
+    elif stat.S_ISSOCK(st.st_mode):
+        kind = "a socket"
+    else:
+        kind = "not a regular file"
+    raise error(f"{what} {path} is {kind}; give a regular file")
 
 
 def _umask() -> int:
@@ -170,17 +197,26 @@ def _out_lock(out: Path, label: Path) -> Iterator[None]:
             fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666 & ~_umask())
         except OSError as e:
             raise RunError(f"cannot write to --out {label}: {_why(e)}") from None
+        locked = False
         try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                raise RunError(
+                    f"another vprtool is writing {label}; wait for it to finish or choose another --out"
+                ) from None
+            locked = True
+            try:
+                same = os.stat(path).st_ino == os.fstat(fd).st_ino
+            except FileNotFoundError:
+                same = False
+        except BaseException:
+            # Ctrl-C while taking the lock: remove the lock file only if it is ours.
+            if locked:
+                with suppress(OSError):
+                    os.unlink(path)
             os.close(fd)
-            raise RunError(
-                f"another vprtool is writing {label}; wait for it to finish or choose another --out"
-            ) from None
-        try:
-            same = os.stat(path).st_ino == os.fstat(fd).st_ino
-        except FileNotFoundError:
-            same = False
+            raise
         if same:
             break
         os.close(fd)
@@ -234,16 +270,17 @@ def staged_output(
                     f"--out {label} already holds files; choose another --out, or pass --force to replace "
                     f"the whole folder with the new {what}"
                 )
+            tmp = out.parent / f".{out.name}.{_TAG}-{os.getpid()}-unset.partial"
             try:
-                tmp = Path(
-                    tempfile.mkdtemp(
-                        prefix=f".{out.name}.{_TAG}-{os.getpid()}-", suffix=".partial", dir=out.parent
+                try:
+                    tmp = Path(
+                        tempfile.mkdtemp(
+                            prefix=f".{out.name}.{_TAG}-{os.getpid()}-", suffix=".partial", dir=out.parent
+                        )
                     )
-                )
-                os.chmod(tmp, 0o777 & ~_umask())
-            except OSError as e:
-                raise RunError(f"cannot write to --out {label}: {_why(e)}") from None
-            try:
+                    os.chmod(tmp, 0o777 & ~_umask())
+                except OSError as e:
+                    raise RunError(f"cannot write to --out {label}: {_why(e)}") from None
                 try:
                     yield tmp
                 except OSError as e:

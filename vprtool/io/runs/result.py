@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from vprtool.core.outcome import Candidate as Candidate  # result.json's candidates are the outcome's
 from vprtool.errors import BagError, RunError
-from vprtool.io.files import atomic_write_json, atomic_write_text
+from vprtool.io.files import atomic_write_json, atomic_write_text, require_regular
 from vprtool.io.runs._json import (
     RERUN,
     JsonObject,
@@ -342,6 +342,7 @@ def read_trace(path: Path) -> Trace:
     """Read ``trace.csv`` (header ``t_s,x,y,yaw,score,spread,particles``; ``t_s``, ``x``,
     ``y`` required, ``yaw`` NaN when absent). RunError on missing columns, non-numeric cells,
     non-finite positions or decreasing time."""
+    require_regular(Path(path), "trace file", RunError)
     try:
         text = Path(path).read_text()
     except OSError as e:
