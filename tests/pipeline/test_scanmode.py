@@ -113,5 +113,5 @@ def test_given_window_and_errors(tmp_path: Path) -> None:
         scan_relocalize(
             tmp_path / "bag", tmp_path / "map.yaml", load_config("default", ["scanmatch.resolution=0"])
         )
-    with pytest.raises(RunError, match="no laser scan"):
+    with pytest.raises(RunError, match="--start 100 s is past the end"):
         scan_relocalize(tmp_path / "bag", tmp_path / "map.yaml", cfg, 100.0, 101.0)

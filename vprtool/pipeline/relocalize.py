@@ -365,7 +365,7 @@ def _scan_mode_bag(
         bag=str(job.bag),
         mode="scan",
         bag_start_ns=bag_start,
-        initial_pose=pose,
+        initial_pose=None,  # no seed: the matcher's answer is the final pose
         final_pose=pose,
         status=out.status,
         final_fit=out.best.scan_score if out.best is not None else None,
