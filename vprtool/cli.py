@@ -314,6 +314,7 @@ def sim_cmd(
             "is carried elsewhere, stands, spins: for detect → relocalize --after-event)."
         ),
     ] = "trials",
+    force: ForceOpt = False,
     seed: SeedOpt = None,
     config: ConfigOpt = None,
     sets: SetOpt = None,
@@ -343,8 +344,9 @@ def sim_cmd(
             raise ConfigError(f"--image-size {image_size!r} must look like WxH, e.g. 320x240") from None
         sc.image_width, sc.image_height = w, h
     with RichProgress() as progress:
-        result = simulate(out_dir, sc, cfg.seed, progress=progress, scenario=scenario)
-    write_effective_config(cfg, out_dir)
+        result = simulate(
+            out_dir, sc, cfg.seed, progress=progress, scenario=scenario, full_config=cfg, overwrite=force
+        )
     out.print(f"wrote {out_dir} ({result.summary()})")
     out.print(f"manifest: {out_dir / 'manifest.json'}")
 

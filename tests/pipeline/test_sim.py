@@ -308,3 +308,18 @@ def test_kidnap_scenario_drives_is_kidnapped_and_spins(tmp_path: Path) -> None:
     assert np.hypot(*np.diff(od[:, :2], axis=0).T).max() < 0.05
     with pytest.raises(SimError, match="scenario"):
         simulate(tmp_path / "bad", _cfg(trials=1), seed=3, route=tiny, scenario="teleport")
+
+
+def test_force_replaces_a_data_set_and_the_config_is_written_inside_it(tmp_path: Path) -> None:
+    from vprtool.config import load_config
+
+    out = tmp_path / "set"
+    cfg = load_config("default")
+    simulate(out, _cfg(trials=1, env="static"), seed=5, route=SHORT, full_config=cfg)
+    assert (out / "config.yaml").exists() and (out / "manifest.json").exists()
+    (out / "stray.txt").write_text("from before")
+    with pytest.raises(SimError, match="--force"):
+        simulate(out, _cfg(trials=1, env="static"), seed=5, route=SHORT)
+    assert (out / "stray.txt").exists()
+    simulate(out, _cfg(trials=1, env="static"), seed=5, route=SHORT, overwrite=True, full_config=cfg)
+    assert not (out / "stray.txt").exists() and (out / "config.yaml").exists()

@@ -152,6 +152,7 @@ def simulate(
     raw_images: bool | None = None,
     route: RouteParams | None = None,
     scenario: str = "trials",
+    full_config: Any = None,
 ) -> SimResult:
     """Simulate the world of ``cfg`` and write map, bags, ground truth and manifest to ``out_dir``.
 
@@ -172,7 +173,8 @@ def simulate(
         raise SimError(f"{out_dir} exists and is not a folder; choose another output folder")
     if out_dir.exists() and any(out_dir.iterdir()) and not overwrite:
         raise SimError(
-            f"{out_dir} already exists and is not empty; remove it or choose another output folder"
+            f"{out_dir} already exists and is not empty; choose another output folder, or pass --force "
+            "to replace the whole folder"
         )
     if out_dir.exists() and not any(out_dir.iterdir()):
         out_dir.rmdir()
@@ -246,6 +248,11 @@ def simulate(
     people_truth: dict[str, Any] = {}
 
     with staged_output(out_dir, force=overwrite, what="simulated data set") as tmp:
+        if full_config is not None:
+            # the effective config inside the staged folder: the data set appears whole or not at all
+            from vprtool.config import write_effective_config
+
+            write_effective_config(full_config, tmp)
         (tmp / "bags").mkdir()
         (tmp / "gt").mkdir()
         (tmp / "truth" / "trajectories").mkdir(parents=True)
