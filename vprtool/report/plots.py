@@ -227,8 +227,15 @@ def comparison_figure(table: GroupedTable) -> Figure:
             modes.append(mode)
         if grp not in groups:
             groups.append(grp)
+    has_cw = any(r.key == "confident_wrong_pct" for r in table.rows)
     panels = [
-        ("success_pct", "Success rate", "success (%)"),
+        (
+            "success_pct",
+            "Outcome: success (solid),\nconfident wrong (×), ambiguous (light)"
+            if has_cw
+            else "Success rate",
+            "runs (%)" if has_cw else "success (%)",
+        ),
         (
             "ttc_mean_s",
             "Time to converge (mean of converged):\nhatched = trigger → spin end, solid = spin end → converged",
@@ -236,7 +243,7 @@ def comparison_figure(table: GroupedTable) -> Figure:
         ),
         ("final_mean_m", "Final position error (mean)", "error (m)"),
     ]
-    fig = Figure(figsize=(12.0, 4.0), layout="constrained")
+    fig = Figure(figsize=(14.5, 4.3), layout="constrained")
     axes = fig.subplots(1, 3)
     width = 0.8 / max(len(modes), 1)
     x = np.arange(len(groups), dtype=np.float64)
@@ -276,16 +283,40 @@ def comparison_figure(table: GroupedTable) -> Figure:
                         )
             else:
                 bars = ax.bar(xs, np.nan_to_num(arr), width * 0.92, label=mode_label(mode), color=color)
+            if key == "success_pct" and has_cw:
+                # the worst outcome stacked right on top of the best, then the runs with no answer
+                zeros = np.zeros(len(groups))
+                cw_row = _row_values(table, "confident_wrong_pct", mode, groups)
+                amb_row = _row_values(table, "ambiguous_pct", mode, groups)
+                cw = np.nan_to_num(cw_row if cw_row is not None else zeros)
+                amb = np.nan_to_num(amb_row if amb_row is not None else zeros)
+                base = np.nan_to_num(arr)
+                ax.bar(
+                    xs, cw, width * 0.92, bottom=base, color="white", edgecolor="black", hatch="xx", lw=0.6
+                )
+                ax.bar(xs, amb, width * 0.92, bottom=base + cw, color=color, alpha=0.25, lw=0)
+                for xx, c0, b0 in zip(xs, cw, base, strict=True):
+                    if c0 > 0:
+                        ax.annotate(
+                            f"×{c0:.0f}",
+                            (xx + width * 0.46, b0 + c0 / 2),
+                            ha="left",
+                            va="center",
+                            fontsize=7,
+                            fontweight="bold",
+                        )
             for b, v in zip(bars, arr, strict=True):
                 txt = "–" if not math.isfinite(v) else f"{v:.{row.decimals}f}"
+                inside = key == "success_pct" and has_cw and math.isfinite(v) and v >= 8
                 ax.annotate(
                     txt,
-                    (b.get_x() + b.get_width() / 2, b.get_y() + b.get_height()),
-                    xytext=(0, 2),
+                    (b.get_x() + b.get_width() / 2, b.get_y() + b.get_height() * (0.5 if inside else 1.0)),
+                    xytext=(0, 0 if inside else 2),
                     textcoords="offset points",
                     ha="center",
-                    va="bottom",
+                    va="center" if inside else "bottom",
                     fontsize=8,
+                    color="white" if inside else "black",
                 )
             if np.isfinite(arr).any():
                 top = max(top, float(np.nanmax(arr)))
