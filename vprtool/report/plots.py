@@ -231,9 +231,7 @@ def comparison_figure(table: GroupedTable) -> Figure:
     panels = [
         (
             "success_pct",
-            "Outcome: success (solid),\nconfident wrong (×), ambiguous (light)"
-            if has_cw
-            else "Success rate",
+            "Outcome: success (solid),\nconfident wrong (×), ambiguous (light)" if has_cw else "Success rate",
             "runs (%)" if has_cw else "success (%)",
         ),
         (
