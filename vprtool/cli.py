@@ -521,13 +521,20 @@ def evaluate_cmd(
     rotation: Annotated[
         str, typer.Option(help="Vicon rotation convention: euler-xyz | helical.")
     ] = "euler-xyz",
+    base_frame: BaseFrameOpt = None,
     force: ForceOpt = False,
     config: ConfigOpt = None,
     sets: SetOpt = None,
 ) -> None:
     from vprtool.pipeline.evaluate import evaluate
 
-    cfg = _config(config, sets, eval__success_dist=success_dist, eval__success_yaw_deg=success_yaw_deg)
+    cfg = _config(
+        config,
+        sets,
+        eval__success_dist=success_dist,
+        eval__success_yaw_deg=success_yaw_deg,
+        frames__base=base_frame,
+    )
     result = evaluate(
         run_dirs,
         gt,

@@ -138,3 +138,73 @@ def test_nav2_relocalizes_as_well_as_the_default_profile(nav2_lab: Path, tmp_pat
         good.append(ok)
     # the same bar as test_relocalize.test_vpr_mode_converges_close_to_the_truth
     assert all(good), [(r.name, r.converged, r.final_pose) for r in results]
+
+
+def test_evaluate_calibrates_vicon_to_map_on_a_base_footprint_robot(small_nav2: Path) -> None:
+    """The calibration run's base frame is read from the bag (base_footprint), not assumed."""
+    from vprtool.errors import GroundTruthError
+    from vprtool.io.groundtruth import read_trajectory
+    from vprtool.io.runs import estimate_calibration
+
+    manifest = json.loads((small_nav2 / "manifest.json").read_text())
+    gt_path = small_nav2 / manifest["mapping"]["gt"]
+    gt = read_trajectory(gt_path)
+    cal = estimate_calibration(small_nav2 / "bags" / "mapping", gt_path, gt)
+    truth = json.loads((small_nav2 / "truth" / "vicon_to_map.json").read_text())
+    assert math.hypot(cal.pose[0] - truth["x"], cal.pose[1] - truth["y"]) < 0.01
+    assert abs(math.remainder(cal.pose[2] - truth["yaw"], 2 * math.pi)) < math.radians(0.2)
+    # the old assumption, base_link, does not exist on this robot: one line naming it
+    with pytest.raises(GroundTruthError, match="base_link"):
+        estimate_calibration(small_nav2 / "bags" / "mapping", gt_path, gt, base_frame="base_link")
+
+
+def _with_rival_topics(src: Path, dst: Path) -> None:
+    """A copy of ``src`` with what real robots add: a second odometry topic (a filtered copy)
+    and a second lidar whose scans see nothing useful (every beam at range_max)."""
+    import dataclasses
+
+    from vprtool.io.bag_types import ODOM, SCAN, TF
+    from vprtool.io.bags import BagWriter
+
+    with open_bag(src) as bag, BagWriter(dst) as w:
+        types = {name: info.msgtype for name, info in bag.topics.items()}
+        for topic, _t, msg in bag.messages(decode_images=False):
+            ty = types[topic]
+            if ty == SCAN:
+                w.write_scan(topic, msg)
+                blind = np.full(msg.ranges.shape, msg.range_max, dtype=np.float32)
+                w.write_scan("/scan_rear", dataclasses.replace(msg, frame_id=msg.frame_id, ranges=blind))
+            elif ty == ODOM:
+                w.write_odometry(topic, msg)
+                w.write_odometry("/odometry/filtered", msg)
+            elif ty == TF:
+                w.write_tf(list(msg), static=topic.endswith("static"), topic=topic, t_ns=_t)
+            else:
+                w.write_image(topic, msg, compressed=True)
+
+
+def test_a_second_odometry_and_scan_topic_give_the_same_answer_with_the_flags(
+    lab: Path, lab_db: Path, tmp_path: Path
+) -> None:
+    """Issue 12's bar: a bag rewritten with rival topics relocalizes, with the flags that pick
+    them, to the original's answer (within 0.1 m and 5 degrees); without them it says which
+    flag to give."""
+    from vprtool.errors import BagError
+    from vprtool.pipeline.relocalize import relocalize
+
+    src = lab / "bags" / "trial_01_static"
+    both = tmp_path / "trial_01_static"
+    _with_rival_topics(src, both)
+    cfg = small_cfg()
+    a = relocalize([src], lab / "map.yaml", tmp_path / "a", lab_db, "vpr", cfg, plots=False)[0]
+    with pytest.raises(BagError, match="choose one with --scan-topic /scan"):
+        relocalize([both], lab / "map.yaml", tmp_path / "x", lab_db, "vpr", cfg, plots=False)
+    only_scan = small_cfg(**{"topics.scan": "/scan"})
+    with pytest.raises(BagError, match="--odom-topic /odom"):
+        relocalize([both], lab / "map.yaml", tmp_path / "y", lab_db, "vpr", only_scan, plots=False)
+    picked = small_cfg(**{"topics.odom": "/odom", "topics.scan": "/scan"})
+    b = relocalize([both], lab / "map.yaml", tmp_path / "b", lab_db, "vpr", picked, plots=False)[0]
+    assert a.status == b.status == "converged"
+    assert a.final_pose is not None and b.final_pose is not None
+    assert math.hypot(a.final_pose.x - b.final_pose.x, a.final_pose.y - b.final_pose.y) < 0.1
+    assert abs(math.remainder(a.final_pose.yaw - b.final_pose.yaw, 2 * math.pi)) < math.radians(5)

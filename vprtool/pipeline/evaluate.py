@@ -165,6 +165,7 @@ def _resolve_calibration(
     calibrate_bag: Path | None,
     src: GtSource,
     rotation: str,
+    frames: tuple[str | None, str | None] = (None, None),
 ) -> Calibration:
     if calibration is not None:
         if calibrate_gt is not None or calibrate_bag is not None:
@@ -179,7 +180,7 @@ def _resolve_calibration(
         bag, gtp = src.mapping_bag, src.mapping_gt
     if bag is None or gtp is None:
         return IDENTITY
-    return estimate_calibration(bag, gtp, read_gt(gtp, rotation, None))
+    return estimate_calibration(bag, gtp, read_gt(gtp, rotation, None), *frames)
 
 
 # =========================================================================== evaluation
@@ -347,7 +348,8 @@ def evaluate(
                 "--gt-start applies to a single ground-truth file; for a folder or manifest give each "
                 "Vicon export its own start time (sidecar)"
             )
-        cal = _resolve_calibration(calibration, calibrate_gt, calibrate_bag, src, rotation)
+        fr = (full_config.frames.map, full_config.frames.base) if full_config is not None else (None, None)
+        cal = _resolve_calibration(calibration, calibrate_gt, calibrate_bag, src, rotation, fr)
         paired, missing = _pair(runs, src)
         if not paired:
             names = ", ".join(sorted({r.name for r in runs})[:5])

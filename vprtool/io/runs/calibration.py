@@ -148,11 +148,31 @@ def calibrate_from_run(
     return fit_calibration_run(tf, (b0, b1), gt, n_samples, map_frame, base_frame, bag_name=str(bag))
 
 
-def estimate_calibration(bag: Path, gt_path: Path, gt: Trajectory) -> Calibration:
-    """:func:`calibrate_from_run` as a :class:`Calibration` (``source`` ``estimated``, with
-    residuals); errors name the calibration run."""
+def run_frames(bag: Path, map_frame: str | None = None, base_frame: str | None = None) -> tuple[str, str]:
+    """The map and base frames of a calibration run: given (``frames.map``/``--base-frame``),
+    else ``map`` and the base frame the bag's odometry or TF names (``base_footprint`` on a
+    Nav2 robot), else ``base_link``."""
+    if base_frame:
+        return (map_frame or "map").lstrip("/"), base_frame.lstrip("/")
+    from vprtool.io.bags import open_bag
+    from vprtool.io.roles import auto_base_frame
+
     try:
-        fit = calibrate_from_run(bag, gt)
+        with open_bag(bag) as reader:
+            found = auto_base_frame(reader) or auto_base_frame(reader, "odom", reader.read_tf())
+    except BagError as e:
+        raise GroundTruthError(f"calibration bag: {e}") from None
+    return (map_frame or "map").lstrip("/"), (found or "base_link").lstrip("/")
+
+
+def estimate_calibration(
+    bag: Path, gt_path: Path, gt: Trajectory, map_frame: str | None = None, base_frame: str | None = None
+) -> Calibration:
+    """:func:`calibrate_from_run` as a :class:`Calibration` (``source`` ``estimated``, with
+    residuals), with the frames of :func:`run_frames`; errors name the calibration run."""
+    mf, bf = run_frames(bag, map_frame, base_frame)
+    try:
+        fit = calibrate_from_run(bag, gt, map_frame=mf, base_frame=bf)
     except GroundTruthError as e:
         raise GroundTruthError(f"calibration run ({bag}, {gt_path}): {e}") from None
     return Calibration(
