@@ -24,6 +24,7 @@ Threads: the compiled runtimes use ``torch.get_num_threads()`` intra-op threads 
 
 from __future__ import annotations
 
+import abc
 import copy
 import hashlib
 import json
@@ -150,7 +151,7 @@ def export_onnx(bb: TorchBackbone, root: Path | None = None) -> Path:
     return path
 
 
-class CompiledBackbone:
+class CompiledBackbone(abc.ABC):
     """A backbone whose forward pass runs in a compiled runtime (protocol of ``base.Backbone``).
 
     Keeps the torch backbone's identity (name, dim, preprocessing, weights hash/source), so a
@@ -183,9 +184,9 @@ class CompiledBackbone:
             "runtime": self.runtime,
         }
 
+    @abc.abstractmethod
     def forward_uint8(self, batch: NDArray[np.uint8]) -> NDArray[np.float32]:
-        """Descriptors ``(B, dim)`` of a resized uint8 batch ``(B, H, W, 3)``."""
-        raise NotImplementedError
+        """Descriptors ``(B, dim)`` of a resized uint8 batch ``(B, H, W, 3)`` (each runtime's own)."""
 
     def embed(self, images: Sequence[NDArray[np.uint8]]) -> NDArray[np.float32]:
         """Descriptors ``(B, dim)`` float32 of RGB uint8 images ``(H, W, 3)`` (any size)."""
