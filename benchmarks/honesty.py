@@ -486,6 +486,11 @@ def main() -> int:
     ap.add_argument("--set", action="append", metavar="KEY=VALUE", help="config override (repeatable)")
     ap.add_argument("--out", type=Path, help="output folder (default out/honesty)")
     ap.add_argument("--fresh", action="store_true", help="re-simulate and rebuild the databases")
+    ap.add_argument(
+        "--prepare-only",
+        action="store_true",
+        help="only simulate and build the databases (into the cache), relocalize nothing",
+    )
     ap.add_argument("--compare", type=Path, help="an earlier run's results.json: print each number beside it")
     args = ap.parse_args()
     before = json.loads(args.compare.read_text()) if args.compare else None
@@ -563,6 +568,9 @@ def main() -> int:
     print(
         f"  relocalize {len(tasks)} runs on {max(1, min(args.jobs, len(tasks) // 8))} process(es)", flush=True
     )
+    if args.prepare_only:
+        print(f"prepared (simulated and built) in {time.perf_counter() - t_all:.0f} s; {len(tasks)} runs not relocalized")
+        return 0
     records = run_tasks(tasks, args.jobs)
     rows = score_records(records, manifests, places)
     groups = tables(rows, plan)

@@ -46,6 +46,10 @@ filter:
   recovery_fraction: 0.5
 outcome:
   enabled: true        # converged / ambiguous / failed from the candidates' evidence (README: "Honest outcomes")
+  lookalikes: 10       # the global scan matcher hands over up to 10 look-alike places (office: 8 rooms in a row)
+  verify: orb          # tied places' predicted views checked with ORB + RANSAC, blended with the global score
+  appearance_min: 0.5  # calibrated on office/lab seed 0 (README): 0 confident wrong, 65 % / 90 % success
+  appearance_lead: 0.15
 detect:
   detector: scan-fit   # the filter's convergence score: robust to people and moved furniture
 topics:            # null = auto-detect by message type (--scan-topic, --odom-topic, --image-topic)

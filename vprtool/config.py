@@ -179,6 +179,12 @@ class FilterConfig:
         0.5, 0.0, 1.0
     )  # share of the lightest particles respread uniformly on recovery
     converge_spread: float = num(0.3, 0.0, open_lo=True)  # m, particle spread (std of positions) bound
+    mode_quota: float = num(0.0, 0.0, 0.5)  # share of particles each heavy mode keeps at resampling (0: AMCL)
+    mode_max: int = num(8, 1)  # modes that get the quota (the heaviest)
+    mode_min_mass: float = num(1e-3, 0.0, 0.5)  # a mode lighter than this share of the weight gets none
+    converge_dominance: float = num(
+        0.0, 0.0, 1.0
+    )  # > 0: converged needs the heaviest mode to hold this share, and bounds its own spread
     time_limit_s: float = num(30.0, 0.0, open_lo=True)  # give up after this much bag time
 
 
@@ -192,6 +198,10 @@ class OutcomeConfig:
     margin: float = num(0.04, 0.0, 1.0)  # places whose scan fit is within this of the best are tied
     appearance_min: float = num(0.65, 0.0, 1.0)  # the images break a tie only for a place scoring this ...
     appearance_lead: float = num(0.15, 0.0, 1.0)  # ... and leading every tied rival by this
+    coverage_min: float = num(
+        0.0, 0.0, 1.0
+    )  # ... and only when the database saw every tied place from this share of the spin's views
+    lookalikes: int = num(5, 1, 50)  # look-alike places the global scan matcher hands the outcome
     fit_scans: int = num(5, 1, 50)  # scan fit = mean over the filter's last this many weighed scans
     separation_m: float = num(
         1.0, 0.0, open_lo=True
@@ -200,6 +210,11 @@ class OutcomeConfig:
     view_radius: float = num(1.5, 0.0, open_lo=True)  # m: database images a predicted view may come from
     view_yaw_deg: float = num(30.0, 0.0, 180.0, open_lo=True)  # and how far their heading may differ
     global_candidates: bool = True  # also weigh the global scan matcher's look-alikes (section scanmatch)
+    verify: Rerank = "none"  # none | orb | sift: tied places' predicted views checked with local features
+    verify_queries: int = num(8, 1)  # spin images checked per tied place (evenly spaced over the turn)
+    verify_views: int = num(2, 1)  # predicted database views checked per spin image (most alike first)
+    verify_inliers: int = num(30, 1)  # RANSAC inliers that count as a full match of one image
+    verify_weight: float = num(0.5, 0.0, 1.0)  # share of the verified score in a tied place's appearance
 
 
 @dataclass

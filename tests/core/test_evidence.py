@@ -50,3 +50,67 @@ def test_a_place_the_database_never_saw_scores_zero_and_cosine_works():
         np.array([[30.0, 30.0, 0.0], [2.0, 1.0, 0.0]]), rel, sim, db_poses, 1.0, math.radians(20)
     )
     assert s[0] == 0.0 and s[1] > 0.95
+
+
+def test_coverage_is_the_share_of_the_spin_the_database_saw_from_there():
+    from vprtool.core.evidence import spin_evidence
+
+    rng = np.random.default_rng(2)
+    db_poses, db_desc, base = _db(rng)
+    rel = np.array([(0.0, 0.0, j * math.pi / 6) for j in range(12)])
+    sim = query_similarity(base, db_desc, "euclidean")
+    # room B's database lacks its views 0..5 (the mapping tour never looked that way)
+    keep = ~((db_poses[:, 0] > 10) & (np.arange(len(db_poses)) % 12 < 6))
+    s, cover = spin_evidence(
+        np.array([[2.0, 1.0, 0.0], [12.0, 1.0, 0.0], [30.0, 0.0, 0.0]]),
+        rel,
+        sim[:, keep],
+        db_poses[keep],
+        1.0,
+        math.radians(20),
+    )
+    np.testing.assert_allclose(cover, [1.0, 0.5, 0.0])
+    assert s[0] > 0.95 and s[2] == 0.0
+    np.testing.assert_allclose(
+        s,
+        spin_agreement(
+            np.array([[2.0, 1.0, 0.0], [12.0, 1.0, 0.0], [30.0, 0.0, 0.0]]),
+            rel,
+            sim[:, keep],
+            db_poses[keep],
+            1.0,
+            math.radians(20),
+        ),
+    )
+
+
+def test_verified_agreement_counts_inliers_of_the_predicted_views_only():
+    from vprtool.core.evidence import verified_agreement
+
+    rng = np.random.default_rng(3)
+    db_poses, db_desc, base = _db(rng)
+    rel = np.array([(0.0, 0.0, j * math.pi / 6) for j in range(12)])
+    sim = query_similarity(base, db_desc, "euclidean")
+    asked: list[tuple[int, int]] = []
+
+    def inliers(j: int, b: int) -> int:
+        asked.append((j, b))
+        # room A's images (index < 12) verify with 60 inliers when they show the same view
+        return 60 if b < 12 and b == j else 6
+
+    s = verified_agreement(
+        np.array([[2.0, 1.0, 0.0], [12.0, 1.0, 0.0], [40.0, 0.0, 0.0]]),
+        rel,
+        sim,
+        db_poses,
+        inliers,
+        radius=1.0,
+        yaw_tol=math.radians(20),
+        queries=4,
+        views=1,
+        full=30,
+    )
+    np.testing.assert_allclose(s, [1.0, 0.2, 0.0])  # capped at 1; 6/30; no view predicted
+    qs = sorted({j for j, _ in asked})
+    assert qs == [0, 4, 7, 11]  # 4 queries evenly over the 12-image spin
+    assert all(len([a for a in asked if a[0] == j]) == 2 for j in qs)  # one view per candidate with views

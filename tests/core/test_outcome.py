@@ -118,3 +118,20 @@ def test_vpr_close_candidates_are_one_mode_and_weights_sum_to_one():
     assert modes[0].weight == pytest.approx(0.5) and modes[0].scan_score == 0.99
     # a near-duplicate of the winner does not make the result ambiguous
     assert decide([vcand(1, 1), vcand(1.2, 1.1, scan=0.985)], **KW).status == "converged"
+
+
+def test_vpr_a_rival_the_database_barely_saw_keeps_the_tie_when_coverage_is_required():
+    """A low appearance score for want of database views is no evidence against a place."""
+    lead = [
+        Candidate(1, 1, 0.0, 0.5, 0.85, 0.99, "filter", 1.0),
+        Candidate(12, 1, 0.0, 0.5, 0.2, 0.99, "scan", 0.25),
+    ]
+    assert decide(lead, **KW).status == "converged"  # coverage not asked for: as before
+    out = decide(lead, **KW, coverage_min=0.5)
+    assert out.status == "ambiguous" and "few views from 1 of them" in out.reason
+    well_seen = [lead[0], Candidate(12, 1, 0.0, 0.5, 0.2, 0.99, "scan", 0.75)]
+    assert decide(well_seen, **KW, coverage_min=0.5).status == "converged"
+    # unknown coverage (older result files, scan mode) does not block
+    unknown = [lead[0], Candidate(12, 1, 0.0, 0.5, 0.2, 0.99, "scan")]
+    assert decide(unknown, **KW, coverage_min=0.5).status == "converged"
+    assert lead[1].to_dict()["appearance_coverage"] == 0.25

@@ -289,3 +289,86 @@ def test_run_updates_is_steps_gated_like_amcl():
         assert np.allclose(e1.pose, e2.pose) and e1.score == e2.score
     # a sample without odometry is skipped
     assert list(run_updates(a, [(0, None, lambda: (_ for _ in ()).throw(AssertionError))], rng)) == []
+
+
+def twin_rooms(res: float = 0.05) -> tuple[OccupancyGrid, float]:
+    """Two copies of room() side by side behind a shared wall: every pose in one has a twin
+    0.. ``shift`` m away in the other that sees the same scan (within the 10 m range)."""
+    one = room(res).data
+    d = np.hstack([one, one])
+    return OccupancyGrid(d, res, (-1.0, -2.0, 0.0)), one.shape[1] * res
+
+
+def test_mode_quota_keeps_twin_modes_with_their_true_weight():
+    """Resampling with a quota: a light mode keeps its share of the particles, but its
+    weight share (the posterior) is what it was, so the estimate still reads the truth."""
+    g, _ = twin_rooms()
+    lf = LikelihoodField(g, max_range=MAX_RANGE, beams=60)
+    pf = ParticleFilter(lf, mode_quota=0.3)
+    rng = np.random.default_rng(0)
+    a = np.tile([2.0, 1.0, 0.3], (900, 1)) + rng.normal(0, 0.05, (900, 3))
+    b = np.tile([10.0, 1.0, 0.3], (100, 1)) + rng.normal(0, 0.05, (100, 3))
+    lw = np.log(np.r_[np.full(900, 0.95 / 900), np.full(100, 0.05 / 100)])
+    pf.set_particles(np.vstack([a, b]), lw)
+    pf.resample(rng)
+    in_b = pf.particles[:, 0] > 6.0
+    assert in_b.sum() == pytest.approx(300, abs=2)  # the quota, not 5 % of 1000
+    assert pf.weights[in_b].sum() == pytest.approx(0.05, abs=1e-9)  # the posterior is unchanged
+    modes = pf.modes()
+    assert len(modes) == 2
+    assert modes[0][0][0] == pytest.approx(2.0, abs=0.05) and modes[0][1] == pytest.approx(0.95)
+    assert modes[1][0][0] == pytest.approx(10.0, abs=0.05) and modes[1][1] == pytest.approx(0.05)
+    e = pf.estimate()
+    assert e.pose[0] == pytest.approx(2.0, abs=0.05)
+    assert e.mode_mass == pytest.approx(0.95) and e.mode_spread < 0.15 and e.spread > 1.0
+    # Without the quota the same draw gives the light mode only its weight's share.
+    pf0 = ParticleFilter(lf)
+    pf0.set_particles(np.vstack([a, b]), lw)
+    pf0.resample(rng)
+    assert (pf0.particles[:, 0] > 6.0).sum() == pytest.approx(50, abs=2)
+    np.testing.assert_allclose(pf0.weights, 1.0 / 1000)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_twin_modes_survive_a_long_spin_with_the_quota(seed):
+    """Twin rooms see the same scans: nothing tells them apart, so both modes must live to
+    the end of a 60-update spin with at least the quota of the particles. (Their weight
+    shares drift far apart by chance, as in any particle filter with a sharp likelihood:
+    the mass is no evidence between twins, which is why the outcome judges the modes by
+    their refined scan fit.)"""
+    g, shift = twin_rooms()
+    lf = LikelihoodField(g, max_range=MAX_RANGE, beams=60)
+    truth = np.array([2.2, 0.3, 0.4])
+    twin = truth + [shift, 0.0, 0.0]
+    alive = []
+    for quota in (0.2,):
+        pf = ParticleFilter(lf, mode_quota=quota, mode_min_mass=0.0, likelihood_scale=0.5)
+        rng = np.random.default_rng(seed)
+        pf.init_gaussian([(*truth, 1.0), (*twin, 1.0)], 0.3, 0.3, 1000, rng)
+        run_spin(pf, g, truth, rng, 60, stop_when_converged=False)
+        in_twin = pf.particles[:, 0] > truth[0] + shift / 2
+        alive.append((int(in_twin.sum()), int((~in_twin).sum())))
+        if quota > 0:
+            assert min(alive[-1]) >= 195, alive
+            modes = pf.modes(min_mass=0.0)
+            xs = sorted(float(m[0][0]) for m in modes[:2])
+            assert xs[0] == pytest.approx(truth[0], abs=0.3) and xs[1] == pytest.approx(twin[0], abs=0.3)
+
+
+def test_convergence_rule_with_dominance_reads_the_heaviest_mode():
+    from vprtool.core.particle_filter import ConvergenceRule, Estimate
+
+    def est(mass, mode_spread, spread=5.0):
+        return Estimate(np.zeros(3), spread, 0.1, 0.9, 100, 50.0, mass, mode_spread)
+
+    rule = ConvergenceRule(score=0.85, spread=0.3, updates=1, dominance=0.9)
+    assert rule.holds(est(0.95, 0.1))  # far-away light modes make the spread large: fine
+    assert not rule.holds(est(0.6, 0.1))  # two modes share the weight: not converged
+    assert not rule.holds(est(0.95, 0.5))  # the heavy mode itself is wide
+    assert not ConvergenceRule(0.85, 0.3).holds(est(0.95, 0.1))  # without dominance: overall spread
+
+
+def test_mode_settings_are_checked():
+    lf = LikelihoodField(room(), max_range=MAX_RANGE, beams=60)
+    with pytest.raises(ValueError, match="mode_quota"):
+        ParticleFilter(lf, mode_quota=1.0)

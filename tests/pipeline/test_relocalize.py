@@ -321,3 +321,26 @@ def test_a_bad_bag_among_several_is_listed_and_the_others_are_kept(lab: Path, tm
     # a second run into the same folder is refused unless --force
     with pytest.raises(RunError, match="--force"):
         relocalize([lab / "bags" / "trial_01_static"], lab / "map.yaml", tmp_path / "g", None, "global", cfg)
+
+
+def test_lookalikes_and_verified_appearance_feed_the_outcome(lab: Path, lab_db: Path, tmp_path: Path) -> None:
+    """outcome.lookalikes bounds the global matcher's places handed to the outcome, and
+    outcome.verify blends ORB-verified views into the appearance of the tied places."""
+    job = [lab / "bags" / "trial_01_static"]
+    plain = small_cfg(**{"outcome.verify": "none", "outcome.lookalikes": 1})
+    checked = small_cfg(**{"outcome.verify": "orb", "outcome.lookalikes": 10, "outcome.verify_weight": 1.0})
+    (a,) = relocalize(job, lab / "map.yaml", tmp_path / "a", lab_db, "vpr", plain, plots=False)
+    (b,) = relocalize(job, lab / "map.yaml", tmp_path / "b", lab_db, "vpr", checked, plots=False)
+    n_scan = [sum(c.source == "scan" for c in r.candidates) for r in (a, b)]
+    assert n_scan[0] <= 1 and n_scan[1] >= n_scan[0]
+    for r in (a, b):
+        assert all(
+            c.appearance_coverage is not None and 0.0 <= c.appearance_coverage <= 1.0 for c in r.candidates
+        )
+    # the best place is the same; its appearance is now the verified score, not the global one
+    pa, pb = a.candidates[0], b.candidates[0]
+    assert math.hypot(pa.x - pb.x, pa.y - pb.y) < 0.3
+    assert pb.appearance_score is not None and pa.appearance_score is not None
+    assert pb.appearance_score != pytest.approx(pa.appearance_score, abs=1e-6)
+    doc = json.loads((tmp_path / "b" / "trial_01_static" / "result.json").read_text())
+    assert doc["candidates"][0]["appearance_coverage"] == pytest.approx(pb.appearance_coverage)

@@ -16,6 +16,7 @@ contrast weigh alike and the two metrics compare.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -51,7 +52,20 @@ def spin_agreement(
     radius: float = 1.5,
     yaw_tol: float = math.radians(30.0),
 ) -> NDArray[np.float64]:
-    """Whole-spin appearance score in [0, 1] of each candidate pose.
+    """Whole-spin appearance score in [0, 1] of each candidate pose (the first half of
+    :func:`spin_evidence`)."""
+    return spin_evidence(candidates, query_rel, similarity, db_poses, radius, yaw_tol)[0]
+
+
+def spin_evidence(
+    candidates: ArrayLike,
+    query_rel: ArrayLike,
+    similarity: ArrayLike,
+    db_poses: ArrayLike,
+    radius: float = 1.5,
+    yaw_tol: float = math.radians(30.0),
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Whole-spin appearance score in [0, 1] of each candidate pose, and its coverage.
 
     ``candidates`` (k, 3): base poses in ``map`` at the reference time t_ref (m, rad);
     ``query_rel`` (q, 3): the base pose at each query's time seen from the base at t_ref
@@ -63,7 +77,10 @@ def spin_agreement(
     images within ``radius`` m of it whose heading is within ``yaw_tol`` of its heading are
     what query j should look like. The query's score is its best similarity among those
     (0 when none exists: the candidate predicts a view the database never saw there), and
-    the candidate's score the mean over the queries.
+    the candidate's score the mean over the queries. Its *coverage* is the share of the
+    queries for which such a database image exists: a low score with a low coverage says
+    the mapping tour never looked around there, not that the place looks different, so
+    the score of a poorly covered candidate is no evidence against it.
     """
     cand = np.asarray(candidates, dtype=np.float64).reshape(-1, 3)
     rel = np.asarray(query_rel, dtype=np.float64).reshape(-1, 3)
@@ -74,12 +91,63 @@ def spin_agreement(
             f"similarity must be (queries, database) = {(rel.shape[0], db.shape[0])}, got {sim.shape}"
         )
     out = np.zeros(cand.shape[0])
+    cover = np.zeros(cand.shape[0])
     if rel.shape[0] == 0 or db.shape[0] == 0:
-        return out
+        return out, cover
     for i, c in enumerate(cand):
         pred = se2_compose(c, rel)  # (q, 3)
         dxy = np.hypot(db[None, :, 0] - pred[:, None, 0], db[None, :, 1] - pred[:, None, 1])
         dyaw = np.abs(angle_diff(db[None, :, 2], pred[:, None, 2]))
         ok = (dxy <= radius) & (dyaw <= yaw_tol)
         out[i] = float(np.mean(np.max(np.where(ok, sim, 0.0), axis=1)))
+        cover[i] = float(np.mean(ok.any(axis=1)))
+    return out, cover
+
+
+def verified_agreement(
+    candidates: ArrayLike,
+    query_rel: ArrayLike,
+    similarity: ArrayLike,
+    db_poses: ArrayLike,
+    inliers: Callable[[int, int], int],
+    radius: float = 1.5,
+    yaw_tol: float = math.radians(30.0),
+    queries: int = 8,
+    views: int = 2,
+    full: int = 30,
+) -> NDArray[np.float64]:
+    """Whole-spin appearance score in [0, 1] of each candidate, from geometrically verified
+    local-feature matches instead of global descriptors.
+
+    Global descriptors of two rooms furnished from the same catalogue are close; which
+    poster hangs on *this* wall, seen from *here*, is not. For ``queries`` spin images
+    spread evenly over the turn, each candidate predicts its views as in
+    :func:`spin_evidence`; the ``views`` predicted database images most alike in the global
+    descriptor are checked with ``inliers(query_index, db_index)`` (RANSAC inliers of local
+    features, :class:`vprtool.models.rerank.Reranker`), the best count is taken, and
+    ``min(count / full, 1)`` is that query's score (0 when the candidate predicts no view);
+    the candidate's score is the mean over the checked queries. Arguments otherwise as in
+    :func:`spin_evidence`.
+    """
+    cand = np.asarray(candidates, dtype=np.float64).reshape(-1, 3)
+    rel = np.asarray(query_rel, dtype=np.float64).reshape(-1, 3)
+    sim = np.asarray(similarity, dtype=np.float64)
+    db = np.asarray(db_poses, dtype=np.float64).reshape(-1, 3)
+    out = np.zeros(cand.shape[0])
+    nq = rel.shape[0]
+    if nq == 0 or db.shape[0] == 0:
+        return out
+    picked = np.unique(np.linspace(0, nq - 1, min(max(queries, 1), nq)).round().astype(np.int64))
+    for i, c in enumerate(cand):
+        pred = se2_compose(c, rel[picked])
+        total = 0.0
+        for row, j in enumerate(picked):
+            d = np.hypot(db[:, 0] - pred[row, 0], db[:, 1] - pred[row, 1])
+            ok = np.nonzero((d <= radius) & (np.abs(angle_diff(db[:, 2], pred[row, 2])) <= yaw_tol))[0]
+            if ok.size == 0:
+                continue
+            best = ok[np.argsort(-sim[j, ok], kind="stable")[: max(views, 1)]]
+            count = max(int(inliers(int(j), int(b))) for b in best)
+            total += min(count / float(max(full, 1)), 1.0)
+        out[i] = total / picked.size
     return out

@@ -45,6 +45,8 @@ class Candidate:
     ``appearance_score``: the VPR evidence (None when there is none, e.g. scan mode).
     ``scan_score``: how well the scan fits the map there, in [0, 1] (higher is better).
     ``source``: what produced it (``"vpr"``, ``"scan"``, ``"matches"`` ...).
+    ``appearance_coverage``: the share of the spin's images for which the database holds a
+    view from this pose (:func:`vprtool.core.evidence.spin_evidence`; None: not known).
     """
 
     x: float
@@ -54,13 +56,15 @@ class Candidate:
     appearance_score: float | None
     scan_score: float
     source: str = ""
+    appearance_coverage: float | None = None
 
     @property
     def pose(self) -> NDArray[np.float64]:
         return np.array([self.x, self.y, self.yaw], dtype=np.float64)
 
     def to_dict(self) -> dict[str, float | str | None]:
-        """The result.json form (``x, y, yaw, weight, appearance_score, scan_score, source``)."""
+        """The result.json form (``x, y, yaw, weight, appearance_score, scan_score, source,
+        appearance_coverage``)."""
         return {
             "x": self.x,
             "y": self.y,
@@ -69,6 +73,7 @@ class Candidate:
             "appearance_score": self.appearance_score,
             "scan_score": self.scan_score,
             "source": self.source,
+            "appearance_coverage": self.appearance_coverage,
         }
 
 
@@ -132,6 +137,7 @@ def decide(
     appearance_lead: float = 0.15,
     min_separation_m: float = 1.0,
     min_separation_rad: float = math.radians(30.0),
+    coverage_min: float = 0.0,
 ) -> Outcome:
     """Turn candidates into ``converged`` / ``ambiguous`` / ``failed`` (see the module docstring).
 
@@ -139,7 +145,10 @@ def decide(
     ``margin`` of the best fit are tied on geometry. One tied mode: converged. Several: with
     appearance evidence (``appearance_min`` given and the tied modes scored), the best-looking
     one is the answer when its appearance score is at least ``appearance_min`` and leads every
-    other tied mode by ``appearance_lead``; otherwise, and without appearance, ambiguous.
+    other tied mode by ``appearance_lead``, and every tied mode's ``appearance_coverage`` (when
+    known) is at least ``coverage_min`` — a rival the database never saw from where it stands
+    scores low for want of pictures, not because it looks different; otherwise, and without
+    appearance, ambiguous.
     Separations in metres and radians. The returned candidates are the distinct modes, best
     first, weights summing to 1; ``best`` is the first of them (also for ambiguous/failed:
     for plots, never an answer).
@@ -168,7 +177,8 @@ def decide(
         wa, ra = float(w.appearance_score or 0.0), float(r.appearance_score or 0.0)
         ranked = (w, *[m for m in modes if m is not w])
         assert appearance_min is not None
-        if wa >= appearance_min and wa - ra >= appearance_lead:
+        thin = [m for m in tied if m.appearance_coverage is not None and m.appearance_coverage < coverage_min]
+        if wa >= appearance_min and wa - ra >= appearance_lead and not thin:
             return Outcome(
                 "converged",
                 w,
@@ -177,12 +187,17 @@ def decide(
                 f"({wa:.2f} against {ra:.2f})",
             )
         gap = math.hypot(r.x - w.x, r.y - w.y)
+        why = (
+            f"the database holds few views from {len(thin)} of them (coverage below {coverage_min:.2f})"
+            if thin and wa >= appearance_min and wa - ra >= appearance_lead
+            else f"the images do not tell them apart ({wa:.2f} against {ra:.2f})"
+        )
         return Outcome(
             "ambiguous",
             w,
             ranked,
             f"{len(tied)} places fit alike (scan {w.scan_score:.3f} and {r.scan_score:.3f}, margin {margin:.3f}) "
-            f"and the images do not tell them apart ({wa:.2f} against {ra:.2f}); the nearest rival is "
+            f"and {why}; the nearest rival is "
             f"{gap:.2f} m and {math.degrees(_yaw_gap(r.yaw, w.yaw)):.0f} deg away",
         )
     r = tied[1]

@@ -59,7 +59,8 @@ class UpdateStats:
 @dataclass
 class Estimate:
     """Filter estimate: ``pose`` (x, y, yaw) in ``map``; ``spread`` = sqrt(var x + var y) of
-    all particles (m, weighted); ``yaw_std`` their circular std (rad); ``score`` in [0, 1]."""
+    all particles (m, weighted); ``yaw_std`` their circular std (rad); ``score`` in [0, 1];
+    ``mode_mass`` / ``mode_spread``: the heaviest cluster's weight share and spread."""
 
     pose: NDArray[np.float64]
     spread: float
@@ -67,6 +68,10 @@ class Estimate:
     score: float
     n_particles: int
     ess: float
+    #: weight share of the heaviest cluster (the one ``pose`` is the mean of), in [0, 1]
+    mode_mass: float = 1.0
+    #: sqrt(var x + var y) of that cluster alone (m, weighted)
+    mode_spread: float = 0.0
 
 
 def _logsumexp(a: NDArray[np.float64]) -> float:
@@ -130,6 +135,15 @@ class ParticleFilter:
             beams (lab, 60 global runs: success 90/70 % without skipping, 73/43 % with it).
         likelihood_scale: exponent on the scan likelihood (1 = the plain product over beams;
             smaller values temper it for correlated beams, so fewer particles collapse).
+        mode_quota: share of the particles each of the ``mode_max`` heaviest clusters keeps
+            at resampling, whatever its weight (0: plain AMCL resampling). Look-alike places
+            fit a scan equally well; plain resampling lets chance empty one of them after a
+            few cycles, and the cloud then "converges" on whichever got the first lucky
+            scan. With a quota every mode keeps enough particles to be tracked, and the
+            particles' weights keep each mode's true posterior share (a mode given more
+            particles than its share gets lighter particles), so the estimate, the spread
+            and the convergence rule still read the real posterior. Clusters below
+            ``mode_min_mass`` of the weight get no quota (they are resampled as usual).
     """
 
     def __init__(
@@ -156,6 +170,9 @@ class ParticleFilter:
         beam_skip_threshold: float = 0.3,
         beam_skip_error_threshold: float = 0.9,
         beam_skip_max_spread: float = 1.0,
+        mode_quota: float = 0.0,
+        mode_max: int = 8,
+        mode_min_mass: float = 1e-3,
     ) -> None:
         if len(alphas) != 4:
             raise ValueError("alphas must hold four values (alpha1..alpha4)")
@@ -185,6 +202,11 @@ class ParticleFilter:
         self.beam_skip_threshold = float(beam_skip_threshold)
         self.beam_skip_error_threshold = float(beam_skip_error_threshold)
         self.beam_skip_max_spread = float(beam_skip_max_spread)
+        if not 0.0 <= mode_quota < 1.0 or mode_max < 1 or not 0.0 <= mode_min_mass < 1.0:
+            raise ValueError("need 0 <= mode_quota < 1, mode_max >= 1 and 0 <= mode_min_mass < 1")
+        self.mode_quota = float(mode_quota)
+        self.mode_max = int(mode_max)
+        self.mode_min_mass = float(mode_min_mass)
         self.particles: NDArray[np.float64] = np.zeros((0, 3))
         self.log_weights: NDArray[np.float64] = np.zeros(0)
         self.updates = 0
@@ -397,16 +419,24 @@ class ParticleFilter:
         return math.sqrt(max(float(w @ ((p[:, 0] - mx) ** 2 + (p[:, 1] - my) ** 2)), 0.0))
 
     def resample(self, rng: np.random.Generator) -> None:
-        """Low-variance resampling to uniform weights (KLD-adaptive count if enabled)."""
+        """Low-variance resampling to uniform weights (KLD-adaptive count if enabled); with
+        ``mode_quota`` > 0, per-mode resampling that keeps look-alike modes apart
+        (:meth:`_resample_modes`)."""
         self._require()
         w = self.weights
         if not self.kld:
-            idx = systematic_resample(w, self.n, rng)
+            m = self.n
+            idx = None
         else:
             cand = systematic_resample(w, self.max_particles, rng)
             cand = cand[rng.permutation(cand.size)]
             m = self._kld_count(self.particles[cand])
             idx = cand[:m]
+        log_w: NDArray[np.float64] | None = None
+        if self.mode_quota > 0.0:
+            idx, log_w = self._resample_modes(w, m, rng)
+        elif idx is None:
+            idx = systematic_resample(w, m, rng)
         # Keep pointing at a copy of the best particle for the score / estimate.
         copies = np.nonzero(idx == self._best)[0]
         if copies.size:
@@ -415,8 +445,55 @@ class ParticleFilter:
             d = np.abs(self.particles[idx] - self.particles[self._best]).sum(axis=1)
             new_best = int(np.argmin(d))
         self.particles = self.particles[idx]
-        self.log_weights = np.full(idx.size, -math.log(idx.size))
+        self.log_weights = log_w if log_w is not None else np.full(idx.size, -math.log(idx.size))
         self._best = new_best
+
+    def _resample_modes(
+        self, w: NDArray[np.float64], m: int, rng: np.random.Generator
+    ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+        """``m`` indices drawn mode by mode, and their log-weights.
+
+        Each of the ``mode_max`` heaviest clusters holding at least ``mode_min_mass`` of the
+        weight gets at least ``mode_quota`` of the particles (at most an equal split); the
+        other clusters share the rest in proportion to their weight (the counts are drawn
+        systematically from these shares); inside a cluster the draw is
+        systematic on its weights. A particle's weight is its cluster's mass over the
+        cluster's count, so the posterior each mode carries is unchanged by the quota.
+        """
+        labels = self._cluster_labels(self.particles)
+        k = int(labels.max()) + 1
+        # Cluster masses in log space: a twin mode's weight can fall far below 1e-300 by
+        # chance (see the class docstring) and must still be ranked.
+        log_mass = np.full(k, -np.inf)
+        np.logaddexp.at(log_mass, labels, self.log_weights)
+        log_mass -= _logsumexp(log_mass)
+        share = np.exp(log_mass)
+        top = np.argsort(-log_mass)[: self.mode_max]
+        floor = math.log(self.mode_min_mass) if self.mode_min_mass > 0 else -np.inf
+        top = top[log_mass[top] >= floor]
+        if top.size > 1:
+            # Light modes get the quota (at most an equal split); the rest share what is left
+            # in proportion to their weight.
+            q = min(self.mode_quota, 1.0 / top.size)
+            boost = top[share[top] < q]
+            rest = np.ones(k, dtype=bool)
+            rest[boost] = False
+            left = 1.0 - q * boost.size
+            share[rest] *= left / share[rest].sum()
+            share[boost] = q
+        counts = np.bincount(systematic_resample(share / share.sum(), m, rng), minlength=k)
+        idx_parts: list[NDArray[np.int64]] = []
+        lw_parts: list[NDArray[np.float64]] = []
+        for c in np.nonzero(counts)[0]:
+            members = np.nonzero(labels == c)[0]
+            lw_c = self.log_weights[members]
+            wc = np.exp(lw_c - lw_c.max())
+            pick = members[systematic_resample(wc / wc.sum(), int(counts[c]), rng)]
+            idx_parts.append(pick)
+            lw_parts.append(np.full(pick.size, float(log_mass[c]) - math.log(pick.size)))
+        idx = np.concatenate(idx_parts)
+        lw = np.concatenate(lw_parts)
+        return idx, lw - _logsumexp(lw)
 
     def _kld_count(self, cand: NDArray[np.float64]) -> int:
         """Smallest prefix of ``cand`` whose size meets the KLD bound of its occupied bins."""
@@ -563,9 +640,46 @@ class ParticleFilter:
                 circular_mean(p[members, 2], wm),
             ]
         )
-        return Estimate(pose, spread, yaw_std, self._score, self.n, self.ess())
+        d2 = (p[members, 0] - pose[0]) ** 2 + (p[members, 1] - pose[1]) ** 2
+        mode_spread = math.sqrt(max(float(np.sum(wm * d2) / tot), 0.0))
+        return Estimate(
+            pose,
+            spread,
+            yaw_std,
+            self._score,
+            self.n,
+            self.ess(),
+            min(tot / float(w.sum()), 1.0),
+            mode_spread,
+        )
 
-    def _best_cluster(self, p: NDArray[np.float64], w: NDArray[np.float64]) -> NDArray[np.int64]:
+    def modes(self, k: int = 8, min_mass: float = 1e-3) -> list[tuple[NDArray[np.float64], float]]:
+        """The ``k`` heaviest particle clusters holding at least ``min_mass`` of the weight,
+        heaviest first: each its weighted mean pose (x, y, yaw in ``map``) and weight share."""
+        self._require()
+        p, w = self.particles, self.weights
+        labels = self._cluster_labels(p)
+        mass = np.bincount(labels, weights=w) / float(w.sum())
+        out: list[tuple[NDArray[np.float64], float]] = []
+        for c in np.argsort(-mass)[:k]:
+            if mass[c] < min_mass:
+                break
+            sel = labels == c
+            ws = w[sel]
+            pose = np.array(
+                [
+                    float(ws @ p[sel, 0] / ws.sum()),
+                    float(ws @ p[sel, 1] / ws.sum()),
+                    circular_mean(p[sel, 2], ws),
+                ]
+            )
+            out.append((pose, float(mass[c])))
+        return out
+
+    def _cluster_labels(self, p: NDArray[np.float64]) -> NDArray[np.int64]:
+        """Cluster label (0..k-1) of every particle: 0.5 m bins, 8-connected bins form a
+        cluster (like AMCL's kd-tree clusters, without yaw). A cloud spread over more than
+        2 km is one cluster (the bin image would be too large)."""
         from scipy import ndimage
 
         b = 0.5
@@ -574,12 +688,15 @@ class ParticleFilter:
         ix -= ix.min()
         iy -= iy.min()
         if ix.max() > 4000 or iy.max() > 4000:
-            return np.arange(p.shape[0], dtype=np.int64)
+            return np.zeros(p.shape[0], dtype=np.int64)
         occ = np.zeros((int(iy.max()) + 1, int(ix.max()) + 1), dtype=bool)
         occ[iy, ix] = True
-        lab, nlab = ndimage.label(occ, structure=np.ones((3, 3), dtype=bool))
-        pl = np.asarray(lab, dtype=np.int64)[iy, ix]
-        mass = np.bincount(pl, weights=w, minlength=int(nlab) + 1)
+        lab, _ = ndimage.label(occ, structure=np.ones((3, 3), dtype=bool))
+        return np.asarray(lab, dtype=np.int64)[iy, ix] - 1
+
+    def _best_cluster(self, p: NDArray[np.float64], w: NDArray[np.float64]) -> NDArray[np.int64]:
+        pl = self._cluster_labels(p)
+        mass = np.bincount(pl, weights=w)
         return np.nonzero(pl == int(np.argmax(mass)))[0].astype(np.int64)
 
     @property
@@ -598,14 +715,24 @@ class ParticleFilter:
 class ConvergenceRule:
     """When a filter counts as converged: the best particle's convergence score at least
     ``score`` and the spread at most ``spread`` (m), for ``updates`` consecutive updates
-    (thesis: 0.85, once). :meth:`observe` is fed every estimate and keeps the streak."""
+    (thesis: 0.85, once). :meth:`observe` is fed every estimate and keeps the streak.
+
+    ``dominance`` > 0 (a filter that keeps modes apart): the heaviest cluster must hold at
+    least this share of the weight, and ``spread`` bounds that cluster's own spread; the
+    far-away modes kept alive by the quota would otherwise keep the overall spread large
+    even when their weight is negligible."""
 
     score: float = 0.85
     spread: float = 0.3
     updates: int = 1
     streak: int = 0
+    dominance: float = 0.0
 
     def holds(self, est: Estimate) -> bool:
+        if self.dominance > 0.0:
+            return (
+                est.score >= self.score and est.mode_mass >= self.dominance and est.mode_spread <= self.spread
+            )
         return est.score >= self.score and est.spread <= self.spread
 
     def observe(self, est: Estimate) -> bool:

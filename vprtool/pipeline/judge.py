@@ -17,7 +17,7 @@ import numpy as np
 
 from vprtool.config import Config
 from vprtool.core.clustering import Hypothesis
-from vprtool.core.evidence import query_similarity, spin_agreement
+from vprtool.core.evidence import query_similarity, spin_evidence, verified_agreement
 from vprtool.core.geometry import angle_diff, se2_between, se2_compose
 from vprtool.core.outcome import Candidate, Outcome, decide
 from vprtool.core.particle_filter import ParticleFilter
@@ -88,6 +88,11 @@ def judge(
     sep_rad = math.radians(o.separation_deg)
     poses = [np.asarray(final_pose, dtype=np.float64)]
     sources = ["filter"]
+    if pf.mode_quota > 0.0:
+        # The other modes the filter kept apart (look-alike places it could not yet rule out).
+        for pose, _mass in pf.modes(cfg.filter.mode_max, cfg.filter.mode_min_mass)[1:]:
+            poses.append(pose)
+            sources.append("filter")
     try:
         fwd = se2_between(*odom.at(np.array([t_ref, t_final], dtype=np.int64)))
     except ValueError:
@@ -109,20 +114,51 @@ def judge(
     else:
         refined, fits = at_final, np.zeros(len(poses))
     appearance: list[float | None] = [None] * len(poses)
+    coverage: list[float | None] = [None] * len(poses)
     if spin is not None and len(spin["query_t_ns"]):
         back = se2_between(*odom.at(np.array([t_final, t_ref], dtype=np.int64)))
         at_ref = se2_compose(refined, back)
         o_ref = odom.at(np.array([t_ref], dtype=np.int64))[0]
         rel = se2_between(o_ref, odom.at(np.asarray(spin["query_t_ns"], dtype=np.int64)))
         sim = query_similarity(spin["query_desc"], spin["db_desc"], spin["metric"])
-        scores = spin_agreement(
+        scores, cover = spin_evidence(
             at_ref, rel, sim, spin["db_poses"], o.view_radius, math.radians(o.view_yaw_deg)
         )
         appearance = [float(v) for v in scores]
+        coverage = [float(v) for v in cover]
+        verifier = spin.get("verifier")
+        if verifier is not None and len(fits):
+            # Local features decide between the places the scan cannot tell apart (the only
+            # ones whose appearance matters to the decision): their score blends the
+            # global-descriptor agreement with the verified one (outcome.verify_weight).
+            near = np.nonzero(fits >= float(np.max(fits)) - o.margin)[0]
+            feats: dict[int, Any] = {}
+            images = spin["query_images"]
+
+            def inliers(j: int, b: int) -> int:
+                if j not in feats:
+                    feats[j] = verifier.extract(images[j])
+                return int(verifier.inliers(feats[j], np.array([b], dtype=np.int64))[0])
+
+            checked = verified_agreement(
+                at_ref[near],
+                rel,
+                sim,
+                spin["db_poses"],
+                inliers,
+                o.view_radius,
+                math.radians(o.view_yaw_deg),
+                o.verify_queries,
+                o.verify_views,
+                o.verify_inliers,
+            )
+            share = o.verify_weight
+            for k, v in zip(near, checked, strict=True):
+                appearance[int(k)] = (1.0 - share) * float(scores[int(k)]) + share * float(v)
     mass = _mass_near(pf, refined, o.separation_m, sep_rad) + 1e-9
     cands = [
-        Candidate(float(p[0]), float(p[1]), float(p[2]), float(m), a, float(f), s)
-        for p, m, a, f, s in zip(refined, mass, appearance, fits, sources, strict=True)
+        Candidate(float(p[0]), float(p[1]), float(p[2]), float(m), a, float(f), s, c)
+        for p, m, a, f, s, c in zip(refined, mass, appearance, fits, sources, coverage, strict=True)
     ]
     out = decide(
         cands,
@@ -132,6 +168,7 @@ def judge(
         appearance_lead=o.appearance_lead,
         min_separation_m=o.separation_m,
         min_separation_rad=sep_rad,
+        coverage_min=o.coverage_min,
     )
     if not filter_converged:
         return Outcome("failed", None, out.candidates, "the filter did not converge")

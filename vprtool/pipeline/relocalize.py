@@ -12,6 +12,7 @@ result.json turns them back into bag time (ns).
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -262,7 +263,9 @@ def run_filter(
         t0_ns = int(later[0])
         p0 = odom.at(t0_ns)[0]
     pf.anchor(p0)
-    rule = ConvergenceRule(f.converge_score, f.converge_spread, f.converge_updates)
+    rule = ConvergenceRule(
+        f.converge_score, f.converge_spread, f.converge_updates, dominance=f.converge_dominance
+    )
     run = FilterRun([], pf.estimate().pose, False, t0_ns, None, 0)
     seeded_ns = t0_ns
     keep = max(1, cfg.outcome.fit_scans)
@@ -336,13 +339,20 @@ def _lookalikes(
     from vprtool.pipeline.scanmode import scan_relocalize
 
     t = time.perf_counter()
+    # As many look-alikes as the outcome asks for: a floor of identical rooms has more twins
+    # than scan mode keeps, and a twin left out cannot make the outcome ambiguous.
+    keep = max(cfg.scanmatch.keep, cfg.outcome.lookalikes)
+    look = dataclasses.replace(cfg, scanmatch=dataclasses.replace(cfg.scanmatch, keep=keep))
     try:
-        out, det = scan_relocalize(job.bag, grid, cfg, cfg.query.start_s, cfg.query.end_s, pyramid=pyramid)
+        out, det = scan_relocalize(job.bag, grid, look, cfg.query.start_s, cfg.query.end_s, pyramid=pyramid)
     except VprError:
         return [], time.perf_counter() - t  # no window to match: the other evidence decides
     with open_bag(job.bag) as bag:
         t_ref = int(bag.start_ns) + int(round(float(det["ref_t_s"]) * 1e9))
-    cands = [(c.pose, t_ref, "scan") for c in out.candidates if c.scan_score >= cfg.scanmatch.min_fit]
+    # Every look-alike, whatever its submap fit: people around the robot lower the fit of the
+    # true place as much as of its twins (office, dynamic: 0.66 for the truth), and the
+    # outcome refines and re-scores each one on the filter's last scans anyway.
+    cands = [(c.pose, t_ref, "scan") for c in out.candidates]
     return cands, time.perf_counter() - t
 
 
@@ -473,6 +483,8 @@ def relocalize_bag(
                 "db_desc": vpr.descriptors if vpr.descriptors is not None else np.asarray(vpr.db.descriptors),
                 "db_poses": np.asarray(vpr.db.poses, dtype=np.float64),
                 "metric": cfg.retrieval.metric,
+                "query_images": stage.query_images,
+                "verifier": vpr.verifier,
             }
         t_j = time.perf_counter()
         outcome = judge(

@@ -33,6 +33,7 @@ class VprContext:
     backbone: Any
     whitening: PcaWhitening | None = None  # applied to the queries when retrieval.whitening
     reranker: Any = None  # vprtool.models.rerank.Reranker when retrieval.rerank is orb | sift
+    verifier: Any = None  # vprtool.models.rerank.Reranker when outcome.verify is orb | sift
     descriptors: NDArray[np.float32] | None = None  # the searched (whitened) database rows
 
 
@@ -44,6 +45,7 @@ class VprStage:
     hypotheses: list[Hypothesis]
     query_t_ns: list[int]
     query_desc: NDArray[np.float32]  # (q, dim) descriptors of the query images
+    query_images: list[NDArray[np.uint8]]  # the query images themselves (RGB), for the outcome
     matches: Matches
     matched: NDArray[np.float64]  # (m, 3) database pose of each match
     labels: NDArray[np.int64]  # DBSCAN label of each match (-1: noise)
@@ -110,8 +112,29 @@ def load_vpr(db_dir: Path, cfg: Config) -> VprContext:
             r.rerank_threshold_px,
             weight=r.rerank_weight,
         )
+    verifier = None
+    if cfg.outcome.enabled and cfg.outcome.verify != "none":
+        from vprtool.models.rerank import Reranker
+
+        if reranker is not None and r.rerank == cfg.outcome.verify:
+            verifier = reranker  # the same features: share the cache
+        else:
+            verifier = Reranker(
+                db.read_rgb,
+                cfg.outcome.verify,
+                r.rerank_geometry,
+                r.rerank_min_inliers,
+                r.rerank_ratio,
+                r.rerank_threshold_px,
+            )
     return VprContext(
-        db=db, index=index, backbone=backbone, whitening=whitening, reranker=reranker, descriptors=descriptors
+        db=db,
+        index=index,
+        backbone=backbone,
+        whitening=whitening,
+        reranker=reranker,
+        verifier=verifier,
+        descriptors=descriptors,
     )
 
 
@@ -221,6 +244,7 @@ def vpr_stage(
         clusters=[cl.to_dict() for cl in result],
         hypotheses=hyps,
         query_t_ns=q_t,
+        query_images=q_imgs,
         query_desc=np.asarray(desc, dtype=np.float32),
         matches=matches,
         matched=matched,

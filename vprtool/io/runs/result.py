@@ -209,6 +209,7 @@ def _candidate(c: Mapping[str, Any], where: str) -> Candidate:
         appearance_score=opt_num(c.get("appearance_score"), f"{where}.appearance_score"),
         scan_score=math.nan if scan is None else scan,  # files that did not record it
         source=str(c.get("source") or ""),
+        appearance_coverage=opt_num(c.get("appearance_coverage"), f"{where}.appearance_coverage"),
     )
 
 
