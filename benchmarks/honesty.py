@@ -569,7 +569,9 @@ def main() -> int:
         f"  relocalize {len(tasks)} runs on {max(1, min(args.jobs, len(tasks) // 8))} process(es)", flush=True
     )
     if args.prepare_only:
-        print(f"prepared (simulated and built) in {time.perf_counter() - t_all:.0f} s; {len(tasks)} runs not relocalized")
+        print(
+            f"prepared (simulated and built) in {time.perf_counter() - t_all:.0f} s; {len(tasks)} runs not relocalized"
+        )
         return 0
     records = run_tasks(tasks, args.jobs)
     rows = score_records(records, manifests, places)
