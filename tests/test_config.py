@@ -145,3 +145,11 @@ def test_make_filter_takes_every_matching_filter_key() -> None:
     assert pf.sensor.sigma_hit == 0.33 and pf.sensor.max_range == 7.5
     assert pf.beam_skip_threshold == 0.42 and pf.pf_z == 0.9
     assert pf.score_model == c.filter.score_model and pf.alphas == tuple(c.filter.alphas)
+
+
+def test_a_number_in_e_notation_without_a_dot_is_a_number():
+    """YAML 1.1 reads ``1e-6`` as a string; ``--set filter.mode_min_mass=1e-6`` must work."""
+    cfg = load_config("default", ["filter.mode_min_mass=1e-6", "filter.pf_err=5e-2"])
+    assert cfg.filter.mode_min_mass == 1e-6 and cfg.filter.pf_err == 0.05
+    with pytest.raises(ConfigError, match="expected a number"):
+        load_config("default", ["filter.pf_err=fast"])
