@@ -44,6 +44,9 @@ filter:
   converge_updates: 3          # ... held for 3 updates, not just touched once
   recovery_after_s: 1.5        # not converged 1.5 s after seeding: respread half the cloud (AMCL-like)
   recovery_fraction: 0.5
+  mode_quota: 0.1              # each of the 8 heaviest modes keeps >= 10 % of the particles (look-alikes stay apart)
+  mode_min_mass: 1.0e-6        # ... unless its weight share fell below this
+  converge_dominance: 0.9      # converged: the heaviest mode holds 90 % of the weight (lab seed 0: global 70 -> 80 %, vpr 85 -> 90 %)
 outcome:
   enabled: true        # converged / ambiguous / failed from the candidates' evidence (README: "Honest outcomes")
   lookalikes: 10       # the global scan matcher hands over up to 10 look-alike places (office: 8 rooms in a row)
