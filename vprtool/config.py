@@ -201,6 +201,10 @@ class OutcomeConfig:
     coverage_min: float = num(
         0.0, 0.0, 1.0
     )  # ... and only when the database saw every tied place from this share of the spin's views
+    max_see_through: float = num(
+        1.0, 0.0, 1.0
+    )  # a place where more of the scan's beams pass through the map's walls cannot be the answer
+    see_through_tol: float = num(0.3, 0.0)  # m (+5 % of the range) a beam may end beyond the map's wall
     lookalikes: int = num(5, 1, 50)  # look-alike places the global scan matcher hands the outcome
     fit_scans: int = num(5, 1, 50)  # scan fit = mean over the filter's last this many weighed scans
     separation_m: float = num(

@@ -114,3 +114,26 @@ def test_verified_agreement_counts_inliers_of_the_predicted_views_only():
     qs = sorted({j for j, _ in asked})
     assert qs == [0, 4, 7, 11]  # 4 queries evenly over the 12-image spin
     assert all(len([a for a in asked if a[0] == j]) == 2 for j in qs)  # one view per candidate with views
+
+
+def test_see_through_counts_beams_that_pass_through_the_maps_walls():
+    from vprtool.core.evidence import see_through
+    from vprtool.core.grid import OccupancyGrid
+    from vprtool.core.raycast import raycast
+
+    res = 0.05
+    d = np.zeros((120, 160), np.int16)  # 8 m x 6 m room
+    d[0, :] = d[-1, :] = d[:, 0] = d[:, -1] = 100
+    grid = OccupancyGrid(d, res, (0.0, 0.0, 0.0))
+    angles = np.linspace(-math.pi, math.pi, 180, endpoint=False)
+    pose = np.array([4.0, 3.0, 0.0])
+    r = raycast(grid, pose, angles, 20.0)
+    assert see_through(grid, pose[None], (0, 0, 0), r, angles, 0.1, 20.0)[0] == 0.0
+    # people only shorten beams: still nothing seen through
+    short = np.where(np.arange(r.size) % 3 == 0, r * 0.5, r)
+    assert see_through(grid, pose[None], (0, 0, 0), short, angles, 0.1, 20.0)[0] == 0.0
+    # the same scan placed 1.5 m to the right: its beams to the right pass through the right wall
+    moved = see_through(grid, np.array([[5.5, 3.0, 0.0]]), (0, 0, 0), r, angles, 0.1, 20.0)[0]
+    assert 0.15 < moved < 0.6
+    # beams at or beyond the range limit are not evidence
+    assert see_through(grid, pose[None], (0, 0, 0), np.full(180, 20.0), angles, 0.1, 20.0)[0] == 0.0

@@ -135,3 +135,21 @@ def test_vpr_a_rival_the_database_barely_saw_keeps_the_tie_when_coverage_is_requ
     unknown = [lead[0], Candidate(12, 1, 0.0, 0.5, 0.2, 0.99, "scan")]
     assert decide(unknown, **KW, coverage_min=0.5).status == "converged"
     assert lead[1].to_dict()["appearance_coverage"] == 0.25
+
+
+def test_a_place_whose_scan_passes_through_walls_cannot_be_the_answer():
+    seen = [
+        Candidate(1, 1, 0.0, 0.5, None, 0.99, "filter", None, 0.4),
+        Candidate(9, 1, 0.0, 0.5, None, 0.95, "scan", None, 0.02),
+    ]
+    out = decide(seen, min_fit=0.9, margin=0.02, max_see_through=0.15)
+    assert out.status == "converged" and out.best is not None and out.best.x == 9
+    assert [c.x for c in out.candidates] == [9, 1]  # the contradicted place is still listed
+    assert decide(seen, min_fit=0.9, margin=0.02).best.x == 1  # off by default
+    both = [seen[0], Candidate(9, 1, 0.0, 0.5, None, 0.95, "scan", None, 0.3)]
+    out = decide(both, min_fit=0.9, margin=0.02, max_see_through=0.15)
+    assert (
+        out.status == "failed"
+        and "passes through the map's walls" in out.reason
+        and "right map" not in out.reason
+    )

@@ -22,6 +22,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from vprtool.core.geometry import angle_diff, se2_compose
+from vprtool.core.grid import OccupancyGrid
+from vprtool.core.raycast import raycast
 
 
 def query_similarity(
@@ -150,4 +152,45 @@ def verified_agreement(
             count = max(int(inliers(int(j), int(b))) for b in best)
             total += min(count / float(max(full, 1)), 1.0)
         out[i] = total / picked.size
+    return out
+
+
+def see_through(
+    grid: OccupancyGrid,
+    poses: ArrayLike,
+    laser_pose: ArrayLike,
+    ranges: ArrayLike,
+    angles: ArrayLike,
+    range_min: float,
+    range_max: float,
+    tol: float = 0.3,
+    max_beams: int = 90,
+) -> NDArray[np.float64]:
+    """Share of a scan's beams that pass *through* the map's walls, for each base pose.
+
+    A beam that ends more than ``tol`` m (plus 5 % of its range) beyond the first occupied
+    cell the map has along it saw through a wall the map says is there. People and moved
+    furniture only ever shorten beams, so at the true pose on the right map this share
+    stays near 0 even in a crowd; a pose on the wrong map, or in a wrong room whose walls
+    happen to catch the scan's endpoints, has many such beams — the likelihood-field fit,
+    which looks only at the endpoints, cannot see that. ``poses`` (k, 3): base poses in
+    ``map``; ``laser_pose``: the laser in the base frame; ranges/angles in the laser frame;
+    at most ``max_beams`` valid beams, evenly spaced, are cast.
+    """
+    r = np.asarray(ranges, dtype=np.float64).ravel()
+    a = np.asarray(angles, dtype=np.float64).ravel()
+    ok = np.isfinite(r) & (r >= max(range_min, 0.05)) & (r < range_max - 1e-3)
+    idx = np.nonzero(ok)[0]
+    p = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+    out = np.zeros(p.shape[0])
+    if idx.size == 0:
+        return out
+    idx = idx[np.linspace(0, idx.size - 1, min(max_beams, idx.size)).round().astype(np.int64)]
+    r, a = r[idx], a[idx]
+    lp = np.asarray(laser_pose, dtype=np.float64).reshape(3)
+    for i, base in enumerate(p):
+        laser = se2_compose(base, lp)
+        expected = raycast(grid, laser, a, range_max)
+        expected = np.where(np.isfinite(expected), expected, np.inf)
+        out[i] = float(np.mean(r > expected + tol + 0.05 * r))
     return out

@@ -47,6 +47,8 @@ class Candidate:
     ``source``: what produced it (``"vpr"``, ``"scan"``, ``"matches"`` ...).
     ``appearance_coverage``: the share of the spin's images for which the database holds a
     view from this pose (:func:`vprtool.core.evidence.spin_evidence`; None: not known).
+    ``see_through``: the share of the scan's beams that pass through the map's walls from
+    this pose (:func:`vprtool.core.evidence.see_through`; None: not known).
     """
 
     x: float
@@ -57,6 +59,7 @@ class Candidate:
     scan_score: float
     source: str = ""
     appearance_coverage: float | None = None
+    see_through: float | None = None
 
     @property
     def pose(self) -> NDArray[np.float64]:
@@ -64,7 +67,7 @@ class Candidate:
 
     def to_dict(self) -> dict[str, float | str | None]:
         """The result.json form (``x, y, yaw, weight, appearance_score, scan_score, source,
-        appearance_coverage``)."""
+        appearance_coverage, see_through``)."""
         return {
             "x": self.x,
             "y": self.y,
@@ -74,6 +77,7 @@ class Candidate:
             "scan_score": self.scan_score,
             "source": self.source,
             "appearance_coverage": self.appearance_coverage,
+            "see_through": self.see_through,
         }
 
 
@@ -138,6 +142,7 @@ def decide(
     min_separation_m: float = 1.0,
     min_separation_rad: float = math.radians(30.0),
     coverage_min: float = 0.0,
+    max_see_through: float = 1.0,
 ) -> Outcome:
     """Turn candidates into ``converged`` / ``ambiguous`` / ``failed`` (see the module docstring).
 
@@ -148,8 +153,10 @@ def decide(
     other tied mode by ``appearance_lead``, and every tied mode's ``appearance_coverage`` (when
     known) is at least ``coverage_min`` — a rival the database never saw from where it stands
     scores low for want of pictures, not because it looks different; otherwise, and without
-    appearance, ambiguous.
-    Separations in metres and radians. The returned candidates are the distinct modes, best
+    appearance, ambiguous. A mode whose ``see_through`` exceeds ``max_see_through`` is
+    contradicted by the scan (its beams pass through walls the map has there): it is listed
+    but can neither be the answer nor tie with it; when every mode is, the run fails (the
+    wrong map, most often). Separations in metres and radians. The returned candidates are the distinct modes, best
     first, weights summing to 1; ``best`` is the first of them (also for ambiguous/failed:
     for plots, never an answer).
     """
@@ -158,6 +165,18 @@ def decide(
     modes = normalise_weights(merge_modes(candidates, min_separation_m, min_separation_rad))
     if not modes:
         return Outcome("failed", None, (), "no candidate pose")
+    clear = [m for m in modes if m.see_through is None or m.see_through <= max_see_through]
+    if not clear:
+        worst = min(float(m.see_through or 0.0) for m in modes)
+        return Outcome(
+            "failed",
+            modes[0],
+            modes,
+            f"the scan passes through the map's walls from every candidate (at best {100 * worst:.0f} % of its "
+            f"beams, more than {100 * max_see_through:.0f} %): is this the map of the building the bag was recorded in?",
+        )
+    if len(clear) < len(modes):
+        modes = (*clear, *[m for m in modes if m not in clear])
     top = modes[0]
     if top.scan_score < min_fit:
         return Outcome(
@@ -166,7 +185,7 @@ def decide(
             modes,
             f"best scan fit {top.scan_score:.3f} is below min_fit {min_fit:.3f}: the scan matches the map nowhere",
         )
-    tied = [m for m in modes if m.scan_score >= top.scan_score - margin]
+    tied = [m for m in clear if m.scan_score >= top.scan_score - margin]
     if len(tied) == 1:
         second = f"; next distinct place {modes[1].scan_score:.3f}" if len(modes) > 1 else ""
         return Outcome("converged", top, modes, f"best scan fit {top.scan_score:.3f}{second}")

@@ -17,7 +17,7 @@ import numpy as np
 
 from vprtool.config import Config
 from vprtool.core.clustering import Hypothesis
-from vprtool.core.evidence import query_similarity, spin_evidence, verified_agreement
+from vprtool.core.evidence import query_similarity, see_through, spin_evidence, verified_agreement
 from vprtool.core.geometry import angle_diff, se2_between, se2_compose
 from vprtool.core.outcome import Candidate, Outcome, decide
 from vprtool.core.particle_filter import ParticleFilter
@@ -113,6 +113,15 @@ def judge(
         fits = _mean_fit(pf, refined, t_final, recent, odom, last_fit)
     else:
         refined, fits = at_final, np.zeros(len(poses))
+    through: list[float | None] = [None] * len(poses)
+    if recent:
+        r, a, rmin, rmax = recent[-1][1]
+        through = [
+            float(v)
+            for v in see_through(
+                pf.sensor.grid, refined, pf.sensor.laser_pose, r, a, rmin, rmax, o.see_through_tol
+            )
+        ]
     appearance: list[float | None] = [None] * len(poses)
     coverage: list[float | None] = [None] * len(poses)
     if spin is not None and len(spin["query_t_ns"]):
@@ -157,8 +166,10 @@ def judge(
                 appearance[int(k)] = (1.0 - share) * float(scores[int(k)]) + share * float(v)
     mass = _mass_near(pf, refined, o.separation_m, sep_rad) + 1e-9
     cands = [
-        Candidate(float(p[0]), float(p[1]), float(p[2]), float(m), a, float(f), s, c)
-        for p, m, a, f, s, c in zip(refined, mass, appearance, fits, sources, coverage, strict=True)
+        Candidate(float(p[0]), float(p[1]), float(p[2]), float(m), a, float(f), s, c, st)
+        for p, m, a, f, s, c, st in zip(
+            refined, mass, appearance, fits, sources, coverage, through, strict=True
+        )
     ]
     out = decide(
         cands,
@@ -169,6 +180,7 @@ def judge(
         min_separation_m=o.separation_m,
         min_separation_rad=sep_rad,
         coverage_min=o.coverage_min,
+        max_see_through=o.max_see_through,
     )
     if not filter_converged:
         return Outcome("failed", None, out.candidates, "the filter did not converge")

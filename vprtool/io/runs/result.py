@@ -210,6 +210,7 @@ def _candidate(c: Mapping[str, Any], where: str) -> Candidate:
         scan_score=math.nan if scan is None else scan,  # files that did not record it
         source=str(c.get("source") or ""),
         appearance_coverage=opt_num(c.get("appearance_coverage"), f"{where}.appearance_coverage"),
+        see_through=opt_num(c.get("see_through"), f"{where}.see_through"),
     )
 
 
