@@ -89,7 +89,7 @@ def test_result_round_trip(tmp_path: Path) -> None:
     assert doc["status"] == "ambiguous" and doc["converged"] is False
     assert doc["candidates"][0] == {
         "x": 1.3, "y": -0.45, "yaw": 0.7, "weight": 0.6, "appearance_score": 0.8, "scan_score": 0.9,
-        "source": "",
+        "source": "", "appearance_coverage": None, "see_through": None,
     }  # fmt: skip
     # a heading that was not estimated is null in the file and NaN in the record
     write_result(tmp_path / "r2.json", _result(final_pose=TimedPose(1.0, 2.0, math.nan, 3.0)))
