@@ -205,6 +205,9 @@ class OutcomeConfig:
         1.0, 0.0, 1.0
     )  # a place where more of the scan's beams pass through the map's walls cannot be the answer
     see_through_tol: float = num(0.3, 0.0)  # m (+5 % of the range) a beam may end beyond the map's wall
+    unconverged_min_fit: float = num(
+        0.93, 0.0, 1.0
+    )  # the filter did not converge: a clear candidate still answers when it fits this well
     lookalikes: int = num(5, 1, 50)  # look-alike places the global scan matcher hands the outcome
     fit_scans: int = num(5, 1, 50)  # scan fit = mean over the filter's last this many weighed scans
     separation_m: float = num(

@@ -344,3 +344,21 @@ def test_lookalikes_and_verified_appearance_feed_the_outcome(lab: Path, lab_db: 
     assert pb.appearance_score != pytest.approx(pa.appearance_score, abs=1e-6)
     doc = json.loads((tmp_path / "b" / "trial_01_static" / "result.json").read_text())
     assert doc["candidates"][0]["appearance_coverage"] == pytest.approx(pb.appearance_coverage)
+
+
+def test_a_clear_candidate_answers_even_when_the_filter_did_not_converge(
+    lab: Path, lab_db: Path, tmp_path: Path
+) -> None:
+    """The filter cannot converge under an impossible rule; the refined candidates still name
+    the place when their fit is above outcome.unconverged_min_fit, and never below it."""
+    job = [lab / "bags" / "trial_01_static"]
+    never = {"filter.converge_score": 1.0, "filter.time_limit_s": 4}
+    (a,) = relocalize(job, lab / "map.yaml", tmp_path / "a", lab_db, "vpr", small_cfg(**never), plots=False)
+    strict = small_cfg(**never, **{"outcome.unconverged_min_fit": 1.0})
+    (b,) = relocalize(job, lab / "map.yaml", tmp_path / "b", lab_db, "vpr", strict, plots=False)
+    assert b.status == "failed" and "no convergence within 4 s" in b.reason
+    assert a.status in ("converged", "ambiguous")
+    if a.status == "converged":
+        assert "the filter did not converge" in a.reason and a.final_fit is not None and a.final_fit >= 0.93
+        t = _truth_at(lab, a.name, a.final_pose.t_s, a.bag_start_ns)
+        assert math.hypot(a.final_pose.x - t[0], a.final_pose.y - t[1]) < 0.3

@@ -183,5 +183,19 @@ def judge(
         max_see_through=o.max_see_through,
     )
     if not filter_converged:
+        # The filter's cloud went elsewhere or stayed wide, yet the candidates may still
+        # name the place (the global matcher's pose, refined): only on clearer evidence.
+        if (
+            out.status == "converged"
+            and out.best is not None
+            and out.best.scan_score >= o.unconverged_min_fit
+        ):
+            return Outcome(
+                "converged",
+                out.best,
+                out.candidates,
+                f"{out.reason} (the filter did not converge; the candidate's fit is above "
+                f"{o.unconverged_min_fit:.2f})",
+            )
         return Outcome("failed", None, out.candidates, "the filter did not converge")
     return out

@@ -498,7 +498,8 @@ def relocalize_bag(
             fit = outcome.best.scan_score
         elif candidates:
             final = candidates[0].pose  # for the plots only: an unsure run names no answer
-        reason = reason or outcome.reason
+        # an answer the candidates gave although the filter did not converge says so itself
+        reason = outcome.reason if status == "converged" else reason or outcome.reason
     converged = status == "converged"
     result = RunResult(
         name=job.name,
