@@ -1,54 +1,63 @@
-"""Plots of the evaluation (thesis Figs 5.3–5.13) and of the pipeline on the map (Figs 3.2–3.9).
+"""Plots of the evaluation (thesis Figs 5.3-5.13: error over time, vpr vs global) and of the
+kidnap detector's score (Fig. 3.4); the map plots (Figs 3.2-3.11) live in
+:mod:`vprtool.report.plots_map` and are importable from here too.
 
 matplotlib's object API with the Agg canvas only (no pyplot, no global state, no display).
 Every function renders to PNG bytes and writes the file atomically, returning its path.
-Frames: everything drawn on a map is in the ``map`` frame, metres and radians.
 """
 
 from __future__ import annotations
 
-import io
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
 
 import numpy as np
-from matplotlib.axes import Axes
-from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
-from matplotlib.transforms import Affine2D
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
 from vprtool.core.detectors import Event, TrackTrace
-from vprtool.core.grid import OccupancyGrid
 from vprtool.core.metrics import GroupedTable, env_label, mode_label
-from vprtool.io.files import atomic_write_bytes
+from vprtool.report.plot_common import (
+    CLUSTER_COLORS,
+    DPI,
+    MODE_COLORS,
+    MODE_LINESTYLES,
+    LineStyle,
+    render_png,
+)
+from vprtool.report.plot_common import save_png as _save
+from vprtool.report.plots_map import (
+    matches_figure,
+    particles_figure,
+    plot_database,
+    plot_matches_on_map,
+    plot_particles,
+    plot_relocalization,
+)
 
-DPI = 130
-LineStyle = Literal["-", "--", ":"]
-MODE_LINESTYLES: dict[str, LineStyle] = {"vpr": "-", "global": "--"}
-MODE_COLORS: dict[str, str] = {"vpr": "#1f77b4", "global": "#d62728"}
-CLUSTER_COLORS = ["#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#17becf", "#bcbd22"]
-
-
-def _save(fig: Figure, out_png: Path | str) -> Path:
-    FigureCanvasAgg(fig)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=DPI)
-    path = Path(out_png)
-    atomic_write_bytes(path, buf.getvalue())
-    return path
-
-
-def render_png(fig: Figure) -> bytes:
-    """PNG bytes of a figure (Agg)."""
-    FigureCanvasAgg(fig)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=DPI)
-    return buf.getvalue()
+__all__ = [
+    "DPI",
+    "CLUSTER_COLORS",
+    "MODE_COLORS",
+    "MODE_LINESTYLES",
+    "LineStyle",
+    "ErrorSeries",
+    "comparison_figure",
+    "matches_figure",
+    "particles_figure",
+    "plot_comparison",
+    "plot_database",
+    "plot_matches_on_map",
+    "plot_particles",
+    "plot_position_errors",
+    "plot_relocalization",
+    "plot_score",
+    "position_errors_figure",
+    "render_png",
+]
 
 
 # --------------------------------------------------------------------------- error over time
@@ -329,362 +338,6 @@ def comparison_figure(table: GroupedTable) -> Figure:
     )
     fig.suptitle("Relocalization: VPR-seeded filter vs global localization", fontweight="bold")
     return fig
-
-
-# --------------------------------------------------------------------------- map plots
-
-
-def _map_rgb(grid: OccupancyGrid) -> NDArray[np.float64]:
-    """map_server look: free white, occupied black, unknown grey, partial in between."""
-    d = grid.data.astype(np.float64)
-    img = np.where(d < 0, 0.80, 1.0 - np.clip(d, 0, 100) / 100.0)
-    return img
-
-
-def _points(a: ArrayLike) -> NDArray[np.float64]:
-    """Any point/pose array as 2-D ``(N, k)`` (a single pose becomes one row)."""
-    arr = np.asarray(a, dtype=np.float64)
-    return arr.reshape(1, -1) if arr.ndim == 1 else arr.reshape(-1, arr.shape[-1])
-
-
-def _known_bounds(grid: OccupancyGrid) -> tuple[float, float, float, float]:
-    known = ~grid.unknown_mask()
-    if not known.any():
-        known = np.ones_like(known)
-    rows, cols = np.nonzero(known)
-    corners = grid.cell_to_world(
-        np.array(
-            [
-                [cols.min(), rows.min()],
-                [cols.max(), rows.max()],
-                [cols.min(), rows.max()],
-                [cols.max(), rows.min()],
-            ]
-        )
-    )
-    return (
-        float(corners[:, 0].min()),
-        float(corners[:, 0].max()),
-        float(corners[:, 1].min()),
-        float(corners[:, 1].max()),
-    )
-
-
-def _map_axes(
-    grid: OccupancyGrid, extra_xy: Sequence[ArrayLike] = (), title: str = ""
-) -> tuple[Figure, Axes]:
-    """A figure sized to the shown area (known cells plus ``extra_xy``), the map drawn in it."""
-    x0, x1, y0, y1 = _known_bounds(grid)
-    for a in extra_xy:
-        p = _points(a)
-        if p.size and p.shape[1] >= 2:
-            ok = np.isfinite(p[:, :2]).all(axis=1)
-            if ok.any():
-                x0, x1 = min(x0, float(p[ok, 0].min())), max(x1, float(p[ok, 0].max()))
-                y0, y1 = min(y0, float(p[ok, 1].min())), max(y1, float(p[ok, 1].max()))
-    m = 0.5 + 0.03 * max(x1 - x0, y1 - y0)
-    x0, x1, y0, y1 = x0 - m, x1 + m, y0 - m, y1 + m
-    aspect = (y1 - y0) / max(x1 - x0, 1e-6)
-    # Size the figure to the data's aspect so the equal-aspect axes fill it (no dead bands).
-    fw = 8.0
-    fh = float(np.clip(fw * aspect * 0.92 + 1.0, 3.0, 11.0))
-    fig = Figure(figsize=(fw, fh), layout="constrained")
-    ax = fig.add_subplot(1, 1, 1)
-    ox, oy, oyaw = grid.origin
-    w, h = grid.size_m
-    tr = Affine2D().rotate(oyaw).translate(ox, oy) + ax.transData
-    ax.imshow(
-        _map_rgb(grid),
-        cmap="gray",
-        vmin=0.0,
-        vmax=1.0,
-        origin="lower",
-        extent=(0.0, w, 0.0, h),
-        interpolation="nearest",
-        transform=tr,
-        zorder=0,
-    )
-    ax.set_xlim(x0, x1)
-    ax.set_ylim(y0, y1)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    if title:
-        fig.suptitle(title, fontweight="bold")
-    return fig, ax
-
-
-def _legend(ax: Axes) -> None:
-    ax.legend(loc="best", fontsize=8, framealpha=0.9)
-
-
-def _arrows(
-    ax: Axes,
-    poses: NDArray[np.float64],
-    length: float,
-    color: str,
-    label: str | None,
-    zorder: int = 3,
-    width: float = 0.004,
-    alpha: float = 1.0,
-) -> None:
-    ax.quiver(
-        poses[:, 0],
-        poses[:, 1],
-        np.cos(poses[:, 2]),
-        np.sin(poses[:, 2]),
-        color=color,
-        angles="xy",
-        scale_units="xy",
-        scale=1.0 / length,
-        width=width,
-        headwidth=4,
-        headlength=5,
-        headaxislength=4.5,
-        alpha=alpha,
-        label=label,
-        zorder=zorder,
-    )
-
-
-def _pose_marker(ax: Axes, pose: ArrayLike, color: str, label: str, length: float, marker: str = "o") -> None:
-    p = np.asarray(pose, dtype=np.float64).reshape(-1)
-    ax.plot([p[0]], [p[1]], marker, color=color, markersize=9, markeredgecolor="black", label=label, zorder=6)
-    if p.size >= 3 and math.isfinite(p[2]):
-        ax.annotate(
-            "",
-            xy=(p[0] + length * math.cos(p[2]), p[1] + length * math.sin(p[2])),
-            xytext=(p[0], p[1]),
-            arrowprops={"arrowstyle": "-|>", "color": color, "lw": 2.0},
-            zorder=6,
-        )
-
-
-def _arrow_len(grid: OccupancyGrid) -> float:
-    x0, x1, y0, y1 = _known_bounds(grid)
-    return float(np.clip(0.035 * max(x1 - x0, y1 - y0), 0.1, 1.0))
-
-
-def plot_database(
-    grid: OccupancyGrid,
-    poses: ArrayLike,
-    out_png: Path | str,
-    sparse_poses: ArrayLike | None = None,
-    title: str | None = None,
-) -> Path:
-    """The image database on the map: the dense path of all poses ``(N, 3)`` in red (thesis
-    Fig. 3.2) and the sparse poses kept after sparsification as blue arrows (Fig. 3.3).
-    Without ``sparse_poses`` the given poses themselves are drawn as arrows too."""
-    dense = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
-    sparse = dense if sparse_poses is None else np.asarray(sparse_poses, dtype=np.float64).reshape(-1, 3)
-    fig, ax = _map_axes(
-        grid,
-        [dense, sparse],
-        title or f"Image database on the map: {len(sparse)} of {len(dense)} images kept",
-    )
-    if sparse.shape[0]:
-        # Light and thin, under the path: where the database images lie and which way they
-        # look, without hiding the route (the arrows pile up at every 360-degree turn).
-        _arrows(
-            ax, sparse, 0.6 * _arrow_len(grid), "#1f5fbf", f"database images ({len(sparse)})",
-            zorder=3, width=0.0025, alpha=0.45,
-        )  # fmt: skip
-    if dense.shape[0]:
-        ax.plot(
-            dense[:, 0],
-            dense[:, 1],
-            "-",
-            color="#d62728",
-            linewidth=1.1,
-            label=f"dense path ({len(dense)} images)",
-            zorder=4,
-        )
-    _legend(ax)
-    return _save(fig, out_png)
-
-
-def plot_matches_on_map(
-    grid: OccupancyGrid,
-    matched_xy: ArrayLike,
-    labels: ArrayLike | None,
-    out_png: Path | str,
-    db_xy: ArrayLike | None = None,
-    centroids: ArrayLike | None = None,
-    true_pose: ArrayLike | None = None,
-    title: str | None = None,
-    seed: ArrayLike | None = None,
-) -> Path:
-    """Retrieved database poses on the map coloured by DBSCAN cluster (thesis Figs 3.6, 3.8).
-
-    ``matched_xy`` ``(N, 2+)``: positions of the top-N matches (m, ``map``); ``labels`` (N,):
-    DBSCAN labels, -1 = noise (grey crosses); ``labels=None``: all matches in one colour,
-    before clustering. Optional: all database positions ``db_xy`` as small dots, cluster
-    ``centroids`` ``(K, 2|3)`` as stars (with heading if given), the chosen ``seed`` (x, y,
-    yaw: the pose the filter was seeded at) and the ``true_pose`` ``(x, y, yaw)``."""
-    m = _points(matched_xy)
-    if labels is None:
-        lab = np.full(m.shape[0], -2, dtype=np.int64)
-    else:
-        lab = np.asarray(labels).reshape(-1)
-    if lab.size != m.shape[0]:
-        raise ValueError(f"labels has {lab.size} entries for {m.shape[0]} matches")
-    extra: list[ArrayLike] = [m]
-    if db_xy is not None:
-        extra.append(np.asarray(db_xy, dtype=np.float64))
-    fig, ax = _map_axes(grid, extra, title or "Retrieved matches and DBSCAN clusters")
-    if db_xy is not None:
-        d = _points(db_xy)
-        ax.plot(d[:, 0], d[:, 1], ".", color="0.55", markersize=3, label="database poses", zorder=1)
-    if labels is None and m.shape[0]:
-        ax.plot(
-            m[:, 0], m[:, 1], "o", color="#1f77b4", markersize=5, alpha=0.7, markeredgecolor="black",
-            markeredgewidth=0.4, label=f"retrieved matches ({m.shape[0]}, before DBSCAN)", zorder=4,
-        )  # fmt: skip
-    noise = lab == -1
-    if noise.any():
-        ax.plot(
-            m[noise, 0],
-            m[noise, 1],
-            "x",
-            color="0.35",
-            markersize=5,
-            label=f"noise ({int(noise.sum())})",
-            zorder=3,
-        )
-    sizes = {int(k): int((lab == k).sum()) for k in np.unique(lab[lab >= 0])}
-    for i, k in enumerate(sorted(sizes, key=lambda k: -sizes[k])):
-        sel = lab == k
-        color = CLUSTER_COLORS[i % len(CLUSTER_COLORS)]
-        ax.plot(
-            m[sel, 0],
-            m[sel, 1],
-            "o",
-            color=color,
-            markersize=5,
-            alpha=0.8,
-            markeredgecolor="black",
-            markeredgewidth=0.4,
-            label=f"cluster {k} ({sizes[k]})",
-            zorder=4,
-        )
-    L = _arrow_len(grid)
-    if centroids is not None:
-        for j, row in enumerate(_points(centroids)):
-            _pose_marker(ax, row, "#ffd700", "cluster centroid" if j == 0 else "_", L * 1.5, marker="*")
-    if seed is not None:
-        _pose_marker(ax, seed, "#ff7f0e", "chosen seed", L * 1.5, marker="D")
-    if true_pose is not None:
-        _pose_marker(ax, true_pose, "#2ca02c", "true pose", L * 1.5)
-    _legend(ax)
-    return _save(fig, out_png)
-
-
-def plot_particles(
-    grid: OccupancyGrid,
-    particles: ArrayLike,
-    scan_xy: ArrayLike | None = None,
-    true_pose: ArrayLike | None = None,
-    out_png: Path | str | None = None,
-    weights: ArrayLike | None = None,
-    estimate: ArrayLike | None = None,
-    title: str | None = None,
-    seed: ArrayLike | None = None,
-    estimate_label: str = "estimate",
-) -> Path:
-    """Particle cloud on the map (thesis Figs 3.9–3.11): particles ``(N, 3)`` as short arrows
-    (coloured by ``weights`` if given), the laser scan ``scan_xy`` ``(M, 2)`` already in the
-    ``map`` frame as red dots, the filter ``estimate`` (labelled ``estimate_label``), the VPR
-    ``seed`` and the ``true_pose``. ``out_png`` is required (it has a default only so the
-    signature can keep this argument order)."""
-    if out_png is None:
-        raise ValueError("plot_particles needs out_png")
-    p = _points(particles)
-    if p.shape[1] == 2:
-        p = np.column_stack([p, np.full(p.shape[0], np.nan)])
-    extra: list[ArrayLike] = [p]
-    if true_pose is not None:
-        extra.append(_points(true_pose))
-    fig, ax = _map_axes(grid, extra, title or "Particle filter")
-    L = _arrow_len(grid) * 0.6
-    has_yaw = np.isfinite(p[:, 2]).any()
-    if weights is not None:
-        w = np.asarray(weights, dtype=np.float64).reshape(-1)
-        order = np.argsort(w)
-        sc = ax.scatter(
-            p[order, 0], p[order, 1], c=w[order], s=6, cmap="viridis", zorder=3, label=f"particles ({len(p)})"
-        )
-        fig.colorbar(sc, ax=ax, shrink=0.7, label="weight")
-    elif has_yaw:
-        _arrows(ax, p, L, "#1f5fbf", f"particles ({len(p)})", width=0.0022, alpha=0.6)
-    else:
-        ax.plot(p[:, 0], p[:, 1], ".", color="#1f5fbf", markersize=2, label=f"particles ({len(p)})", zorder=3)
-    if scan_xy is not None:
-        s = np.asarray(scan_xy, dtype=np.float64).reshape(-1, 2)
-        ax.plot(s[:, 0], s[:, 1], ".", color="#d62728", markersize=3, label="laser scan", zorder=4)
-    if seed is not None:
-        _pose_marker(ax, seed, "#ff7f0e", "VPR seed", L * 2.5, marker="D")
-    if estimate is not None:
-        _pose_marker(ax, estimate, "#9467bd", estimate_label, L * 2.5)
-    if true_pose is not None:
-        _pose_marker(ax, true_pose, "#2ca02c", "true pose", L * 2.5)
-    _legend(ax)
-    return _save(fig, out_png)
-
-
-def plot_relocalization(
-    folder: Path,
-    grid: OccupancyGrid,
-    matched_xy: ArrayLike | None,
-    labels: ArrayLike | None,
-    init_particles: ArrayLike,
-    particles: ArrayLike,
-    scan_xy: ArrayLike | None,
-    *,
-    name: str | None = None,
-    mode: str | None = None,
-    init_t_s: float | None = None,
-    final_t_s: float | None = None,
-    seed: ArrayLike | None = None,
-    estimate: ArrayLike | None = None,
-    status: str | None = None,
-    truth: ArrayLike | None = None,
-) -> None:
-    """The per-run figures of ``relocalize`` in ``folder``: ``matches.png`` and
-    ``clusters.png`` (vpr mode: retrieved database positions, all, then by DBSCAN label),
-    ``particles_init.png`` and ``particles_final.png`` (with the deskewed scan at the
-    final pose).
-
-    Optional, for the titles and markers: the run's ``name`` and ``mode``; ``init_t_s`` /
-    ``final_t_s``, bag times (s from the first message) of the two particle clouds; the
-    chosen VPR ``seed`` and the filter's final ``estimate`` (x, y, yaw in ``map``); the run's
-    ``status`` (converged | ambiguous | failed); ``truth`` (x, y, yaw), the true pose when known.
-    """
-    folder = Path(folder)
-    who = " ".join(p for p in (name, f"({mode_label(mode)})" if mode else None) if p) or "relocalization"
-
-    def at(t: float | None) -> str:
-        return f", t = {t:.1f} s" if t is not None else ""
-
-    if matched_xy is not None and labels is not None:
-        xy = np.asarray(matched_xy, dtype=np.float64).reshape(-1, 2)
-        plot_matches_on_map(
-            grid, xy, None, folder / "matches.png", true_pose=truth, seed=seed,
-            title=f"{who}: {len(xy)} retrieved matches of the query spin{at(init_t_s)}",
-        )  # fmt: skip
-        plot_matches_on_map(
-            grid, xy, labels, folder / "clusters.png", true_pose=truth, seed=seed,
-            title=f"{who}: DBSCAN clusters of the matches{at(init_t_s)}",
-        )  # fmt: skip
-    plot_particles(
-        grid, init_particles, out_png=folder / "particles_init.png", seed=seed, true_pose=truth,
-        title=f"{who}: particles at the start of the filter{at(init_t_s)}",
-    )  # fmt: skip
-    word = f" ({status})" if status else ""
-    plot_particles(
-        grid, particles, scan_xy=scan_xy, out_png=folder / "particles_final.png", estimate=estimate,
-        true_pose=truth, estimate_label=f"final estimate{word}",
-        title=f"{who}: final particles and scan{at(final_t_s)}{word}",
-    )  # fmt: skip
 
 
 def plot_score(
