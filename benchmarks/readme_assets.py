@@ -1,0 +1,483 @@
+"""Regenerate every figure and number table of ``README.md`` and ``benchmarks/README.md``.
+
+Each *asset* is one README figure or table and the command the README names beside it. This
+script runs that command, copies the figure into ``benchmarks/figures/`` and records the asset in
+``benchmarks/figures/MANIFEST.md`` (and ``MANIFEST.json``): file, command, date, machine, wall
+time and the key numbers (the RESULT lines of the script behind it, or the figure's own).
+Assets not rerun keep their earlier entry, so parts can be redone::
+
+    python benchmarks/readme_assets.py --list                 # the assets, commands and durations
+    python benchmarks/readme_assets.py --only lab_run          # the two top README figures
+    python benchmarks/readme_assets.py --only accuracy_office_lab,honesty_procedural
+    python benchmarks/readme_assets.py                         # everything (about 40 min on 2 cores)
+    python benchmarks/readme_assets.py --quick                 # smoke: tiny sizes, into the bench cache
+
+``--quick`` runs every chosen asset at its smallest size (``VPRTOOL_BENCH_SMOKE=1`` and ``--quick``
+for the scripts; a two-waypoint lab with one trial for the figures) and writes into
+``benchmarks/.cache/readme-assets-quick/`` (``--out`` moves it), never over the committed figures.
+Under ``VPRTOOL_BENCH_SMOKE`` (the benchmark smoke test) without ``--only`` only the figure
+asset runs: the scripts behind the others have their own smoke runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _common import (  # noqa: E402
+    ROOT,
+    SMOKE_ENV,
+    cache_dir,
+    machine_info,
+    machine_line,
+    results_in,
+    sim_database,
+    sim_dataset,
+    smoke,
+    value_line,
+    write_json,
+)
+
+FIGURES = ROOT / "benchmarks" / "figures"
+SMOKE_WAYPOINTS = 2  # accuracy.py's smoke mapping run: the first two waypoints
+PY = "python"  # how the README writes the interpreter; the script runs sys.executable
+
+
+@dataclass
+class Ctx:
+    """What every asset runner gets: where figures go, where scratch output goes, the size."""
+
+    out: Path  # figures + MANIFEST
+    work: Path  # the scripts' own output folders (out/readme-assets, gitignored)
+    quick: bool
+
+    def command(self, a: Asset) -> str:
+        """The asset's command at this size, its ``{work}`` placed (relative to the root when inside)."""
+        w = self.work.relative_to(ROOT) if self.work.is_relative_to(ROOT) else self.work
+        return (a.quick_command if self.quick else a.command).format(work=w)
+
+
+@dataclass
+class Asset:
+    """One README figure or table: the command that makes it and how to run it."""
+
+    name: str
+    where: str  # the README section it feeds
+    files: tuple[str, ...]  # figures written into Ctx.out
+    command: str  # as the README states it
+    quick_command: str  # the smoke variant
+    minutes: float  # full run on the 2-core machine, cached data sets (measured or estimated)
+    run: Callable[[Asset, Ctx], dict[str, Any]]
+
+
+# --------------------------------------------------------------------------- running scripts
+
+
+def run_script(cmd: str, ctx: Ctx, log: Path) -> tuple[str, float]:
+    """Run ``python benchmarks/...`` (the README's spelling) from the repository root with this
+    interpreter, echoing and logging its output; returns (stdout, wall seconds)."""
+    argv = cmd.split()
+    if argv[0] == PY:
+        argv[0] = sys.executable
+    env = dict(os.environ, PYTHONPATH=str(ROOT), MPLBACKEND="Agg")
+    if ctx.quick:
+        env[SMOKE_ENV] = "1"
+    print(f"$ {cmd}", flush=True)
+    t = time.perf_counter()
+    p = subprocess.run(argv, cwd=ROOT, env=env, capture_output=True, text=True)
+    wall = time.perf_counter() - t
+    log.parent.mkdir(parents=True, exist_ok=True)
+    log.write_text(f"$ {cmd}\n{p.stdout}\n--- stderr ---\n{p.stderr}")
+    if p.returncode != 0:
+        raise RuntimeError(f"{cmd} exited {p.returncode}; its output is in {log}")
+    return p.stdout, wall
+
+
+def result_numbers(stdout: str) -> dict[str, str]:
+    """The script's RESULT lines as ``{name: "key=value ..."}``."""
+    out = {}
+    for line in stdout.splitlines():
+        if line.startswith("RESULT ") and results_in(line):
+            _, name, rest = line.split(maxsplit=2)
+            out[name] = rest
+    return out
+
+
+def script_asset(a: Asset, ctx: Ctx) -> dict[str, Any]:
+    """A table row made by one benchmark script: its RESULT lines are the key numbers."""
+    cmd = ctx.command(a)
+    stdout, wall = run_script(cmd, ctx, ctx.work / "logs" / f"{a.name}.log")
+    return {"command": cmd, "wall_s": wall, "numbers": result_numbers(stdout)}
+
+
+# --------------------------------------------------------------------------- the run figures
+
+
+def _lab_sizes(quick: bool) -> dict[str, Any]:
+    if quick:
+        # accuracy.py's smoke sizes: a two-waypoint mapping run, one kidnap, a short filter.
+        return {
+            "trials": 1,
+            "env": "both",
+            "waypoints": SMOKE_WAYPOINTS,
+            "set": ["filter.time_limit_s=4.0", "database.rate_hz=1.0"],
+        }
+    return {"trials": 10, "env": "both", "waypoints": None, "set": []}
+
+
+def _truth_at(traj: Any, bag_start_ns: int, t_s: float | None) -> Any:
+    """The simulator's true map-frame pose (x, y, yaw) at ``t_s`` of bag time, or None."""
+    if t_s is None:
+        return None
+    t_ns = bag_start_ns + int(round(t_s * 1e9))
+    try:
+        return traj.interpolate([t_ns], tolerance_ns=200_000_000)[0]
+    except ValueError:
+        return None
+
+
+def _distinct_places(hypotheses: Any, apart_m: float = 1.0) -> int:
+    """How many places ``apart_m`` apart the DBSCAN clusters name once the scan check has put
+    each where its scan fits (look-alike places: more than one; two clusters of images taken
+    around the robot's own place count once)."""
+    import numpy as np
+
+    pts: list[Any] = []
+    for h in hypotheses:
+        if h.get("source", "cluster") != "cluster":
+            continue
+        q = np.array([h["x"], h["y"]])
+        if all(np.hypot(*(q - r)) >= apart_m for r in pts):
+            pts.append(q)
+    return len(pts)
+
+
+def lab_run_asset(a: Asset, ctx: Ctx) -> dict[str, Any]:
+    """The top README pair: a lab trial whose matches form several DBSCAN clusters (look-alike
+    places), relocalized with the default config; its clusters and final-particles figures with
+    the true pose marked.
+
+    The trial is the first in manifest order whose clusters lie at two or more places (scan-checked
+    poses at least 1 m apart) and whose run converges within 0.5 m / 15 deg of the truth (else the
+    best of those tried: right first, then with two clusters).
+    """
+
+    from vprtool.config import load_config
+    from vprtool.io.groundtruth import read_trajectory
+    from vprtool.io.maps import load_map
+    from vprtool.pipeline.relocalize import BagJob, load_vpr, relocalize_bag
+    from vprtool.report import plots
+
+    sz = _lab_sizes(ctx.quick)
+    t0 = time.perf_counter()
+    manifest, _ = sim_dataset("lab", 0, sz["trials"], sz["env"], sz["waypoints"])
+    cfg = load_config("default", sz["set"])
+    db, _, _ = sim_database(manifest, cfg)
+    m = json.loads(manifest.read_text())
+    grid = load_map(manifest.parent / m["map"])
+    vpr = load_vpr(db, cfg)
+    runs = ctx.work / "lab_run"
+    if runs.exists():
+        shutil.rmtree(runs)
+
+    original = plots.plot_relocalization
+    truth: dict[str, Any] = {}
+
+    def with_truth(*args: Any, **kw: Any) -> None:
+        # relocalize does not know the truth; the simulator does: mark it at each figure's time.
+        kw["truth"] = _truth_at(truth["traj"], truth["start"], kw.get("final_t_s"))
+        kw["truth_init"] = _truth_at(truth["traj"], truth["start"], kw.get("init_t_s"))
+        original(*args, **kw)
+
+    tried = []
+    chosen = None
+    plots.plot_relocalization = with_truth  # type: ignore[assignment]
+    try:
+        for t in m["trials"]:
+            from vprtool.io.bags import open_bag
+
+            bag = manifest.parent / t["bag"]
+            with open_bag(bag) as b:
+                truth["start"] = int(b.start_ns)
+            truth["traj"] = read_trajectory(manifest.parent / "truth" / "trajectories" / f"{t['name']}.csv")
+            res = relocalize_bag(BagJob(t["name"], bag), grid, "vpr", cfg, vpr, runs, plots=True)
+            fp = res.final_pose
+            gt = _truth_at(truth["traj"], truth["start"], fp.t_s if fp else None)
+            err = yaw = math.nan
+            if fp is not None and gt is not None:
+                err = math.hypot(fp.x - gt[0], fp.y - gt[1])
+                yaw = abs(math.degrees(math.atan2(math.sin(fp.yaw - gt[2]), math.cos(fp.yaw - gt[2]))))
+            rec = {
+                "trial": t["name"],
+                "status": res.status,
+                "clusters": [int(c.get("size", c.get("votes", 0))) for c in res.clusters],
+                "final_error_m": err,
+                "final_yaw_error_deg": yaw,
+                "seed_error_m": math.nan,
+                "t_converged_s": res.converged_t_s,
+            }
+            if res.initial_pose is not None:
+                gi = _truth_at(truth["traj"], truth["start"], res.initial_pose.t_s)
+                if gi is not None:
+                    rec["seed_error_m"] = math.hypot(res.initial_pose.x - gi[0], res.initial_pose.y - gi[1])
+            rec["places"] = _distinct_places(res.hypotheses)
+            rec["good"] = res.status == "converged" and err <= 0.5 and yaw <= 15.0
+            tried.append(rec)
+            if (rec["places"] >= 2 and rec["good"]) or ctx.quick:
+                chosen = rec
+                break
+    finally:
+        plots.plot_relocalization = original  # type: ignore[assignment]
+    if chosen is None:
+        chosen = max(tried, key=lambda r: (r["good"], min(len(r["clusters"]), 2), r["places"]))
+    src = runs / chosen["trial"]
+    ctx.out.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(src / "clusters.png", ctx.out / a.files[0])
+    shutil.copyfile(src / "particles_final.png", ctx.out / a.files[1])
+    nums = {
+        "trial": chosen["trial"],
+        "status": chosen["status"],
+        "cluster_sizes": ",".join(str(c) for c in chosen["clusters"]),
+        "distinct_cluster_places": str(chosen["places"]),
+        "seed_error_m": f"{chosen['seed_error_m']:.3f}",
+        "final_error_m": f"{chosen['final_error_m']:.3f}",
+        "final_yaw_error_deg": f"{chosen['final_yaw_error_deg']:.2f}",
+        "trials_tried": str(len(tried)),
+    }
+    print(value_line("readme_lab_run_final_error", float(chosen["final_error_m"]), "m"), flush=True)
+    return {"command": ctx.command(a), "wall_s": time.perf_counter() - t0, "numbers": nums}
+
+
+# --------------------------------------------------------------------------- accuracy tables + figure
+
+
+def _pooled(comparison_csv: Path) -> dict[str, str]:
+    """Success / confident wrong / ambiguous per mode, pooled over the environments (weighted by
+    the runs row) from ``vprtool evaluate``'s ``comparison.csv``."""
+    rows = {r["key"]: r for r in csv.DictReader(comparison_csv.open())}
+    cols = [c for c in rows["runs"] if c not in ("key", "label")]
+    out: dict[str, str] = {}
+    for mode in sorted({c.rsplit("_", 1)[0] for c in cols}):
+        mc = [c for c in cols if c.rsplit("_", 1)[0] == mode]
+        n = [float(rows["runs"][c] or 0) for c in mc]
+        total = sum(n)
+        out[f"{mode}_runs"] = f"{total:.0f}"
+        for key in ("success_pct", "confident_wrong_pct", "ambiguous_pct"):
+            if key not in rows:
+                continue
+            v = [float(rows[key][c]) if rows[key][c] else 0.0 for c in mc]
+            pooled = sum(a * b for a, b in zip(v, n, strict=True)) / total if total else math.nan
+            out[f"{mode}_{key}"] = f"{pooled:.1f}"
+    return out
+
+
+def accuracy_asset(a: Asset, ctx: Ctx) -> dict[str, Any]:
+    """README "Numbers" office/lab rows and the headline comparison figure: accuracy.py, then
+    ``vprtool evaluate`` on its office runs for the figure (accuracy.py plots the lab only)."""
+    cmd = ctx.command(a)
+    acc_out = ctx.work / "accuracy"
+    stdout, wall = run_script(cmd, ctx, ctx.work / "logs" / f"{a.name}.log")
+    nums = result_numbers(stdout)
+    # The data set accuracy.py just used (cached: same parameters, same key), smoke: its lab.
+    world = "lab" if ctx.quick else "office"
+    mpath, _ = (
+        sim_dataset(world, 0, 1, "both", SMOKE_WAYPOINTS) if ctx.quick else sim_dataset(world, 0, 10, "both")
+    )
+    manifest = _rel(mpath)
+    runs = [acc_out / "runs" / f"{world}-s0" / f"default-{mode}" for mode in ("vpr", "global")]
+    runs = [r for r in runs if r.exists()]
+    ev = ctx.work / f"eval-{world}"
+    ev_cmd = f"{PY} -m vprtool evaluate {' '.join(str(_rel(r)) for r in runs)} --gt {manifest} --out {_rel(ev)} --force"
+    _, wall2 = run_script(ev_cmd, ctx, ctx.work / "logs" / f"{a.name}-evaluate.log")
+    ctx.out.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(ev / "comparison.png", ctx.out / a.files[0])
+    for w in ("office", "lab"):
+        c = acc_out / "eval" / f"{w}-s0-default" / "comparison.csv"
+        if c.exists():
+            nums.update({f"{w}_{k}": v for k, v in _pooled(c).items()})
+    return {"command": f"{cmd}; {ev_cmd}", "wall_s": wall + wall2, "numbers": nums}
+
+
+def _rel(p: Path) -> Path:
+    return p.relative_to(ROOT) if p.is_relative_to(ROOT) else p
+
+
+# --------------------------------------------------------------------------- the asset list
+
+
+def _assets() -> list[Asset]:
+    q = "--quick"
+    acc = "benchmarks/accuracy.py --worlds office,lab --seeds 0 --configs default --modes vpr,global --no-recall --no-carmen"
+    return [
+        Asset(
+            "lab_run",
+            "README.md, top figures",
+            ("lab_clusters_lookalike.png", "lab_particles_final.png"),
+            f"{PY} benchmarks/readme_assets.py --only lab_run",
+            f"{PY} benchmarks/readme_assets.py --quick --only lab_run",
+            1.5,
+            lab_run_asset,
+        ),
+        Asset(
+            "accuracy_office_lab",
+            "README.md, headline figure + Numbers (office, lab rows)",
+            ("office_vpr_vs_global.png",),
+            f"{PY} {acc} --out {{work}}/accuracy",
+            f"{PY} benchmarks/accuracy.py --quick --no-recall --no-carmen --out {{work}}/accuracy",
+            10.0,
+            accuracy_asset,
+        ),
+        Asset(
+            "honesty_procedural",
+            "README.md, Numbers (procedural rows)",
+            (),
+            f"{PY} benchmarks/honesty.py --worlds procedural --final --seeds 2 --out {{work}}/honesty",
+            f"{PY} benchmarks/honesty.py --quick --out {{work}}/honesty",
+            12.0,
+            script_asset,
+        ),
+        Asset(
+            "scan_reallogs",
+            "README.md, Numbers (Intel, Freiburg rows); Which mode; benchmarks/README.md, Scan mode",
+            (),
+            f"{PY} benchmarks/scan_reallogs.py",
+            f"{PY} benchmarks/scan_reallogs.py {q}",
+            4.0,
+            script_asset,
+        ),
+    ] + [
+        Asset(name, f"README.md, Speed; benchmarks/README.md, {where}", (), f"{PY} benchmarks/{cmd}", f"{PY} benchmarks/{qc}", mins, script_asset)
+        for name, where, cmd, qc, mins in (
+            ("bench_reloc", "Speed", "bench_reloc.py --quick", "bench_reloc.py --quick", 2.0),
+            ("bench_embed", "Speed", "bench_embed.py --quick", "bench_embed.py --quick", 2.0),
+            ("bench_retrieval", "Speed", "bench_retrieval.py --quick --blas-threads 1", "bench_retrieval.py --quick --blas-threads 1", 1.5),
+            ("bench_scanmatch", "Scan mode", "bench_scanmatch.py", "bench_scanmatch.py --quick", 4.0),
+            ("bench_pf", "Speed", "bench_pf.py", "bench_pf.py --quick", 3.0),
+            ("bench_appearance", "Speed", "bench_appearance.py", "bench_appearance.py --quick", 6.0),
+            ("bench_bag", "Speed", "bench_bag.py", "bench_bag.py --quick", 2.0),
+            ("scan_calibrate", "Scan mode (calibration)", "scan_calibrate.py", "scan_calibrate.py --quick", 5.0),
+        )
+    ]  # fmt: skip
+
+
+ASSETS = {a.name: a for a in _assets()}
+FIGURE_ASSETS = ("lab_run",)
+
+
+# --------------------------------------------------------------------------- manifest
+
+
+def write_manifest(out: Path, entries: dict[str, Any]) -> Path:
+    """``MANIFEST.json`` (every entry) and ``MANIFEST.md`` (the same, readable) in ``out``."""
+    write_json(out / "MANIFEST.json", entries)
+    lines = [
+        "# README assets",
+        "",
+        "Made by `python benchmarks/readme_assets.py` (see its `--list`); one entry per figure or",
+        "table of `README.md` and `benchmarks/README.md`: the command that made it, when, on what.",
+        "",
+    ]
+    for name in [n for n in ASSETS if n in entries] + sorted(set(entries) - set(ASSETS)):
+        e = entries[name]
+        lines += [f"## {name}", ""]
+        lines.append(f"- where: {e.get('where', '?')}")
+        if e.get("files"):
+            lines.append("- files: " + ", ".join(f"`{f}`" for f in e["files"]))
+        lines.append(f"- command: `{e['command']}`")
+        lines.append(f"- date: {e['date']}; wall {e['wall_s']:.0f} s{' (quick)' if e.get('quick') else ''}")
+        lines.append(f"- machine: {e['machine']}")
+        if e.get("load"):
+            lines.append(f"- load average at the start: {e['load']}")
+        if e.get("numbers"):
+            lines += ["", "| key | value |", "|:--|:--|"]
+            lines += [f"| {k} | {v} |" for k, v in e["numbers"].items()]
+        lines.append("")
+    p = out / "MANIFEST.md"
+    p.write_text("\n".join(lines))
+    return p
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument(
+        "--list", action="store_true", help="list the assets, their commands and durations, and exit"
+    )
+    ap.add_argument("--only", help="comma-separated asset names (see --list)")
+    ap.add_argument(
+        "--quick", action="store_true", help="tiny sizes (a smoke run), written outside benchmarks/figures"
+    )
+    ap.add_argument(
+        "--out",
+        type=Path,
+        help="figures + MANIFEST folder (default benchmarks/figures; --quick: the bench cache)",
+    )
+    args = ap.parse_args()
+    quick = args.quick or smoke()
+    if args.list:
+        for a in ASSETS.values():
+            files = ", ".join(a.files) or "(table)"
+            cmd = a.command.format(work="out/readme-assets")
+            print(f"{a.name:20s} ~{a.minutes:4.1f} min  {files}\n    {cmd}\n    feeds: {a.where}")
+        return 0
+    if args.only:
+        names = [n.strip() for n in args.only.split(",") if n.strip()]
+        bad = [n for n in names if n not in ASSETS]
+        if bad or not names:
+            print(
+                f"--only: {', '.join(bad) or 'nothing'} not an asset; --list shows them: {', '.join(ASSETS)}",
+                file=sys.stderr,
+            )
+            return 1
+    else:
+        names = list(FIGURE_ASSETS) if smoke() else list(ASSETS)
+    out = args.out or (cache_dir("readme-assets-quick") if quick else FIGURES)
+    work = cache_dir("readme-assets-quick") / "work" if quick else ROOT / "out" / "readme-assets"
+    ctx = Ctx(out=out, work=work, quick=quick)
+    info = machine_info()
+    print(machine_line(info), flush=True)
+    mfile = out / "MANIFEST.json"
+    entries: dict[str, Any] = json.loads(mfile.read_text()) if mfile.exists() else {}
+    failed = []
+    for n in names:
+        a = ASSETS[n]
+        print(f"== {n}: {a.where}", flush=True)
+        load = " ".join(f"{x:.1f}" for x in os.getloadavg())
+        try:
+            rec = a.run(a, ctx)
+        except (RuntimeError, OSError) as e:
+            print(f"   FAILED: {e}", flush=True)
+            failed.append(n)
+            continue
+        entries[n] = {
+            "where": a.where,
+            "files": list(a.files),
+            "date": machine_info()["date"],
+            "machine": machine_line(info).removeprefix("machine: ").rsplit(";", 1)[0],
+            "load": load,
+            "quick": quick,
+            **rec,
+        }
+        write_manifest(out, entries)
+        print(f"   done in {rec['wall_s']:.0f} s", flush=True)
+    print(value_line("readme_assets_done", len(names) - len(failed)), flush=True)
+    print(value_line("readme_assets_failed", len(failed)), flush=True)
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
