@@ -265,22 +265,17 @@ def lab_run_asset(a: Asset, ctx: Ctx) -> dict[str, Any]:
 
 
 def _pooled(comparison_csv: Path) -> dict[str, str]:
-    """Success / confident wrong / ambiguous per mode, pooled over the environments (weighted by
-    the runs row) from ``vprtool evaluate``'s ``comparison.csv``."""
+    """Runs, success, confident wrong and ambiguous per mode over all environments (the
+    ``<mode>_all`` columns of ``vprtool evaluate``'s ``comparison.csv``), as the README's
+    Numbers table gives them."""
     rows = {r["key"]: r for r in csv.DictReader(comparison_csv.open())}
-    cols = [c for c in rows["runs"] if c not in ("key", "label")]
     out: dict[str, str] = {}
-    for mode in sorted({c.rsplit("_", 1)[0] for c in cols}):
-        mc = [c for c in cols if c.rsplit("_", 1)[0] == mode]
-        n = [float(rows["runs"][c] or 0) for c in mc]
-        total = sum(n)
-        out[f"{mode}_runs"] = f"{total:.0f}"
+    for col in [c for c in rows["runs"] if c.endswith("_all")]:
+        mode = col.removesuffix("_all")
+        out[f"{mode}_runs"] = rows["runs"][col]
         for key in ("success_pct", "confident_wrong_pct", "ambiguous_pct"):
-            if key not in rows:
-                continue
-            v = [float(rows[key][c]) if rows[key][c] else 0.0 for c in mc]
-            pooled = sum(a * b for a, b in zip(v, n, strict=True)) / total if total else math.nan
-            out[f"{mode}_{key}"] = f"{pooled:.1f}"
+            if key in rows and rows[key][col]:
+                out[f"{mode}_{key}"] = f"{float(rows[key][col]):.1f}"
     return out
 
 

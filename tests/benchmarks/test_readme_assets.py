@@ -74,3 +74,29 @@ def test_quick_lab_run_writes_figures_and_manifest(tmp_path: Path) -> None:
     assert not (REPO / "benchmarks" / "figures" / "MANIFEST.json").exists() or "quick" not in json.loads(
         (REPO / "benchmarks" / "figures" / "MANIFEST.json").read_text()
     ).get("lab_run", {}).get("command", "")
+
+
+def test_pooled_numbers_are_the_all_columns_of_evaluates_comparison(tmp_path: Path) -> None:
+    from vprtool.core.metrics import RunMetrics, comparison_table
+    from vprtool.report.tables import write_table
+
+    def run(mode: str, env: str, i: int, outcome: str) -> RunMetrics:
+        ok = outcome == "success"
+        conv = outcome in ("success", "wrong")
+        return RunMetrics(
+            f"t{i}", mode, env, str(i), 0.1, 1.0, 0.1 if ok else 3.0, 1.0, conv, 2.0 if conv else None, ok,
+            status="converged" if conv else outcome,
+        )  # fmt: skip
+
+    runs = [run("vpr", "static", i, o) for i, o in enumerate(["success", "success", "wrong", "ambiguous"])]
+    runs += [
+        run("vpr", "dynamic", i, o) for i, o in enumerate(["success", "ambiguous", "ambiguous", "failed"])
+    ]
+    runs += [run("global", "static", i, "failed") for i in range(4)]
+    write_table(comparison_table(runs, ["vpr", "global"]), tmp_path, "comparison")
+    got = readme_assets._pooled(tmp_path / "comparison.csv")
+    assert got["vpr_runs"] == "8" and got["global_runs"] == "4"
+    assert got["vpr_success_pct"] == "37.5"  # 3 of 8
+    assert got["vpr_confident_wrong_pct"] == "12.5"  # 1 of 8
+    assert got["vpr_ambiguous_pct"] == "37.5"  # 3 of 8
+    assert got["global_success_pct"] == "0.0"
