@@ -336,6 +336,15 @@ def _assets() -> list[Asset]:
             accuracy_asset,
         ),
         Asset(
+            "accuracy_full",
+            "benchmarks/README.md, Accuracy (Table 5.1 per world/config/mode, recall, CARMEN) + time budget",
+            (),
+            f"{PY} benchmarks/accuracy.py --out {{work}}/accuracy-full",
+            f"{PY} benchmarks/accuracy.py --quick --out {{work}}/accuracy-full",
+            25.0,
+            script_asset,
+        ),
+        Asset(
             "honesty_procedural",
             "README.md, Numbers (procedural rows)",
             (),
@@ -354,16 +363,16 @@ def _assets() -> list[Asset]:
             script_asset,
         ),
     ] + [
-        Asset(name, f"README.md, Speed; benchmarks/README.md, {where}", (), f"{PY} benchmarks/{cmd}", f"{PY} benchmarks/{qc}", mins, script_asset)
+        Asset(name, where, (), f"{PY} benchmarks/{cmd}", f"{PY} benchmarks/{qc}", mins, script_asset)
         for name, where, cmd, qc, mins in (
-            ("bench_reloc", "Speed", "bench_reloc.py --quick", "bench_reloc.py --quick", 2.0),
-            ("bench_embed", "Speed", "bench_embed.py --quick", "bench_embed.py --quick", 2.0),
-            ("bench_retrieval", "Speed", "bench_retrieval.py --quick --blas-threads 1", "bench_retrieval.py --quick --blas-threads 1", 1.5),
-            ("bench_scanmatch", "Scan mode", "bench_scanmatch.py", "bench_scanmatch.py --quick", 4.0),
-            ("bench_pf", "Speed", "bench_pf.py", "bench_pf.py --quick", 3.0),
-            ("bench_appearance", "Speed", "bench_appearance.py", "bench_appearance.py --quick", 6.0),
-            ("bench_bag", "Speed", "bench_bag.py", "bench_bag.py --quick", 2.0),
-            ("scan_calibrate", "Scan mode (calibration)", "scan_calibrate.py", "scan_calibrate.py --quick", 5.0),
+            ("bench_reloc", "README.md, Speed; benchmarks/README.md, Speed (issue 16)", "bench_reloc.py --quick", "bench_reloc.py --quick", 2.0),
+            ("bench_embed", "README.md, Speed; benchmarks/README.md, Speed (issue 16)", "bench_embed.py --quick", "bench_embed.py --quick", 2.0),
+            ("bench_retrieval", "README.md, Speed; benchmarks/README.md, Speed (issue 16)", "bench_retrieval.py --quick --blas-threads 1", "bench_retrieval.py --quick --blas-threads 1", 1.5),
+            ("bench_scanmatch", "README.md, Speed + Which mode; benchmarks/README.md, Scan mode", "bench_scanmatch.py", "bench_scanmatch.py --quick", 4.0),
+            ("bench_pf", "README.md, Speed + Notes (numba); benchmarks/README.md, Speed", "bench_pf.py", "bench_pf.py --quick", 1.5),
+            ("bench_appearance", "README.md, Speed (Corridor recall); benchmarks/README.md, Speed", "bench_appearance.py", "bench_appearance.py --quick", 6.0),
+            ("bench_bag", "README.md, Speed; benchmarks/README.md, Speed", "bench_bag.py --size-mb 400", "bench_bag.py --quick", 1.0),
+            ("scan_calibrate", "benchmarks/README.md, Scan mode (calibration of min_fit / margin)", "scan_calibrate.py", "scan_calibrate.py --quick", 5.0),
         )
     ]  # fmt: skip
 
