@@ -208,6 +208,7 @@ def main() -> int:
             lines += [
                 value_line(f"carmen_{name}_global_success", summ["global_success"]),
                 value_line(f"carmen_{name}_global_wrong", summ["global_wrong"]),
+                value_line(f"carmen_{name}_global_ambiguous", summ["global_ambiguous"]),
                 value_line(f"carmen_{name}_global_time_s", summ["global_time_s"], "s"),
             ]
     if args.json:
