@@ -310,6 +310,25 @@ def _rel(p: Path) -> Path:
     return p.relative_to(ROOT) if p.is_relative_to(ROOT) else p
 
 
+def deskew_asset(a: Asset, ctx: Ctx) -> dict[str, Any]:
+    """README "What it does better": the lab's final yaw error with and without deskewing the
+    scans (``filter.deskew``), from accuracy.py's Table 5.1 of each run."""
+    nums: dict[str, str] = {}
+    cmds, wall = [], 0.0
+    for tag, extra in (("on", ""), ("off", " --set filter.deskew=false")):
+        cmd = ctx.command(a).replace("{tag}", tag) + extra
+        _, w = run_script(cmd, ctx, ctx.work / "logs" / f"{a.name}-{tag}.log")
+        cmds.append(cmd)
+        wall += w
+        table = ctx.work / f"deskew-{tag}" / "tables" / "table51_lab_default_vpr.csv"
+        rows = {r["key"]: r for r in csv.DictReader(table.open())}
+        for key in ("yaw_mean_deg", "yaw_median_deg", "success_pct"):
+            for env in ("static", "dynamic"):
+                v = rows[key][f"final_{env}"]
+                nums[f"deskew_{tag}_final_{key}_{env}"] = f"{float(v):.1f}" if v else "-"
+    return {"command": "; ".join(cmds), "wall_s": wall, "numbers": nums}
+
+
 # --------------------------------------------------------------------------- the asset list
 
 
@@ -345,6 +364,15 @@ def _assets() -> list[Asset]:
             script_asset,
         ),
         Asset(
+            "deskew",
+            "README.md, What it does better (deskewed scans: final yaw error)",
+            (),
+            f"{PY} benchmarks/accuracy.py --worlds lab --seeds 0 --configs default --modes vpr --no-recall --no-carmen --out {{work}}/deskew-{{{{tag}}}}",
+            f"{PY} benchmarks/accuracy.py --quick --modes vpr --no-recall --no-carmen --out {{work}}/deskew-{{{{tag}}}}",
+            2.0,
+            deskew_asset,
+        ),
+        Asset(
             "honesty_procedural",
             "README.md, Numbers (procedural rows)",
             (),
@@ -370,7 +398,7 @@ def _assets() -> list[Asset]:
             ("bench_retrieval", "README.md, Speed; benchmarks/README.md, Speed (issue 16)", "bench_retrieval.py --quick --blas-threads 1", "bench_retrieval.py --quick --blas-threads 1", 1.5),
             ("bench_scanmatch", "README.md, Speed + Which mode; benchmarks/README.md, Scan mode", "bench_scanmatch.py", "bench_scanmatch.py --quick", 4.0),
             ("bench_pf", "README.md, Speed + Notes (numba); benchmarks/README.md, Speed", "bench_pf.py", "bench_pf.py --quick", 1.5),
-            ("bench_appearance", "README.md, Speed (Corridor recall); benchmarks/README.md, Speed", "bench_appearance.py", "bench_appearance.py --quick", 6.0),
+            ("bench_appearance", "README.md, Speed (Corridor recall); benchmarks/README.md, Speed", "bench_appearance.py --no-sim", "bench_appearance.py --quick --no-sim", 6.0),
             ("bench_bag", "README.md, Speed; benchmarks/README.md, Speed", "bench_bag.py --size-mb 400", "bench_bag.py --quick", 1.0),
             ("scan_calibrate", "benchmarks/README.md, Scan mode (calibration of min_fit / margin)", "scan_calibrate.py", "scan_calibrate.py --quick", 5.0),
         )
