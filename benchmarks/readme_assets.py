@@ -9,7 +9,7 @@ Assets not rerun keep their earlier entry, so parts can be redone::
     python benchmarks/readme_assets.py --list                 # the assets, commands and durations
     python benchmarks/readme_assets.py --only lab_run          # the two top README figures
     python benchmarks/readme_assets.py --only accuracy_office_lab,honesty_procedural
-    python benchmarks/readme_assets.py                         # everything (about 40 min on 2 cores)
+    python benchmarks/readme_assets.py                         # everything (about 80 min on 2 cores)
     python benchmarks/readme_assets.py --quick                 # smoke: tiny sizes, into the bench cache
 
 ``--quick`` runs every chosen asset at its smallest size (``VPRTOOL_BENCH_SMOKE=1`` and ``--quick``
@@ -248,6 +248,8 @@ def lab_run_asset(a: Asset, ctx: Ctx) -> dict[str, Any]:
     shutil.copyfile(src / "clusters.png", ctx.out / a.files[0])
     shutil.copyfile(src / "particles_final.png", ctx.out / a.files[1])
     nums = {
+        "data_set": f"lab seed 0, {sz['trials']} positions x {sz['env']} ({_rel(manifest.parent)})",
+        "config": "default" + "".join(f" --set {o}" for o in sz["set"]),
         "trial": chosen["trial"],
         "status": chosen["status"],
         "cluster_sizes": ",".join(str(c) for c in chosen["clusters"]),
@@ -465,6 +467,10 @@ def main() -> int:
             files = ", ".join(a.files) or "(table)"
             cmd = a.command.format(work="out/readme-assets")
             print(f"{a.name:20s} ~{a.minutes:4.1f} min  {files}\n    {cmd}\n    feeds: {a.where}")
+        total = sum(a.minutes for a in ASSETS.values())
+        print(
+            f"all: ~{total:.0f} min on 2 cores with the data sets cached (more when a code change re-simulates)"
+        )
         return 0
     if args.only:
         names = [n.strip() for n in args.only.split(",") if n.strip()]
