@@ -100,3 +100,25 @@ def test_pooled_numbers_are_the_all_columns_of_evaluates_comparison(tmp_path: Pa
     assert got["vpr_confident_wrong_pct"] == "12.5"  # 1 of 8
     assert got["vpr_ambiguous_pct"] == "37.5"  # 3 of 8
     assert got["global_success_pct"] == "0.0"
+
+
+def test_every_script_behind_a_readme_number_has_an_asset() -> None:
+    # README.md's tables name `python benchmarks/X.py ...` or `benchmarks/X.py ...` beside a
+    # number; benchmarks/README.md's result tables name the script in their first column.
+    scripts: set[str] = set()
+    for line in (REPO / "README.md").read_text().splitlines():
+        if line.startswith("|"):
+            scripts |= set(re.findall(r"benchmarks/(\w+\.py)", line))
+    for line in (REPO / "benchmarks" / "README.md").read_text().splitlines():
+        m = re.match(r"\|\s*(\w+\.py)\b", line)
+        if m:
+            scripts.add(m.group(1))
+    assert {"honesty.py", "accuracy.py", "bench_pf.py", "bench_bag.py"} <= scripts
+    covered = {
+        s for a in readme_assets.ASSETS.values() for s in re.findall(r"benchmarks/(\w+\.py)", a.command)
+    }
+    # the Scripts table lists every script; only those with results need an asset
+    listed_only = {"carmen_global.py"}  # runs inside accuracy.py's full variant (asset accuracy_full)
+    assert scripts - listed_only <= covered, (
+        f"scripts with README numbers but no asset: {sorted(scripts - covered)}"
+    )
