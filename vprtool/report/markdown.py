@@ -230,9 +230,10 @@ ERROR_HOWTO = (
 )
 RUN_FIGURES_HOWTO = (
     "In each run's folder: `matches.png` (where the retrieved database images of the query spin lie, "
-    "and the chosen seed), `clusters.png` (the same matches by DBSCAN cluster; crosses are noise), "
-    "`particles_init.png` (the cloud the filter starts from) and `particles_final.png` (the last "
-    "cloud, its estimate and the scan drawn from it: a scan on the walls means the pose fits)."
+    "and the chosen seed), `clusters.png` (the same matches by DBSCAN cluster, stars at the cluster "
+    "centres; crosses are noise), `particles_init.png` (the cloud the filter starts from) and "
+    "`particles_final.png` (the last cloud, its estimate and the scan drawn from it: a scan on the "
+    "walls means the pose fits; a converged cloud gets a 1.5 m zoom)."
 )
 RUN_FIGURES = ("matches.png", "clusters.png", "particles_init.png", "particles_final.png")
 
