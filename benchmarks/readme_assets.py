@@ -288,14 +288,10 @@ def accuracy_asset(a: Asset, ctx: Ctx) -> dict[str, Any]:
     acc_out = ctx.work / "accuracy"
     stdout, wall = run_script(cmd, ctx, ctx.work / "logs" / f"{a.name}.log")
     nums = result_numbers(stdout)
-    # The data set accuracy.py just used (cached: same parameters, same key), smoke: its lab.
-    world = "lab" if ctx.quick else "office"
-    mpath, _ = (
-        sim_dataset(world, 0, 1, "both", SMOKE_WAYPOINTS) if ctx.quick else sim_dataset(world, 0, 10, "both")
-    )
-    manifest = _rel(mpath)
+    world = "lab" if ctx.quick else "office"  # smoke: accuracy.py runs the lab only
     runs = [acc_out / "runs" / f"{world}-s0" / f"default-{mode}" for mode in ("vpr", "global")]
     runs = [r for r in runs if r.exists()]
+    manifest = _rel(_manifest_of_runs(runs))
     ev = ctx.work / f"eval-{world}"
     ev_cmd = f"{PY} -m vprtool evaluate {' '.join(str(_rel(r)) for r in runs)} --gt {manifest} --out {_rel(ev)} --force"
     _, wall2 = run_script(ev_cmd, ctx, ctx.work / "logs" / f"{a.name}-evaluate.log")
@@ -306,6 +302,18 @@ def accuracy_asset(a: Asset, ctx: Ctx) -> dict[str, Any]:
         if c.exists():
             nums.update({f"{w}_{k}": v for k, v in _pooled(c).items()})
     return {"command": f"{cmd}; {ev_cmd}", "wall_s": wall + wall2, "numbers": nums}
+
+
+def _manifest_of_runs(runs: list[Path]) -> Path:
+    """The simulated data set the runs relocalized: ``<set>/bags/<trial>`` in their result.json."""
+    for r in runs:
+        for res in sorted(r.glob("*/result.json")):
+            bag = json.loads(res.read_text()).get("bag")
+            if bag:
+                m = Path(bag).parents[1] / "manifest.json"
+                if m.is_file():
+                    return m
+    raise RuntimeError(f"no result.json under {', '.join(map(str, runs))} names a bag of a simulated set")
 
 
 def _rel(p: Path) -> Path:
