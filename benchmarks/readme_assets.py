@@ -176,6 +176,7 @@ def lab_run_asset(a: Asset, ctx: Ctx) -> dict[str, Any]:
     """
 
     from vprtool.config import load_config
+    from vprtool.io.bags import open_bag
     from vprtool.io.groundtruth import read_trajectory
     from vprtool.io.maps import load_map
     from vprtool.pipeline.relocalize import BagJob, load_vpr, relocalize_bag
@@ -193,11 +194,14 @@ def lab_run_asset(a: Asset, ctx: Ctx) -> dict[str, Any]:
     if runs.exists():
         shutil.rmtree(runs)
 
+    # relocalize_bag draws the run figures itself but does not know the truth (a recorded bag has
+    # none); the simulator does. Until the pipeline takes a truth for manifest trials, the figure
+    # call it makes (it imports plot_relocalization from vprtool.report.plots at call time) is
+    # wrapped here to add the true pose at each figure's time; restored in the finally below.
     original = plots.plot_relocalization
     truth: dict[str, Any] = {}
 
     def with_truth(*args: Any, **kw: Any) -> None:
-        # relocalize does not know the truth; the simulator does: mark it at each figure's time.
         kw["truth"] = _truth_at(truth["traj"], truth["start"], kw.get("final_t_s"))
         kw["truth_init"] = _truth_at(truth["traj"], truth["start"], kw.get("init_t_s"))
         original(*args, **kw)
@@ -207,8 +211,6 @@ def lab_run_asset(a: Asset, ctx: Ctx) -> dict[str, Any]:
     plots.plot_relocalization = with_truth  # type: ignore[assignment]
     try:
         for t in m["trials"]:
-            from vprtool.io.bags import open_bag
-
             bag = manifest.parent / t["bag"]
             with open_bag(bag) as b:
                 truth["start"] = int(b.start_ns)
