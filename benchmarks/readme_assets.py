@@ -8,7 +8,7 @@ Assets not rerun keep their earlier entry, so parts can be redone::
 
     python benchmarks/readme_assets.py --list                 # the assets, commands and durations
     python benchmarks/readme_assets.py --only lab_run          # the two top README figures
-    python benchmarks/readme_assets.py --only accuracy_office_lab,honesty_procedural
+    python benchmarks/readme_assets.py --only accuracy_office_lab,honesty_final
     python benchmarks/readme_assets.py                         # everything (about 80 min on 2 cores)
     python benchmarks/readme_assets.py --quick                 # smoke: tiny sizes, into the bench cache
 
@@ -385,12 +385,12 @@ def _assets() -> list[Asset]:
             deskew_asset,
         ),
         Asset(
-            "honesty_procedural",
-            "README.md, Numbers (procedural rows)",
+            "honesty_final",
+            "README.md, Numbers (held-out seeds 900-902: lab, office, willow, procedural; vpr, global, scan)",
             (),
-            f"{PY} benchmarks/honesty.py --worlds procedural --final --seeds 2 --out {{work}}/honesty",
+            f"{PY} benchmarks/honesty.py --final --seeds 3 --out {{work}}/honesty",
             f"{PY} benchmarks/honesty.py --quick --out {{work}}/honesty",
-            12.0,
+            50.0,
             script_asset,
         ),
         Asset(

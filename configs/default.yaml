@@ -71,5 +71,5 @@ frames:            # null = from the message headers / TF tree (--base-frame; --
 scanmatch:           # --mode scan: the window's submap matched against the whole map (branch and bound)
   resolution: 0.1    # m search lattice; yaw in 1-degree steps
   max_travel_m: 5.0  # odometry path fused into the submap; the rest of the window tracks the candidates
-  min_fit: 0.7       # best fit below this: failed (sim right answers >= 0.61; real logs >= 0.87; a freiburg-079 wrong match 0.67)
+  min_fit: 0.7       # best fit below this: failed (real logs: right >= 0.87, a freiburg-079 wrong match 0.67; sim right answers go down to 0.52)
   margin: 0.03       # a rival this close: ambiguous (office: wrong bests led by <= 0.011)
