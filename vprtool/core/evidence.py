@@ -46,6 +46,16 @@ def query_similarity(
     return np.asarray(np.clip((raw - med) / span, 0.0, 1.0), dtype=np.float64)
 
 
+def _predicted_views(
+    pred: NDArray[np.float64], db: NDArray[np.float64], radius: float, yaw_tol: float
+) -> NDArray[np.bool_]:
+    """(q, n): which database images (poses ``db``) show what a camera at each predicted pose
+    (``pred``, (q, 3)) sees: taken within ``radius`` m, heading within ``yaw_tol`` rad."""
+    dxy = np.hypot(db[None, :, 0] - pred[:, None, 0], db[None, :, 1] - pred[:, None, 1])
+    dyaw = np.abs(angle_diff(db[None, :, 2], pred[:, None, 2]))
+    return np.asarray((dxy <= radius) & (dyaw <= yaw_tol), dtype=np.bool_)
+
+
 def spin_agreement(
     candidates: ArrayLike,
     query_rel: ArrayLike,
@@ -97,10 +107,7 @@ def spin_evidence(
     if rel.shape[0] == 0 or db.shape[0] == 0:
         return out, cover
     for i, c in enumerate(cand):
-        pred = se2_compose(c, rel)  # (q, 3)
-        dxy = np.hypot(db[None, :, 0] - pred[:, None, 0], db[None, :, 1] - pred[:, None, 1])
-        dyaw = np.abs(angle_diff(db[None, :, 2], pred[:, None, 2]))
-        ok = (dxy <= radius) & (dyaw <= yaw_tol)
+        ok = _predicted_views(se2_compose(c, rel), db, radius, yaw_tol)
         out[i] = float(np.mean(np.max(np.where(ok, sim, 0.0), axis=1)))
         cover[i] = float(np.mean(ok.any(axis=1)))
     return out, cover
@@ -141,11 +148,10 @@ def verified_agreement(
         return out
     picked = np.unique(np.linspace(0, nq - 1, min(max(queries, 1), nq)).round().astype(np.int64))
     for i, c in enumerate(cand):
-        pred = se2_compose(c, rel[picked])
+        seen = _predicted_views(se2_compose(c, rel[picked]), db, radius, yaw_tol)
         total = 0.0
         for row, j in enumerate(picked):
-            d = np.hypot(db[:, 0] - pred[row, 0], db[:, 1] - pred[row, 1])
-            ok = np.nonzero((d <= radius) & (np.abs(angle_diff(db[:, 2], pred[row, 2])) <= yaw_tol))[0]
+            ok = np.nonzero(seen[row])[0]
             if ok.size == 0:
                 continue
             best = ok[np.argsort(-sim[j, ok], kind="stable")[: max(views, 1)]]
