@@ -321,3 +321,36 @@ def test_a_bad_bag_among_several_is_listed_and_the_others_are_kept(lab: Path, tm
     # a second run into the same folder is refused unless --force
     with pytest.raises(RunError, match="--force"):
         relocalize([lab / "bags" / "trial_01_static"], lab / "map.yaml", tmp_path / "g", None, "global", cfg)
+
+
+def test_each_bag_is_opened_and_its_odometry_read_once(
+    lab: Path, lab_db: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # the VPR stage, the look-alike search and the filter share one reader and one odometry
+    import vprtool.io.odometry as odometry_io
+    import vprtool.pipeline.relocalize as reloc
+
+    opened: list[str] = []
+    reads: list[str] = []
+    real_open, real_read = reloc.open_bag, odometry_io.read_odometry
+
+    def counting_open(path: object) -> object:
+        opened.append(str(path))
+        return real_open(path)  # type: ignore[arg-type]
+
+    def counting_read(*args: object, **kw: object) -> object:
+        reads.append("odom")
+        return real_read(*args, **kw)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(reloc, "open_bag", counting_open)
+    monkeypatch.setattr(odometry_io, "read_odometry", counting_read)
+    cfg = small_cfg(**{"filter.time_limit_s": 2})
+    assert cfg.outcome.enabled and cfg.outcome.global_candidates  # the look-alike search runs
+    bag = lab / "bags" / "trial_01_static"
+    res = relocalize([bag], lab / "map.yaml", tmp_path / "v", lab_db, "vpr", cfg, plots=False)
+    assert res[0].timings.get("lookalikes_s", 0.0) > 0.0
+    assert opened == [str(bag)] and reads == ["odom"]
+    opened.clear()
+    reads.clear()
+    relocalize([bag], lab / "map.yaml", tmp_path / "s", None, "scan", cfg, plots=False)
+    assert opened == [str(bag)] and reads == ["odom"]

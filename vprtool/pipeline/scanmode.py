@@ -22,7 +22,7 @@ import math
 import time
 from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 
@@ -40,9 +40,49 @@ from vprtool.io.bags import open_bag
 from vprtool.io.maps import load_map
 from vprtool.io.mounts import prepare_scan
 from vprtool.io.odometry import scans
-from vprtool.io.roles import open_robot
+from vprtool.io.roles import RobotBag, open_robot
 
-__all__ = ["check_config", "locate", "make_pyramid", "scan_relocalize"]
+__all__ = ["ScanDetails", "check_config", "locate", "make_pyramid", "scan_relocalize", "scan_relocalize_in"]
+
+
+class WindowInfo(TypedDict):
+    """The query window in seconds from the bag's first message, and how it was chosen
+    (``given``, ``spin``, ``start + scanmatch.window_s``)."""
+
+    start_s: float
+    end_s: float
+    chosen_by: str
+
+
+class TrackInfo(TypedDict, total=False):
+    """Fits of the candidates in the submap window and along the tracked scans (same order),
+    their tracked poses (``map``, m/rad) and the tracked scans' times (s)."""
+
+    window_scores: list[float | None]
+    track_scores: list[float]
+    tracked_poses: list[list[float]]
+    scans_t_s: list[float]
+
+
+class ScanDetails(TypedDict, total=False):
+    """What :func:`scan_relocalize` did besides the outcome (all times in seconds from the
+    bag's first message): the window, the reference scan's time ``ref_t_s`` the poses refer
+    to, the scans read and ``used`` for the submap, the fused path's travel/rotation, the
+    submap's points, the search's ``lattice`` and ``search`` statistics, the tracking, timings."""
+
+    match_s: float
+    points: int
+    lattice: list[dict[str, float]]
+    search: dict[str, Any]
+    track: TrackInfo
+    window: WindowInfo
+    ref_t_s: float
+    scans: int
+    used: list[dict[str, float]]
+    travel_m: float
+    rotation_rad: float
+    raw_points: int
+    timings: dict[str, float]
 
 
 def check_config(s: ScanMatchConfig) -> None:
@@ -87,9 +127,7 @@ def make_pyramid(grid: OccupancyGrid, cfg: Config) -> MatchPyramid:
     )
 
 
-def locate(
-    sub: Submap, grid: OccupancyGrid, pyr: MatchPyramid, cfg: Config
-) -> tuple[Outcome, dict[str, Any]]:
+def locate(sub: Submap, grid: OccupancyGrid, pyr: MatchPyramid, cfg: Config) -> tuple[Outcome, ScanDetails]:
     """Match a submap against the map and decide. Returns the outcome and match details."""
     s = cfg.scanmatch
     f = cfg.filter
@@ -117,7 +155,7 @@ def locate(
         for p, sc in zip(res.poses, res.scores, strict=True)
     ]
     out = _decide(cands, s)
-    details = {
+    details: ScanDetails = {
         "match_s": dt,
         "points": int(pts.shape[0]),
         "lattice": [
@@ -140,7 +178,7 @@ def _track(
     laser: np.ndarray,
     rmin: float,
     cfg: Config,
-) -> tuple[Outcome, dict[str, Any]]:
+) -> tuple[Outcome, TrackInfo]:
     """Follow the candidates through the tracked scans and decide again on their mean fit
     there (:func:`vprtool.core.globalmatch.track_candidates`)."""
     s, f = cfg.scanmatch, cfg.filter
@@ -165,7 +203,7 @@ def _track(
         for c, sc in zip(out.candidates, scores, strict=True)
     ]
     new = _decide(cands, s)
-    info = {
+    info: TrackInfo = {
         "window_scores": [c.scan_score for c in out.candidates],
         "track_scores": [float(v) for v in scores],
         "tracked_poses": poses.tolist(),
@@ -221,7 +259,7 @@ def scan_relocalize(
     end_s: float | None = None,
     *,
     pyramid: MatchPyramid | None = None,
-) -> tuple[Outcome, dict[str, Any]]:
+) -> tuple[Outcome, ScanDetails]:
     """Globally relocalize the robot at the end of one window of ``bag_path`` by scan matching.
 
     ``map_path``: a map_server YAML (or an already loaded grid). ``start_s``/``end_s``:
@@ -229,36 +267,55 @@ def scan_relocalize(
     ``start_s``) is the window, else ``start_s + scanmatch.window_s``. ``pyramid``: the
     search tables from :func:`make_pyramid` when several windows share one map.
     Returns the outcome (candidates in ``map``, metres/radians, at the reference scan's stamp)
-    and details: ``window`` (start/end s, how chosen), ``ref_t_s``, ``scans`` in the window,
-    ``used`` (their indices and stamps), ``travel_m``/``rotation_rad`` of the fused path,
-    ``points``, ``search`` statistics and ``timings``.
+    and details (:class:`ScanDetails`).
     """
     check_config(cfg.scanmatch)
-    timings: dict[str, float] = {}
     t_all = time.perf_counter()
     grid = map_path if isinstance(map_path, OccupancyGrid) else load_map(map_path)
-    s = cfg.scanmatch
     with open_bag(bag_path) as bag:
         robot = open_robot(bag, cfg, ("scan", "odom"))
-        odom = robot.odom
-        lo, hi, how = _window(bag, odom, cfg, start_s, end_s)
-        ranges: list[np.ndarray] = []
-        angles: list[np.ndarray] = []
-        stamps: list[int] = []
-        laser: np.ndarray | None = None
-        rmin = 0.0
-        for t, raw in scans(bag, str(robot.topics.scan), cfg.frames.time_source, lo, hi):
-            scan = prepare_scan(raw, robot.mount)
-            if laser is None:
-                laser = robot.laser_pose
-                rmin = float(scan.range_min)
-            if odom.at_or_none(t) is None:
-                continue  # no odometry within the tolerance: the scan cannot be placed
-            r, a = deskew(scan, odom.at, laser)
-            ranges.append(r)
-            angles.append(a)
-            stamps.append(int(t))
-        bag_start = int(bag.start_ns)
+        return scan_relocalize_in(bag, robot, grid, cfg, start_s, end_s, pyramid=pyramid, t_all=t_all)
+
+
+def scan_relocalize_in(
+    bag: Any,
+    robot: RobotBag,
+    grid: OccupancyGrid,
+    cfg: Config,
+    start_s: float | None = None,
+    end_s: float | None = None,
+    *,
+    pyramid: MatchPyramid | None = None,
+    t_all: float | None = None,
+) -> tuple[Outcome, ScanDetails]:
+    """:func:`scan_relocalize` on an already opened bag (``bag``: a BagReader; ``robot``: its
+    roles from :func:`vprtool.io.roles.open_robot`), so that a caller which reads the same bag
+    for other stages opens it, and reads its odometry, once. ``t_all``: the
+    ``time.perf_counter()`` the caller's timing of this call started at."""
+    check_config(cfg.scanmatch)
+    timings: dict[str, float] = {}
+    t_all = time.perf_counter() if t_all is None else t_all
+    s = cfg.scanmatch
+    bag_path = bag.path
+    odom = robot.odom
+    lo, hi, how = _window(bag, odom, cfg, start_s, end_s)
+    ranges: list[np.ndarray] = []
+    angles: list[np.ndarray] = []
+    stamps: list[int] = []
+    laser: np.ndarray | None = None
+    rmin = 0.0
+    for t, raw in scans(bag, str(robot.topics.scan), cfg.frames.time_source, lo, hi):
+        scan = prepare_scan(raw, robot.mount)
+        if laser is None:
+            laser = robot.laser_pose
+            rmin = float(scan.range_min)
+        if odom.at_or_none(t) is None:
+            continue  # no odometry within the tolerance: the scan cannot be placed
+        r, a = deskew(scan, odom.at, laser)
+        ranges.append(r)
+        angles.append(a)
+        stamps.append(int(t))
+    bag_start = int(bag.start_ns)
     if not stamps or laser is None:
         raise RunError(
             f"{bag_path}: no laser scan with odometry between {(lo - bag_start) * 1e-9:.2f} s and "
@@ -296,14 +353,16 @@ def scan_relocalize(
         timings["track_s"] = time.perf_counter() - tic
         details["track"]["scans_t_s"] = [(stamps[i] - bag_start) * 1e-9 for i in track]
     timings["total_s"] = time.perf_counter() - t_all
-    details.update(
-        window={"start_s": (lo - bag_start) * 1e-9, "end_s": (hi - bag_start) * 1e-9, "chosen_by": how},
-        ref_t_s=(stamps[sub.ref] - bag_start) * 1e-9,
-        scans=len(stamps),
-        used=[{"index": i, "t_s": (stamps[i] - bag_start) * 1e-9} for i in sub.used],
-        travel_m=sub.travel_m,
-        rotation_rad=sub.rotation_rad,
-        raw_points=sub.raw_points,
-        timings=timings,
-    )
+    details["window"] = {
+        "start_s": (lo - bag_start) * 1e-9,
+        "end_s": (hi - bag_start) * 1e-9,
+        "chosen_by": how,
+    }
+    details["ref_t_s"] = (stamps[sub.ref] - bag_start) * 1e-9
+    details["scans"] = len(stamps)
+    details["used"] = [{"index": i, "t_s": (stamps[i] - bag_start) * 1e-9} for i in sub.used]
+    details["travel_m"] = sub.travel_m
+    details["rotation_rad"] = sub.rotation_rad
+    details["raw_points"] = sub.raw_points
+    details["timings"] = timings
     return out, details
