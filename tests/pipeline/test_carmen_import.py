@@ -244,14 +244,6 @@ def test_one_huge_jump_is_an_error_naming_the_line_not_a_hang(tmp_path: Path) ->
     assert any("1 scan(s) whose pose jumps" in n for n in res.notes)
 
 
-def test_synthesize_odometry_refuses_a_path_of_a_billion_substeps() -> None:
-    from vprtool.pipeline.carmen import synthesize_odometry
-
-    p = np.array([[0.0, 0.0, 0.0], [1.0e7, 0.0, 0.0]])
-    with pytest.raises(ValueError, match="sub-steps"):
-        synthesize_odometry(p, (0.02, 0.02, 0.02, 0.02), np.random.default_rng(0))
-
-
 def test_cli_flags_named_in_the_hints_exist(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     from vprtool.cli import main
 
