@@ -22,6 +22,7 @@ from vprtool.core.trajectory import Trajectory
 from vprtool.core.types import Transform
 from vprtool.errors import GroundTruthError, RunError
 from vprtool.io.groundtruth import sidecar_path, write_timestamped_csv, write_vicon_tracker_csv
+from vprtool.io.runs import read_calibration
 from vprtool.pipeline import evaluate as ev
 
 T_VICON_IN_MAP = np.array([2.0, -1.0, 0.5])
@@ -192,7 +193,7 @@ def test_table51_equals_hand_computation(tmp_path: Path) -> None:
     assert yaml.safe_load((out / "config.yaml").read_text())["eval"]["success_dist"] == 0.5
     assert set(res.files) >= {"table51.md", "results.json", "error_p2.png"}
     # the calibration written out reads back to the same transform
-    back = ev.read_calibration(out / "calibration.yaml")
+    back = read_calibration(out / "calibration.yaml")
     np.testing.assert_allclose(back.pose, T_VICON_IN_MAP)
     assert len(res.renderables()) == 1
 
@@ -314,14 +315,14 @@ def test_vicon_tracker_export_with_sidecar_or_gt_start(tmp_path: Path) -> None:
 def test_calibration_yaml_forms(tmp_path: Path) -> None:
     p = tmp_path / "a.yaml"
     p.write_text("vicon_to_map:\n  x: 1\n  y: 2\n  yaw_deg: 90\n")
-    c = ev.read_calibration(p)
+    c = read_calibration(p)
     assert c.pose == pytest.approx((1.0, 2.0, math.pi / 2))
     p.write_text("x: 1\ny: 2\n")
     with pytest.raises(GroundTruthError, match="lacks 'yaw'"):
-        ev.read_calibration(p)
+        read_calibration(p)
     p.write_text("x: one\ny: 2\nyaw: 0\n")
     with pytest.raises(GroundTruthError, match="must be numbers"):
-        ev.read_calibration(p)
+        read_calibration(p)
 
 
 # ----------------------------------------------------------------------------- calibration run

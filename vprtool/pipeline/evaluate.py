@@ -61,34 +61,23 @@ from vprtool.core.metrics import (
 from vprtool.core.trajectory import Trajectory, TrajectoryRangeError
 from vprtool.errors import GroundTruthError
 from vprtool.io.files import staged_output
-
-# Readers and writers of the files evaluate reads live in io.runs; these names stay importable
-# from here for existing callers.
 from vprtool.io.runs import (
     IDENTITY,
-    TRACE_COLUMNS,
     Calibration,
     GtEntry,
     GtSource,
     RunFolder,
-    Trace,
-    calibrate_from_run,
-    calibration_yaml,
     estimate_calibration,
     find_runs,
     mode_rank,
     read_calibration,
     read_gt,
-    read_run,
-    read_trace,
     resolve_gt,
     run_bag_start_ns,
     run_labels,
 )
 
 Progress = Callable[[str, int, "int | None"], None]
-CalibrationInfo = Calibration
-RunRecord = RunFolder
 
 
 @dataclass
@@ -395,8 +384,4 @@ def evaluate(
     return result
 
 
-__all__ = [
-    "TRACE_COLUMNS", "CalibrationInfo", "EvalResult", "RunEvaluation", "RunRecord", "Trace",
-    "calibrate_from_run", "calibration_yaml", "evaluate", "find_runs", "read_calibration", "read_run",
-    "read_trace", "resolve_gt",
-]  # fmt: skip
+__all__ = ["EvalResult", "RunEvaluation", "evaluate"]

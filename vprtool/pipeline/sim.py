@@ -34,15 +34,14 @@ import numpy as np
 
 from vprtool.config import SimConfig
 from vprtool.core.geometry import se2_compose, se2_inverse
-from vprtool.core.trajectory import Trajectory
 from vprtool.errors import SimError
 from vprtool.io.files import atomic_write_json, staged_output
-from vprtool.io.groundtruth import write_timestamped_csv
 from vprtool.io.maps import save_map
 from vprtool.io.runs import Manifest, ManifestRun, ManifestTrial, write_manifest
-from vprtool.sim.camera import CameraModel, Light
-from vprtool.sim.dynamic import make_walkers, rearrange_furniture, trial_positions
+from vprtool.sim.camera import CameraModel
+from vprtool.sim.dynamic import rearrange_furniture
 from vprtool.sim.kidnap_nav import kidnap_spin_motion
+from vprtool.sim.layout import mapping_route, route_params, trial_poses
 from vprtool.sim.lidar import LidarModel
 from vprtool.sim.mapbuild import OccupancyMapper
 from vprtool.sim.odometry import SlamError
@@ -51,21 +50,15 @@ from vprtool.sim.record import (
     RunContent,
     RunStreams,
     ViconSetup,
-    ground_truth,
     record_run,
+    record_truth,
     rig_for_profile,
-    write_ground_truth,
+    trial_content,
 )
-from vprtool.sim.robot import (
-    MotionLimits,
-    PlanningGrid,
-    lattice_waypoints,
-    mapping_motion,
-    plan_tour,
-    trial_motion,
-)
+from vprtool.sim.robot import MotionLimits, PlanningGrid, mapping_motion, trial_motion
+from vprtool.sim.truth import WalkerTruth, vicon_truth, walker_truth, world_truth
 from vprtool.sim.world import RouteParams
-from vprtool.sim.worlds import make_world, place_positions
+from vprtool.sim.worlds import make_world
 
 Progress = Callable[[str, int, "int | None"], None]
 
@@ -198,35 +191,9 @@ def simulate(
     pg = PlanningGrid.from_grid(truth, 0.1)
     layout = np.random.default_rng(ss_layout)
     n_trials = int(cfg.trials)
-    if n_trials:
-        try:
-            # Worlds that name their rooms spread the positions over the rooms.
-            positions = (
-                place_positions(pg, world.places, n_trials, layout, clearance=0.5)
-                if world.places
-                else trial_positions(pg, n_trials, layout, clearance=0.5)
-            )
-        except ValueError:
-            raise SimError(
-                f"world {cfg.world!r} has no free space 0.5 m from obstacles for trial positions"
-            ) from None
-        yaws = layout.uniform(-np.pi, np.pi, size=n_trials)
-    else:
-        positions, yaws = np.zeros((0, 2)), np.zeros(0)
-    rp = route or world.route
-    if route is None and (cfg.mapping_spacing is not None or cfg.mapping_spin_every is not None):
-        rp = dataclasses.replace(
-            world.route,
-            spacing=world.route.spacing if cfg.mapping_spacing is None else cfg.mapping_spacing,
-            spin_every=world.route.spin_every if cfg.mapping_spin_every is None else cfg.mapping_spin_every,
-        )
-    waypoints = lattice_waypoints(pg, rp.spacing, rp.clearance, layout)
-    start = np.asarray(world.start_pose[:2], dtype=np.float64)
-    paths = plan_tour(pg, start, waypoints, path_clear=0.3)
-    if rp.max_waypoints is not None:
-        paths = paths[: max(1, rp.max_waypoints)]
-    if not paths:
-        raise SimError(f"world {cfg.world!r}: no route through the free space could be planned")
+    positions, yaws = trial_poses(world, pg, n_trials, layout, cfg.world)
+    rp = route_params(world, route, cfg.mapping_spacing, cfg.mapping_spin_every)
+    paths = mapping_route(world, pg, rp, layout, cfg.world)
     vrng = np.random.default_rng(ss_vicon)
     vicon = ViconSetup(
         (float(vrng.uniform(-3.0, 3.0)), float(vrng.uniform(-3.0, 3.0)), float(vrng.uniform(-np.pi, np.pi)))
@@ -245,7 +212,7 @@ def simulate(
     fmt = cfg.format
     runs: list[SimRun] = []
     manifest_trials: list[ManifestTrial] = []
-    people_truth: dict[str, Any] = {}
+    people_truth: dict[str, list[WalkerTruth]] = {}
 
     with staged_output(out_dir, force=overwrite, what="simulated data set") as tmp:
         if full_config is not None:
@@ -256,17 +223,6 @@ def simulate(
         (tmp / "bags").mkdir()
         (tmp / "gt").mkdir()
         (tmp / "truth" / "trajectories").mkdir(parents=True)
-        gt_ext = ".csv"
-
-        def gt_write(name: str, motion: Any, rec: Any, rng: np.random.Generator) -> Path:
-            measured, true_map, z, tilt = ground_truth(motion, rec.start_ns, rec.end_ns, vicon, rng)
-            gt_path = tmp / "gt" / f"{name}{gt_ext}"
-            write_ground_truth(gt_path, cfg.gt_format, measured, z, tilt, vicon)
-            # The hidden truth is noise-free and smooth: 20 Hz (every 5th Vicon frame) is plenty.
-            sub = Trajectory(true_map.t_ns[::5], true_map.poses[::5], frame_id="map")
-            write_timestamped_csv(tmp / "truth" / "trajectories" / f"{name}.csv", sub)
-            return gt_path
-
         # --- mapping run
         t = time.perf_counter()
         mstreams = RunStreams.from_seed(ss_map_streams)
@@ -278,7 +234,7 @@ def simulate(
             bag, fmt, "mapping", world, motion, RunContent(list(world.furniture)), rig, lidar, camera, MAPPING_CAMERA_HZ,
             alphas, mstreams, (0.0, 0.0, 0.0), slam=slam, mapper=mapper, raw_images=raw, progress=progress,
         )  # fmt: skip
-        gt_path = gt_write("mapping", motion, rec, mstreams.vicon)
+        gt_path = record_truth(tmp, "mapping", motion, rec, vicon, cfg.gt_format, mstreams.vicon)
         runs.append(
             SimRun(
                 "mapping",
@@ -344,30 +300,11 @@ def simulate(
                     name = f"trial_{k + 1:02d}_{env}"
                     motion = trial_motion(t_cursor, pose)
                     kidnap_t = 0.0
-                if env == "static":
-                    content = RunContent(list(world.furniture), [], Light(float(misc.uniform(0.97, 1.03))))
-                else:
-                    assert rearr is not None and planning_dyn is not None
-                    n_people = int(prng.integers(2, 4))
-                    walkers = make_walkers(
-                        planning_dyn, positions[k], motion.duration_s, prng, world.person_tex, n_people
-                    )
-                    gain = (
-                        float(prng.uniform(0.62, 0.78))
-                        if prng.random() < 0.5
-                        else float(prng.uniform(1.2, 1.35))
-                    )
-                    tint = tuple(float(v) for v in prng.uniform(0.92, 1.08, size=3))
-                    content = RunContent(list(rearr.furniture), walkers, Light(gain, tint))  # type: ignore[arg-type]
-                    people_truth[name] = [
-                        {
-                            "t_s": wk.t_s.round(6).tolist(),
-                            "xy": wk.xy.round(6).tolist(),
-                            "radius": wk.radius,
-                            "height": wk.height,
-                        }
-                        for wk in walkers
-                    ]
+                content = trial_content(
+                    env, world, rearr, planning_dyn, positions[k], motion.duration_s, misc, prng
+                )
+                if env != "static":
+                    people_truth[name] = walker_truth(content.walkers)
                 # Same seed for static and dynamic at one position: identical sensor noise.
                 streams = RunStreams.from_seed(
                     np.random.SeedSequence(ss_streams.entropy, spawn_key=ss_streams.spawn_key)
@@ -377,7 +314,7 @@ def simulate(
                     bag, fmt, name, world, motion, content, rig, lidar, camera, cfg.camera_rate_hz, alphas, streams,
                     odom_start, raw_images=raw, map_odom_once=map_odom,
                 )  # fmt: skip
-                gt_path = gt_write(name, motion, rec, streams.vicon)
+                gt_path = record_truth(tmp, name, motion, rec, vicon, cfg.gt_format, streams.vicon)
                 spin0, spin1 = motion.spins[0]
                 runs.append(
                     SimRun(
@@ -434,45 +371,8 @@ def simulate(
             extra={"profile": rig.profile, **({"scenario": scenario} if scenario != "trials" else {})},
         )
         write_manifest(tmp / "manifest.json", manifest)
-        atomic_write_json(
-            tmp / "truth" / "vicon_to_map.json",
-            {
-                "x": vicon.vicon_to_map[0],
-                "y": vicon.vicon_to_map[1],
-                "yaw": vicon.vicon_to_map[2],
-                "convention": "pose of the vicon frame in map: p_map = se2_compose((x, y, yaw), p_vicon)",
-            },
-        )
-        world_info: dict[str, Any] = {
-            "world": world.name,
-            "start_pose": list(world.start_pose),
-            "furniture_static": [
-                {
-                    "name": p.name,
-                    "polygon": p.polygon.round(6).tolist(),
-                    "height": p.height,
-                    "movable": p.movable,
-                }
-                for p in world.furniture
-            ],
-            "rig": {"laser": list(rig.laser), "camera": list(rig.camera), "odom_rate_hz": rig.odom_rate_hz},
-            "lidar": dataclasses.asdict(lidar),
-            "camera": {
-                "width": camera.width,
-                "height": camera.height,
-                "hfov_deg": camera.hfov_deg,
-                "vfov_deg": camera.vfov_deg,
-                "z": camera.z,
-            },
-        }
-        if rearr is not None:
-            world_info["furniture_dynamic"] = [
-                {"name": p.name, "polygon": p.polygon.round(6).tolist(), "height": p.height}
-                for p in rearr.furniture
-            ]
-            world_info["moved"] = {k: list(v) for k, v in rearr.moved.items()}
-            world_info["added"] = rearr.added
-            world_info["people"] = people_truth
+        atomic_write_json(tmp / "truth" / "vicon_to_map.json", vicon_truth(vicon))
+        world_info = world_truth(world, rig, lidar, camera, rearr, people_truth)
         atomic_write_json(tmp / "truth" / "world.json", world_info)
         save_map(truth, tmp / "truth" / "world_static.yaml")
     if progress is not None:

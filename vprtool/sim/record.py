@@ -23,11 +23,11 @@ from vprtool.core.trajectory import Trajectory
 from vprtool.core.types import Image, LaserScan, Odometry, Transform
 from vprtool.io.groundtruth import write_timestamped_csv, write_vicon_tracker_csv
 from vprtool.sim.camera import CameraModel, Light
-from vprtool.sim.dynamic import Walker
+from vprtool.sim.dynamic import Rearrangement, Walker, make_walkers
 from vprtool.sim.lidar import LidarModel
 from vprtool.sim.mapbuild import OccupancyMapper
 from vprtool.sim.odometry import SlamError, map_to_odom, simulate_odometry
-from vprtool.sim.robot import Motion
+from vprtool.sim.robot import Motion, PlanningGrid
 from vprtool.sim.world import Prism, World
 
 F64 = NDArray[np.float64]
@@ -124,6 +124,34 @@ class RunContent:
     furniture: list[Prism]
     walkers: list[Walker] = field(default_factory=list)
     light: Light = field(default_factory=Light)
+
+
+def trial_content(
+    env: str,
+    world: World,
+    rearr: Rearrangement | None,
+    planning_dyn: PlanningGrid | None,
+    robot_xy: NDArray[np.float64],
+    duration_s: float,
+    misc: np.random.Generator,
+    people_rng: np.random.Generator,
+) -> RunContent:
+    """What the world holds during one trial at ``robot_xy`` (``map``, m) lasting
+    ``duration_s``: ``static`` — the world's furniture and a light within ±3 % (from ``misc``);
+    ``dynamic`` — the rearranged furniture (``rearr``), 2-3 people walking near the robot on
+    ``planning_dyn`` and a light 20-38 % darker or brighter, tinted (from ``people_rng``)."""
+    if env == "static":
+        return RunContent(list(world.furniture), [], Light(float(misc.uniform(0.97, 1.03))))
+    assert rearr is not None and planning_dyn is not None
+    n_people = int(people_rng.integers(2, 4))
+    walkers = make_walkers(planning_dyn, robot_xy, duration_s, people_rng, world.person_tex, n_people)
+    gain = (
+        float(people_rng.uniform(0.62, 0.78))
+        if people_rng.random() < 0.5
+        else float(people_rng.uniform(1.2, 1.35))
+    )
+    tint = tuple(float(v) for v in people_rng.uniform(0.92, 1.08, size=3))
+    return RunContent(list(rearr.furniture), walkers, Light(gain, tint))  # type: ignore[arg-type]
 
 
 @dataclass
@@ -400,3 +428,24 @@ def write_ground_truth(
         path, measured, vicon.object_name, vicon.rate_hz, measured.start_ns, z=z, tilt_deg=tilt
     )
     return [p, p.with_name(p.name + ".start.json")]
+
+
+def record_truth(
+    root: Path,
+    name: str,
+    motion: Motion,
+    rec: RunRecord,
+    vicon: ViconSetup,
+    fmt: str,
+    rng: np.random.Generator,
+) -> Path:
+    """The Vicon recording of run ``name`` as ``root/gt/<name>.csv`` (format ``fmt``) and its
+    hidden noise-free truth in ``map`` as ``root/truth/trajectories/<name>.csv``; returns the
+    first path. ``rng``: the run's Vicon noise stream."""
+    measured, true_map, z, tilt = ground_truth(motion, rec.start_ns, rec.end_ns, vicon, rng)
+    gt_path = root / "gt" / f"{name}.csv"
+    write_ground_truth(gt_path, fmt, measured, z, tilt, vicon)
+    # The hidden truth is noise-free and smooth: 20 Hz (every 5th Vicon frame) is plenty.
+    sub = Trajectory(true_map.t_ns[::5], true_map.poses[::5], frame_id="map")
+    write_timestamped_csv(root / "truth" / "trajectories" / f"{name}.csv", sub)
+    return gt_path
