@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, Literal, TypedDict
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -306,12 +306,30 @@ def _event_time(e: Any) -> tuple[float, float]:
     return t, t
 
 
+class DetectionScore(TypedDict):
+    """:func:`score_detection`'s counts, per-kidnap delays (s; None: missed) and false alarms."""
+
+    kidnaps: int
+    detected: int
+    missed: int
+    delays_s: list[float | None]
+    late_s: list[float | None]
+    mean_delay_s: float | None
+    max_delay_s: float | None
+    false_alarms: int
+    false_alarm_times_s: list[float]
+    false_alarms_per_hour: float
+    repeats: int
+    duration_s: float
+    tolerance_s: float
+
+
 def score_detection(
     events: Sequence[Any],
     true_kidnap_times_s: Sequence[float],
     duration_s: float,
     tolerance_s: float = 2.0,
-) -> dict[str, Any]:
+) -> DetectionScore:
     """Score detected events against the true kidnap times (seconds, same time base).
 
     A kidnap is detected by the first event whose detection time lies in

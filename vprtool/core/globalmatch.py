@@ -42,7 +42,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -261,6 +261,21 @@ def _check_points(pyr: MatchPyramid, points: ArrayLike) -> NDArray[np.float64]:
     return pts
 
 
+class SearchStats(TypedDict, total=False):
+    """What the branch and bound did: the submap's points and the yaws tried, the nodes
+    expanded per level (coarsest first) and in all, the threshold passes, the incumbent
+    (first lower bound) and final threshold (scores), and the leaves reached."""
+
+    nodes: list[int]
+    points: int
+    yaws: int
+    incumbent: float
+    passes: int
+    threshold: float
+    leaves: int
+    evaluated: int
+
+
 @dataclass
 class MatchResult:
     """Distinct best poses ``(k, 3)`` (``map``, m/rad) and scores ``(k,)``, best first.
@@ -274,7 +289,7 @@ class MatchResult:
     scores: NDArray[np.float64]
     lattice_poses: NDArray[np.float64]
     lattice_scores: NDArray[np.float64]
-    stats: dict[str, Any] = field(default_factory=dict)
+    stats: SearchStats = field(default_factory=lambda: SearchStats())
 
 
 def _nms(
@@ -304,7 +319,7 @@ def _lattice_search(
     window: float,
     min_score: float,
     beam: int,
-) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], NDArray[np.float64], dict[str, Any]]:
+) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], NDArray[np.float64], SearchStats]:
     """Branch and bound: every free lattice pose scoring >= max(min_score, best - window).
 
     Returns yaw indices, cells u, v, scores (unsorted) and stats.
@@ -312,7 +327,7 @@ def _lattice_search(
     off = _offsets(pyr, pts, yaws)
     n_pts = float(pts.shape[0])
     D = pyr.depth
-    stats: dict[str, Any] = {"nodes": [], "points": int(pts.shape[0]), "yaws": int(yaws.size)}
+    stats: SearchStats = {"nodes": [], "points": int(pts.shape[0]), "yaws": int(yaws.size)}
 
     def base_of(u: NDArray[np.int64], v: NDArray[np.int64]) -> NDArray[np.int64]:
         return (v + pyr.pad) * pyr.stride + (u + pyr.pad)

@@ -30,7 +30,7 @@ import os
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 from numpy.typing import NDArray
@@ -38,6 +38,7 @@ from numpy.typing import NDArray
 from vprtool.config import Config, write_effective_config
 from vprtool.core.detectors import (
     SPECS,
+    DetectionScore,
     Event,
     TrackTrace,
     events_from_trace,
@@ -86,12 +87,28 @@ class DetectResult:
     score_csv: Path
     plot: Path
     events_json: Path
-    evaluation: dict[str, Any] | None = None
+    evaluation: DetectionScore | None = None
     notes: list[str] = field(default_factory=list)
 
     @property
     def score(self) -> NDArray[np.float64]:
         return self.trace.series(self.detector)
+
+
+class TrackInfo(TypedDict):
+    """What :func:`track` read besides the trace: the topics, the initial pose (``map``, m/rad)
+    and the laser's pose in the base, the bag's start (ns) and length (s), notes, and the
+    sensor model's per-beam likelihood bounds."""
+
+    scan_topic: str
+    odom_topic: str | None
+    initial_pose: tuple[float, float, float]
+    laser_pose: tuple[float, ...]
+    bag_start_ns: int
+    duration_s: float
+    notes: list[str]
+    p_max: float
+    p_min: float
 
 
 # ============================================================================ bag input
@@ -135,7 +152,7 @@ def track(
     init_sigma_xy: float | None = None,
     init_sigma_yaw: float | None = None,
     rng: np.random.Generator | None = None,
-) -> tuple[TrackTrace, dict[str, Any]]:
+) -> tuple[TrackTrace, TrackInfo]:
     """Run the tracking filter over a bag; per-update detector inputs and scores.
 
     Filter settings from ``cfg.filter`` (particles, alphas, sensor model, beams, update
@@ -143,7 +160,7 @@ def track(
     ``init_sigma_xy`` (m) / ``init_sigma_yaw`` (rad): spread of the initial particles around
     the initial pose (default ``cfg.detect.init_sigma_xy``/``init_sigma_yaw`` when the config
     has them, else 0.1 m / 0.1 rad: the robot is localised when tracking starts).
-    Returns the trace and an info dict (topics, initial pose, laser pose, notes).
+    Returns the trace and :class:`TrackInfo` (topics, initial pose, laser pose, notes).
     """
     f = cfg.filter
     d = cfg.detect
@@ -236,7 +253,7 @@ def track(
         n_scans, skipped = counts["scans"], counts["skipped"]
         if progress is not None:
             progress("detect", n_scans, total)
-        info = {
+        info: TrackInfo = {
             "scan_topic": st,
             "odom_topic": robot.topics.odom,
             "initial_pose": pose0,

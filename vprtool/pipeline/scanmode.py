@@ -28,7 +28,7 @@ import numpy as np
 
 from vprtool.config import Config, ScanMatchConfig
 from vprtool.core.geometry import se2_between
-from vprtool.core.globalmatch import MatchPyramid, build_pyramid, match, track_candidates
+from vprtool.core.globalmatch import MatchPyramid, SearchStats, build_pyramid, match, track_candidates
 from vprtool.core.grid import OccupancyGrid
 from vprtool.core.outcome import Candidate, Outcome, decide
 from vprtool.core.scan import deskew
@@ -73,7 +73,7 @@ class ScanDetails(TypedDict, total=False):
     match_s: float
     points: int
     lattice: list[dict[str, float]]
-    search: dict[str, Any]
+    search: SearchStats
     track: TrackInfo
     window: WindowInfo
     ref_t_s: float

@@ -49,7 +49,7 @@ class EventsFile:
     initial_pose: tuple[float, float, float] | None = None
     updates: int | None = None
     scans: int | None = None
-    evaluation: JsonObject | None = None
+    evaluation: Mapping[str, object] | None = None
     notes: Sequence[str] = ()
     extra: Mapping[str, Any] = field(default_factory=dict)
     path: Path | None = field(default=None, compare=False)
