@@ -2,7 +2,13 @@
 
 from __future__ import annotations
 
-from vprtool.commands.common import fmt_time, load_cfg, role_flags
+import inspect
+from typing import Annotated
+
+import typer
+from typer.testing import CliRunner
+
+from vprtool.commands.common import Shared, fmt_time, load_cfg, role_flags, shared_options
 
 
 def test_flags_win_over_set_and_none_means_not_given() -> None:
@@ -20,3 +26,20 @@ def test_flags_win_over_set_and_none_means_not_given() -> None:
 
 def test_fmt_time_is_utc_with_milliseconds() -> None:
     assert fmt_time(1_700_000_000_123_456_789) == "2023-11-14T22:13:20.123+00:00"
+
+
+def test_shared_options_append_the_flags_and_hand_them_over_as_one_object() -> None:
+    seen: list[Shared] = []
+
+    @shared_options("base_frame", "seed", "sets")
+    def cmd(name: Annotated[str, typer.Argument()], *, shared: Shared) -> None:
+        seen.append(shared)
+
+    assert list(inspect.signature(cmd).parameters) == ["name", "base_frame", "seed", "sets"]
+    app = typer.Typer()
+    app.command()(cmd)
+    app.command("other")(lambda: None)  # two commands: typer keeps the command name
+    r = CliRunner().invoke(app, ["cmd", "x", "--seed", "4", "--set", "a.b=1", "--set", "c.d=2"])
+    assert r.exit_code == 0, r.output
+    assert seen == [Shared(base_frame=None, seed=4, sets=["a.b=1", "c.d=2"])]
+    assert seen[0].cfg  # the config comes from the same object

@@ -13,24 +13,22 @@ from rich.table import Table
 
 from vprtool.commands.common import (
     BaseFrameOpt,
-    ConfigOpt,
-    ForceOpt,
     ImageTopicOpt,
     OdomTopicOpt,
     RichProgress,
     ScanTopicOpt,
-    SeedOpt,
-    SetOpt,
+    Shared,
     err,
-    load_cfg,
     out,
     role_flags,
+    shared_options,
 )
 from vprtool.config import write_effective_config
 from vprtool.errors import ConfigError
 
 
 # --- build-db -------------------------------------------------------------------------------
+@shared_options("config", "sets")
 def build_db_cmd(
     bag: Annotated[Path, typer.Argument(help="Mapping bag (ROS 1 .bag, ROS 2 folder, or .mcap).")],
     out_dir: Annotated[Path, typer.Option("--out", "-o", help="Database folder to write.")],
@@ -57,14 +55,12 @@ def build_db_cmd(
     batch_size: Annotated[int | None, typer.Option(help="Images per forward pass.")] = None,
     float16: Annotated[bool, typer.Option("--float16", help="Store descriptors as float16.")] = False,
     force: Annotated[bool, typer.Option("--force", help="Replace a different database in --out.")] = False,
-    config: ConfigOpt = None,
-    sets: SetOpt = None,
+    *,
+    shared: Shared,
 ) -> None:
     from vprtool.pipeline.build_db import build_db
 
-    cfg = load_cfg(
-        config,
-        sets,
+    cfg = shared.cfg(
         **role_flags(scan_topic, odom_topic, image_topic, base_frame),
         database__pose_source=pose_source,
         frames__map=map_frame,
@@ -86,6 +82,7 @@ def build_db_cmd(
 
 
 # --- relocalize -----------------------------------------------------------------------------
+@shared_options("scan_topic", "odom_topic", "image_topic", "base_frame", "force", "seed", "config", "sets")
 def relocalize_cmd(
     bags: Annotated[list[Path], typer.Argument(help="Query bags, or a simulator manifest.json.")],
     map_yaml: Annotated[Path, typer.Option("--map", help="Saved map (map_server YAML).")],
@@ -108,28 +105,15 @@ def relocalize_cmd(
         typer.Option(help="events.json from vprtool detect: relocalize at the spin after its first kidnap."),
     ] = None,
     plots: Annotated[bool, typer.Option("--plots/--no-plots", help="Write the per-run PNGs.")] = True,
-    scan_topic: ScanTopicOpt = None,
-    odom_topic: OdomTopicOpt = None,
-    image_topic: ImageTopicOpt = None,
-    base_frame: BaseFrameOpt = None,
-    force: ForceOpt = False,
-    seed: SeedOpt = None,
-    config: ConfigOpt = None,
-    sets: SetOpt = None,
+    *,
+    shared: Shared,
 ) -> None:
     from vprtool.pipeline.relocalize import event_start_s, relocalize
     from vprtool.report.tables import relocalization_rows
 
     if after_event is not None:
         start = event_start_s(after_event)
-    cfg = load_cfg(
-        config,
-        sets,
-        seed,
-        query__start_s=start,
-        query__end_s=end,
-        **role_flags(scan_topic, odom_topic, image_topic, base_frame),
-    )
+    cfg = shared.cfg(query__start_s=start, query__end_s=end)
     with RichProgress() as progress:
         results = relocalize(
             bags,
@@ -140,7 +124,7 @@ def relocalize_cmd(
             cfg=cfg,
             progress=progress,
             plots=plots,
-            force=force,
+            force=shared.force,
         )
     header, rows = relocalization_rows(results)
     table = Table(*header, title=f"relocalization ({mode}) → {out_dir}")
@@ -157,6 +141,7 @@ def relocalize_cmd(
 
 
 # --- evaluate -------------------------------------------------------------------------------
+@shared_options("base_frame", "force", "config", "sets")
 def evaluate_cmd(
     run_dirs: Annotated[list[Path], typer.Argument(help="Run folders written by relocalize.")],
     gt: Annotated[
@@ -182,20 +167,12 @@ def evaluate_cmd(
     rotation: Annotated[
         str, typer.Option(help="Vicon rotation convention: euler-xyz | helical.")
     ] = "euler-xyz",
-    base_frame: BaseFrameOpt = None,
-    force: ForceOpt = False,
-    config: ConfigOpt = None,
-    sets: SetOpt = None,
+    *,
+    shared: Shared,
 ) -> None:
     from vprtool.pipeline.evaluate import evaluate
 
-    cfg = load_cfg(
-        config,
-        sets,
-        eval__success_dist=success_dist,
-        eval__success_yaw_deg=success_yaw_deg,
-        frames__base=base_frame,
-    )
+    cfg = shared.cfg(eval__success_dist=success_dist, eval__success_yaw_deg=success_yaw_deg)
     result = evaluate(
         run_dirs,
         gt,
@@ -207,7 +184,7 @@ def evaluate_cmd(
         gt_start_ns=None if gt_start is None else int(round(gt_start * 1e9)),
         rotation=rotation,
         full_config=cfg,
-        force=force,
+        force=shared.force,
     )
     for renderable in result.renderables():
         out.print(renderable)
@@ -222,6 +199,7 @@ def evaluate_cmd(
 
 
 # --- demo -----------------------------------------------------------------------------------
+@shared_options("seed", "config", "sets")
 def demo_cmd(
     out_dir: Annotated[
         Path, typer.Option("--out", "-o", help="Folder for the database, runs and report.")
@@ -232,13 +210,12 @@ def demo_cmd(
     simulate: Annotated[
         int | None, typer.Option(help="Simulate a fresh lab set with this many trials instead.")
     ] = None,
-    seed: SeedOpt = None,
-    config: ConfigOpt = None,
-    sets: SetOpt = None,
+    *,
+    shared: Shared,
 ) -> None:
     from vprtool.pipeline.demo import run_demo
 
-    cfg = load_cfg(config, sets, seed)
+    cfg = shared.cfg()
     with RichProgress() as progress:
         result = run_demo(out_dir, cfg, samples=samples, simulate_trials=simulate, progress=progress)
     write_effective_config(cfg, out_dir)
@@ -257,6 +234,7 @@ def _parse_pose(text: str) -> tuple[float, float, float]:
     return x, y, yaw
 
 
+@shared_options("scan_topic", "odom_topic", "base_frame", "force", "seed", "config", "sets")
 def detect_cmd(
     bag: Annotated[Path, typer.Argument(help="A recorded run (scans + odometry).")],
     map_yaml: Annotated[Path, typer.Option("--map", help="Saved map (map_server YAML).")],
@@ -276,24 +254,12 @@ def detect_cmd(
         str | None,
         typer.Option(help="True kidnap times (s from bag start), comma-separated, to score detection."),
     ] = None,
-    scan_topic: ScanTopicOpt = None,
-    odom_topic: OdomTopicOpt = None,
-    base_frame: BaseFrameOpt = None,
-    force: ForceOpt = False,
-    seed: SeedOpt = None,
-    config: ConfigOpt = None,
-    sets: SetOpt = None,
+    *,
+    shared: Shared,
 ) -> None:
     from vprtool.pipeline.detect import detect
 
-    cfg = load_cfg(
-        config,
-        sets,
-        seed,
-        detect__detector=detector,
-        detect__threshold=threshold,
-        **role_flags(scan_topic, odom_topic, None, base_frame),
-    )
+    cfg = shared.cfg(detect__detector=detector, detect__threshold=threshold)
     times = None
     if truth is not None:
         try:
@@ -310,7 +276,7 @@ def detect_cmd(
             initial_pose=pose,
             progress=progress,
             true_kidnap_times_s=times,
-            overwrite=force,
+            overwrite=shared.force,
         )
     table = Table(
         "event",

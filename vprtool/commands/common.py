@@ -5,10 +5,15 @@ flags), the effective config from those flags, and the progress display.
 
 from __future__ import annotations
 
+import functools
+import inspect
 import sys
 import time
+import typing
+from collections.abc import Callable
+from dataclasses import dataclass
 from datetime import datetime, timezone
-from typing import Annotated, Any
+from typing import Annotated, Any, TypeVar
 
 import typer
 from rich.console import Console
@@ -24,11 +29,13 @@ __all__ = [
     "ScanTopicOpt",
     "SeedOpt",
     "SetOpt",
+    "Shared",
     "err",
     "fmt_time",
     "load_cfg",
     "out",
     "role_flags",
+    "shared_options",
 ]
 
 # Piped output gets 120 columns rather than rich's 80, so tables and topic names stay whole.
@@ -138,3 +145,67 @@ class RichProgress:
 def fmt_time(t_ns: int) -> str:
     """Bag time (ns since the epoch) as an ISO-8601 UTC string with milliseconds."""
     return datetime.fromtimestamp(t_ns * 1e-9, tz=timezone.utc).isoformat(timespec="milliseconds")
+
+
+@dataclass(frozen=True)
+class Shared:
+    """The shared trailing options a command was given (None / False: not given), as
+    :func:`shared_options` hands them to the command."""
+
+    scan_topic: str | None = None
+    odom_topic: str | None = None
+    image_topic: str | None = None
+    base_frame: str | None = None
+    force: bool = False
+    seed: int | None = None
+    config: str | None = None
+    sets: list[str] | None = None
+
+    def cfg(self, **flags: Any) -> Any:
+        """The effective config (:func:`load_cfg`) with the role flags given, then ``flags`` (which win)."""
+        roles = role_flags(self.scan_topic, self.odom_topic, self.image_topic, self.base_frame)
+        return load_cfg(self.config, self.sets, self.seed, **(roles | flags))
+
+
+#: The shared trailing options: name → (annotated type, default), in --help order.
+_SHARED: dict[str, tuple[Any, Any]] = {
+    "scan_topic": (ScanTopicOpt, None),
+    "odom_topic": (OdomTopicOpt, None),
+    "image_topic": (ImageTopicOpt, None),
+    "base_frame": (BaseFrameOpt, None),
+    "force": (ForceOpt, False),
+    "seed": (SeedOpt, None),
+    "config": (ConfigOpt, None),
+    "sets": (SetOpt, None),
+}
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def shared_options(*names: str) -> Callable[[F], F]:
+    """Give a command the shared options ``names`` (keys of ``_SHARED``) after its own, with
+    the same flag and help everywhere; the command takes them as one ``shared:`` :class:`Shared`
+    parameter instead of declaring each."""
+
+    def decorate(fn: F) -> F:
+        hints = typing.get_type_hints(fn, include_extras=True)
+        sig = inspect.signature(fn)
+        own = [p.replace(annotation=hints[p.name]) for p in sig.parameters.values() if p.name != "shared"]
+        extra = [
+            inspect.Parameter(
+                n, inspect.Parameter.KEYWORD_ONLY, default=_SHARED[n][1], annotation=_SHARED[n][0]
+            )
+            for n in names
+        ]
+
+        @functools.wraps(fn)
+        def command(*args: Any, **kwargs: Any) -> Any:
+            given = {n: kwargs.pop(n) for n in names}
+            return fn(*args, shared=Shared(**given), **kwargs)
+
+        params = own + extra
+        command.__signature__ = sig.replace(parameters=params, return_annotation=None)  # type: ignore[attr-defined]
+        command.__annotations__ = {p.name: p.annotation for p in params} | {"return": None}
+        return command  # type: ignore[return-value]
+
+    return decorate

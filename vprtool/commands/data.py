@@ -11,18 +11,18 @@ import typer
 from rich.table import Table
 
 from vprtool.commands.common import (
-    ConfigOpt,
     ForceOpt,
     RichProgress,
     SeedOpt,
-    SetOpt,
-    load_cfg,
+    Shared,
     out,
+    shared_options,
 )
 from vprtool.errors import ConfigError
 
 
 # --- sim ----------------------------------------------------------------------------------
+@shared_options("force", "seed", "config", "sets")
 def sim_cmd(
     out_dir: Annotated[Path, typer.Argument(help="Output folder (must not exist, or be empty).")],
     world: Annotated[
@@ -47,14 +47,12 @@ def sim_cmd(
             "is carried elsewhere, stands, spins: for detect → relocalize --after-event)."
         ),
     ] = "trials",
-    force: ForceOpt = False,
-    seed: SeedOpt = None,
-    config: ConfigOpt = None,
-    sets: SetOpt = None,
+    *,
+    shared: Shared,
 ) -> None:
     from vprtool.pipeline.sim import simulate
 
-    cfg = load_cfg(config, sets, seed)
+    cfg = shared.cfg()
     sc = cfg.sim
     if world is not None:
         sc.world = world
@@ -78,7 +76,13 @@ def sim_cmd(
         sc.image_width, sc.image_height = w, h
     with RichProgress() as progress:
         result = simulate(
-            out_dir, sc, cfg.seed, progress=progress, scenario=scenario, full_config=cfg, overwrite=force
+            out_dir,
+            sc,
+            cfg.seed,
+            progress=progress,
+            scenario=scenario,
+            full_config=cfg,
+            overwrite=shared.force,
         )
     out.print(f"wrote {out_dir} ({result.summary()})")
     out.print(f"manifest: {out_dir / 'manifest.json'}")

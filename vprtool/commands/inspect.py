@@ -11,35 +11,26 @@ import typer
 from rich.table import Table
 
 from vprtool.commands.common import (
-    BaseFrameOpt,
-    ConfigOpt,
-    ForceOpt,
-    ImageTopicOpt,
-    OdomTopicOpt,
-    ScanTopicOpt,
-    SetOpt,
+    Shared,
     fmt_time,
     load_cfg,
     out,
-    role_flags,
+    shared_options,
 )
 
 
 # --- bag / map info -------------------------------------------------------------------------
+@shared_options("scan_topic", "odom_topic", "image_topic", "base_frame", "config", "sets")
 def bag_info(
     bag: Annotated[Path, typer.Argument(help="ROS 1 .bag, ROS 2 bag folder, or .mcap file.")],
-    scan_topic: ScanTopicOpt = None,
-    odom_topic: OdomTopicOpt = None,
-    image_topic: ImageTopicOpt = None,
-    base_frame: BaseFrameOpt = None,
-    config: ConfigOpt = None,
-    sets: SetOpt = None,
+    *,
+    shared: Shared,
 ) -> None:
     """Storage format, duration, per-topic type/count/rate, the TF tree and each role's topic/frame."""
     from vprtool.io.bags import open_bag
     from vprtool.io.roles import describe_roles
 
-    cfg = load_cfg(config, sets, **role_flags(scan_topic, odom_topic, image_topic, base_frame))
+    cfg = shared.cfg()
     with open_bag(bag) as reader:
         info = reader.info()
         roles = describe_roles(reader, cfg)
@@ -56,20 +47,17 @@ def bag_info(
         out.print(line, markup=False, soft_wrap=True)
 
 
+@shared_options("scan_topic", "odom_topic", "image_topic", "base_frame", "config", "sets")
 def check_cmd(
     bag: Annotated[Path, typer.Argument(help="ROS 1 .bag, ROS 2 bag folder, or .mcap file.")],
     map_yaml: Annotated[Path | None, typer.Option("--map", help="Saved map (map_server YAML).")] = None,
     db: Annotated[Path | None, typer.Option("--db", help="Image database folder from build-db.")] = None,
-    scan_topic: ScanTopicOpt = None,
-    odom_topic: OdomTopicOpt = None,
-    image_topic: ImageTopicOpt = None,
-    base_frame: BaseFrameOpt = None,
-    config: ConfigOpt = None,
-    sets: SetOpt = None,
+    *,
+    shared: Shared,
 ) -> None:
     from vprtool.pipeline.check import COMMANDS, check
 
-    cfg = load_cfg(config, sets, **role_flags(scan_topic, odom_topic, image_topic, base_frame))
+    cfg = shared.cfg()
     res = check(bag, cfg, map_yaml, db)
     table = Table("item", "value", show_header=False)
     for k, v in res.info:
@@ -114,16 +102,18 @@ def db_info_cmd(db: Annotated[Path, typer.Argument(help="Database folder written
     out.print(table)
 
 
+@shared_options("force")
 def db_sparsify_cmd(
     db: Annotated[Path, typer.Argument(help="Database folder.")],
     out_dir: Annotated[Path, typer.Option("--out", "-o", help="New database folder.")],
     min_dist: Annotated[float, typer.Option(help="Keep when moved at least this far (m).")] = 0.15,
     min_yaw_deg: Annotated[float, typer.Option(help="Or turned at least this much (deg).")] = 10.0,
-    force: ForceOpt = False,
+    *,
+    shared: Shared,
 ) -> None:
     from vprtool.io.database import sparsify_database
 
-    r = sparsify_database(db, out_dir, min_dist=min_dist, min_yaw_deg=min_yaw_deg, force=force)
+    r = sparsify_database(db, out_dir, min_dist=min_dist, min_yaw_deg=min_yaw_deg, force=shared.force)
     out.print(f"kept {r.n_out} of {r.n_in} images (≥ {r.min_dist:g} m or ≥ {r.min_yaw_deg:g} deg) → {r.dst}")
 
 
