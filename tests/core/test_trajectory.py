@@ -23,3 +23,16 @@ def test_interpolation_and_range() -> None:
 def test_rejects_decreasing_time() -> None:
     with pytest.raises(ValueError):
         Trajectory(np.array([0, 2, 1]), np.zeros((3, 3)))
+
+
+def test_interpolation_is_exact_at_epoch_nanoseconds() -> None:
+    # 1.7e18 ns is beyond float64's exact integers (steps of 256 ns): the fraction must come
+    # from integer differences, as the odometry track's does (one shared implementation)
+    import numpy as np
+
+    from vprtool.core.trajectory import Trajectory
+
+    t0 = 1_700_000_000_000_000_001
+    traj = Trajectory(np.array([t0, t0 + 100]), np.array([[0.0, 0.0, 0.0], [1.0, 2.0, 0.5]]))
+    p = traj.interpolate([t0 + 25, t0 + 50])
+    np.testing.assert_allclose(p, [[0.25, 0.5, 0.125], [0.5, 1.0, 0.25]], atol=1e-12)

@@ -14,8 +14,42 @@ class TrajectoryRangeError(ValueError):
     """A time lies outside the trajectory by more than the allowed tolerance."""
 
 
+class StampedPoses:
+    """Poses ``(x, y, yaw)`` (metres, radians) at sorted times ``t_ns`` (int64 ns): what a
+    ground-truth trajectory and an odometry track share (length, time span, interpolation).
+    Subclasses (dataclasses) hold the two arrays."""
+
+    t_ns: NDArray[np.int64]
+    poses: NDArray[np.float64]
+
+    def __len__(self) -> int:
+        return int(self.t_ns.size)
+
+    @property
+    def start_ns(self) -> int:
+        return int(self.t_ns[0])
+
+    @property
+    def end_ns(self) -> int:
+        return int(self.t_ns[-1])
+
+    def _interp(self, t: NDArray[np.int64]) -> NDArray[np.float64]:
+        """Poses at ``t`` (clamped to the span): linear in x, y, shortest arc in yaw."""
+        if self.t_ns.size == 1:
+            return np.repeat(self.poses, t.size, axis=0)
+        tc = np.clip(t, self.t_ns[0], self.t_ns[-1])
+        i = np.clip(np.searchsorted(self.t_ns, tc, side="right") - 1, 0, self.t_ns.size - 2)
+        t0, t1 = self.t_ns[i], self.t_ns[i + 1]
+        # integer differences first: epoch nanoseconds exceed float64's exact integer range
+        f = (tc - t0).astype(np.float64) / (t1 - t0).astype(np.float64)
+        p0, p1 = self.poses[i], self.poses[i + 1]
+        xy = p0[:, :2] + f[:, None] * (p1[:, :2] - p0[:, :2])
+        yaw = wrap_angle(p0[:, 2] + f * angle_diff(p1[:, 2], p0[:, 2]))
+        return np.column_stack([xy, yaw])
+
+
 @dataclass
-class Trajectory:
+class Trajectory(StampedPoses):
     """Poses ``(x, y, yaw)`` (metres, radians) at strictly increasing times ``t_ns`` (int64 ns)."""
 
     t_ns: NDArray[np.int64]
@@ -29,17 +63,6 @@ class Trajectory:
             raise ValueError("t_ns and poses must have the same length")
         if self.t_ns.size > 1 and np.any(np.diff(self.t_ns) <= 0):
             raise ValueError("trajectory times must be strictly increasing")
-
-    def __len__(self) -> int:
-        return int(self.t_ns.size)
-
-    @property
-    def start_ns(self) -> int:
-        return int(self.t_ns[0])
-
-    @property
-    def end_ns(self) -> int:
-        return int(self.t_ns[-1])
 
     def interpolate(self, t_ns: ArrayLike, tolerance_ns: int = 0) -> NDArray[np.float64]:
         """Poses at the given times: linear in x, y, shortest arc in yaw.
@@ -58,15 +81,4 @@ class Trajectory:
                 f"time {tb * 1e-9:.3f} s is outside the trajectory "
                 f"[{self.start_ns * 1e-9:.3f}, {self.end_ns * 1e-9:.3f}] s"
             )
-        if len(self) == 1:
-            return np.repeat(self.poses, t.size, axis=0)
-        tc = np.clip(t, self.start_ns, self.end_ns)
-        i = np.clip(np.searchsorted(self.t_ns, tc, side="right") - 1, 0, len(self) - 2)
-        t0 = self.t_ns[i].astype(np.float64)
-        t1 = self.t_ns[i + 1].astype(np.float64)
-        f = (tc.astype(np.float64) - t0) / (t1 - t0)
-        p0 = self.poses[i]
-        p1 = self.poses[i + 1]
-        xy = p0[:, :2] + f[:, None] * (p1[:, :2] - p0[:, :2])
-        yaw = wrap_angle(p0[:, 2] + f * angle_diff(p1[:, 2], p0[:, 2]))
-        return np.column_stack([xy, yaw])
+        return self._interp(t)

@@ -26,8 +26,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from vprtool.core.geometry import angle_diff, wrap_angle
 from vprtool.core.tf import TfBuffer
+from vprtool.core.trajectory import StampedPoses
 from vprtool.core.types import LaserScan
 from vprtool.errors import BagError, ConfigError, TfError
 from vprtool.io.bag_types import TF_TYPES, fill_scan_timing
@@ -55,7 +55,7 @@ def message_time(t_rec: int, msg: Any, time_source: str) -> int:
 
 
 @dataclass
-class OdomTrack:
+class OdomTrack(StampedPoses):
     """Base poses ``(n, 3)`` in the odom frame at strictly increasing ``t_ns`` (int64 ns).
 
     ``source``: e.g. ``"topic /odom"`` or ``"TF odom→base_footprint"``. ``out_of_order``:
@@ -71,17 +71,6 @@ class OdomTrack:
     out_of_order: int = 0
     duplicates: int = 0
     tolerance_ns: int = ODOM_TOLERANCE_NS
-
-    def __len__(self) -> int:
-        return int(self.t_ns.size)
-
-    @property
-    def start_ns(self) -> int:
-        return int(self.t_ns[0])
-
-    @property
-    def end_ns(self) -> int:
-        return int(self.t_ns[-1])
 
     def covered(self, t_ns: ArrayLike) -> NDArray[np.bool_]:
         """Mask: which times have a sample within the tolerance (see the module docstring)."""
@@ -113,19 +102,6 @@ class OdomTrack:
             return None
         out: NDArray[np.float64] = self._interp(np.array([int(t_ns)], dtype=np.int64))[0]
         return out
-
-    def _interp(self, t: NDArray[np.int64]) -> NDArray[np.float64]:
-        if self.t_ns.size == 1:
-            return np.repeat(self.poses, t.size, axis=0)
-        tc = np.clip(t, self.t_ns[0], self.t_ns[-1])
-        i = np.clip(np.searchsorted(self.t_ns, tc, side="right") - 1, 0, self.t_ns.size - 2)
-        t0, t1 = self.t_ns[i], self.t_ns[i + 1]
-        # integer differences first: epoch nanoseconds exceed float64's exact integer range
-        f = (tc - t0).astype(np.float64) / (t1 - t0).astype(np.float64)
-        p0, p1 = self.poses[i], self.poses[i + 1]
-        xy = p0[:, :2] + f[:, None] * (p1[:, :2] - p0[:, :2])
-        yaw = wrap_angle(p0[:, 2] + f * angle_diff(p1[:, 2], p0[:, 2]))
-        return np.column_stack([xy, yaw])
 
     def report(self) -> str:
         """One line about clock problems, ``""`` when there were none."""

@@ -12,7 +12,6 @@ images it gave clearly better recall than the TF-Lite style (x - 127) / 128.
 from __future__ import annotations
 
 import os
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -21,16 +20,12 @@ from torch import nn
 
 from vprtool.errors import ModelError
 from vprtool.models.embed import (
-    RANDOM_SEED,
-    RANDOM_WEIGHTS,
     Preprocessing,
-    TorchBackbone,
+    PretrainedBackbone,
     fold_conv_bn,
-    resolve_device,
-    seeded_random_net,
     sha256_file,
 )
-from vprtool.models.pooling import DEFAULT_GEM_P, GlobalPool, pooling_description
+from vprtool.models.pooling import GlobalPool
 from vprtool.models.resnet import load_checked_weights
 
 _HINT = (
@@ -125,7 +120,7 @@ def optimize_efficientnet(net: nn.Module) -> nn.Module:
     return net
 
 
-class EfficientNetLite0(TorchBackbone):
+class EfficientNetLite0(PretrainedBackbone):
     """``efficientnet-lite0``: ImageNet EfficientNet-Lite0, global average pool → 1280-D.
 
     ``optimize`` (default) applies :func:`optimize_efficientnet` and runs channels-last;
@@ -137,35 +132,25 @@ class EfficientNetLite0(TorchBackbone):
     dim = 1280
     preprocessing = Preprocessing(input_size=(224, 224))
 
-    def __init__(
-        self,
-        weights: str | os.PathLike[str] | None = None,
-        device: str = "auto",
-        optimize: bool = True,
-        pooling: str = "gap",
-        gem_p: float = DEFAULT_GEM_P,
-    ) -> None:
-        dev = resolve_device(device)
-        pool = GlobalPool(pooling, gem_p)
-        self.preprocessing = replace(self.preprocessing, pooling=pooling_description(pooling, gem_p))
-        if weights is not None and str(weights) == RANDOM_WEIGHTS:
-            net = seeded_random_net(_build)
-            self.weights_sha256 = f"random-seed{RANDOM_SEED}"
-            self.weights_source = RANDOM_WEIGHTS
+    build = staticmethod(_build)
+
+    def load(self, weights: str | os.PathLike[str] | None) -> tuple[nn.Module, Path, str, str]:
+        """The packaged ImageNet weights (``weights`` None) or a weights file, checked."""
+        if weights is None:
+            path, source = packaged_weights(), "package"
         else:
-            if weights is None:
-                path, source = packaged_weights(), "package"
-            else:
-                path, source = Path(weights).expanduser(), "file"
-                if not path.is_file():
-                    raise ModelError(
-                        f"weights file {path} does not exist; leave --weights out to use the packaged "
-                        "EfficientNet-Lite0 ImageNet weights"
-                    )
-            net = _build()
-            load_checked_weights(net, path, "EfficientNet-Lite0", "_fc.")
-            self.weights_sha256 = sha256_file(path)
-            self.weights_source = f"{source}:{path}"
+            path, source = Path(weights).expanduser(), "file"
+            if not path.is_file():
+                raise ModelError(
+                    f"weights file {path} does not exist; leave --weights out to use the packaged "
+                    "EfficientNet-Lite0 ImageNet weights"
+                )
+        net = _build()
+        load_checked_weights(net, path, "EfficientNet-Lite0", "_fc.")
+        return net, path, source, sha256_file(path)
+
+    def head(self, net: nn.Module, pooling: str, gem_p: float, optimize: bool) -> nn.Module:
+        """The head conv's 1280 channels, pooled (after :func:`optimize_efficientnet`)."""
         if optimize:
             optimize_efficientnet(net)
-        super().__init__(_PooledFeatures(net, pool), dev, channels_last=optimize)
+        return _PooledFeatures(net, GlobalPool(pooling, gem_p))

@@ -22,9 +22,10 @@ module (see ``benchmarks/bench_embed.py``). ``optimize=False`` keeps the plain m
 from __future__ import annotations
 
 import hashlib
+import os
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -36,6 +37,7 @@ from torch import nn
 from torch.nn.utils.fusion import fuse_conv_bn_eval
 
 from vprtool.errors import ModelError
+from vprtool.models.pooling import DEFAULT_GEM_P, check_pooling, pooling_description
 
 IMAGENET_MEAN_RGB = (0.485 * 255.0, 0.456 * 255.0, 0.406 * 255.0)
 IMAGENET_STD_RGB = (0.229 * 255.0, 0.224 * 255.0, 0.225 * 255.0)
@@ -150,18 +152,43 @@ def _deterministic(device: torch.device) -> Iterator[None]:
         torch.use_deterministic_algorithms(prev, warn_only=prev_warn)
 
 
-class TorchBackbone:
-    """Shared implementation of the :class:`vprtool.models.base.Backbone` protocol.
-
-    Subclasses set ``name``, ``dim``, ``preprocessing`` and build ``self.net``, a module mapping a
-    normalised float batch ``(B, 3, H, W)`` to pooled descriptors ``(B, dim)``.
-    """
+class BackboneIdentity:
+    """What names a backbone's descriptors, whatever runtime computes them: name, dim,
+    preprocessing and weights hash/source (a database built with one runtime is searched with
+    another), and the ``runtime`` that runs it."""
 
     name: str = ""
     dim: int = 0
     preprocessing: Preprocessing
     weights_sha256: str = ""
     weights_source: str = ""
+    runtime: str = ""
+
+    @property
+    def input_size(self) -> tuple[int, int]:
+        """(height, width) in pixels the network sees."""
+        return self.preprocessing.input_size
+
+    def describe(self) -> dict[str, Any]:
+        """What goes into a database's ``meta.json`` about this backbone (and its runtime)."""
+        return {
+            "backbone": self.name,
+            "dim": self.dim,
+            "weights_sha256": self.weights_sha256,
+            "weights_source": self.weights_source,
+            "preprocessing": self.preprocessing.to_dict(),
+            "runtime": self.runtime,
+        }
+
+
+class TorchBackbone(BackboneIdentity):
+    """Shared implementation of the :class:`vprtool.models.base.Backbone` protocol.
+
+    Subclasses set ``name``, ``dim``, ``preprocessing`` and build ``self.net``, a module mapping a
+    normalised float batch ``(B, 3, H, W)`` to pooled descriptors ``(B, dim)``.
+    """
+
+    runtime = "torch"
 
     def __init__(self, net: torch.nn.Module, device: torch.device, channels_last: bool = True) -> None:
         self.device = device
@@ -174,22 +201,6 @@ class TorchBackbone:
         # (x - mean) / std as one multiply-add: x * scale + shift.
         self._scale = (1.0 / std).view(1, 3, 1, 1)
         self._shift = (-mean / std).view(1, 3, 1, 1)
-
-    @property
-    def input_size(self) -> tuple[int, int]:
-        """(height, width) in pixels the network sees."""
-        return self.preprocessing.input_size
-
-    def describe(self) -> dict[str, Any]:
-        """What goes into a database's ``meta.json`` about this backbone."""
-        return {
-            "backbone": self.name,
-            "dim": self.dim,
-            "weights_sha256": self.weights_sha256,
-            "weights_source": self.weights_source,
-            "preprocessing": self.preprocessing.to_dict(),
-            "runtime": "torch",
-        }
 
     def to_tensor(self, batch_uint8: NDArray[np.uint8]) -> torch.Tensor:
         """``(B, H, W, 3)`` uint8 at input size → normalised float32 ``(B, 3, H, W)`` on the device."""
@@ -226,6 +237,53 @@ class TorchBackbone:
         with torch.inference_mode(), _deterministic(self.device):
             fm = self.net.features(self.to_tensor(batch))  # type: ignore[operator]
         return np.ascontiguousarray(fm.float().cpu().numpy(), dtype=np.float32)
+
+
+class PretrainedBackbone(TorchBackbone):
+    """A :class:`TorchBackbone` built from checked ImageNet weights, or a seeded random net.
+
+    ``weights``: None (the subclass's default source), a weights file, or
+    :data:`RANDOM_WEIGHTS` (a seeded random net: a baseline for what training adds).
+    ``device``: auto | cpu | cuda. ``optimize`` (default) lets the subclass fold/rewrite the
+    module for inference and run channels-last. ``pooling``: ``gap`` | ``gem`` (exponent
+    ``gem_p``). Subclasses give :meth:`build` (a fresh network), :meth:`load` (the checked
+    weights: network, file, source, SHA-256) and :meth:`head` (network → pooled descriptors).
+    """
+
+    def __init__(
+        self,
+        weights: str | os.PathLike[str] | None = None,
+        device: str = "auto",
+        optimize: bool = True,
+        pooling: str = "gap",
+        gem_p: float = DEFAULT_GEM_P,
+    ) -> None:
+        dev = resolve_device(device)
+        check_pooling(pooling, gem_p)
+        self.preprocessing = replace(self.preprocessing, pooling=pooling_description(pooling, gem_p))
+        if weights is not None and str(weights) == RANDOM_WEIGHTS:
+            net = seeded_random_net(self.build)
+            self.weights_sha256 = f"random-seed{RANDOM_SEED}"
+            self.weights_source = RANDOM_WEIGHTS
+        else:
+            net, path, source, sha = self.load(weights)
+            self.weights_sha256 = sha
+            self.weights_source = f"{source}:{path}"
+        super().__init__(self.head(net, pooling, gem_p, optimize), dev, channels_last=optimize)
+
+    @staticmethod
+    def build() -> torch.nn.Module:
+        """A fresh network with random weights (the architecture)."""
+        raise NotImplementedError
+
+    def load(self, weights: str | os.PathLike[str] | None) -> tuple[torch.nn.Module, Path, str, str]:
+        """The network with the checked weights ``weights`` (None: the default source), the
+        weights file, where it came from and its SHA-256; ModelError when they do not fit."""
+        raise NotImplementedError
+
+    def head(self, net: torch.nn.Module, pooling: str, gem_p: float, optimize: bool) -> torch.nn.Module:
+        """``net`` as a module from a normalised batch to pooled descriptors ``(B, dim)``."""
+        raise NotImplementedError
 
 
 def iter_batches(items: Iterable[Any], batch_size: int) -> Iterator[list[Any]]:

@@ -20,7 +20,6 @@ import os
 import urllib.error
 import urllib.request
 from collections.abc import Mapping
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -29,16 +28,12 @@ from torch import nn
 
 from vprtool.errors import ModelError
 from vprtool.models.embed import (
-    RANDOM_SEED,
-    RANDOM_WEIGHTS,
     Preprocessing,
-    TorchBackbone,
+    PretrainedBackbone,
     fold_conv_bn,
-    resolve_device,
-    seeded_random_net,
     sha256_file,
 )
-from vprtool.models.pooling import DEFAULT_GEM_P, GlobalPool, check_pooling, pooling_description
+from vprtool.models.pooling import GlobalPool
 
 # IMAGENET1K_V1 is what ``pretrained=True`` gave (the thesis era); V2 is torchvision's newer default.
 RESNET50_URLS = {
@@ -291,7 +286,7 @@ def optimize_resnet(net: ResNet50Net) -> ResNet50Net:
     return net
 
 
-class ResNet50(TorchBackbone):
+class ResNet50(PretrainedBackbone):
     """``resnet50``: torchvision ResNet-50, classifier removed, global average pool → 2048-D.
 
     ``optimize`` (default) folds BatchNorm into the convolutions and runs channels-last;
@@ -303,36 +298,27 @@ class ResNet50(TorchBackbone):
     dim = 2048
     preprocessing = Preprocessing(input_size=(224, 224))
 
-    def __init__(
-        self,
-        weights: str | os.PathLike[str] | None = None,
-        device: str = "auto",
-        optimize: bool = True,
-        pooling: str = "gap",
-        gem_p: float = DEFAULT_GEM_P,
-    ) -> None:
-        dev = resolve_device(device)
-        check_pooling(pooling, gem_p)
-        self.preprocessing = replace(self.preprocessing, pooling=pooling_description(pooling, gem_p))
-        if weights is not None and str(weights) == RANDOM_WEIGHTS:
-            net = seeded_random_net(ResNet50Net)
-            self.weights_sha256 = f"random-seed{RANDOM_SEED}"
-            self.weights_source = RANDOM_WEIGHTS
-        else:
-            path, source = resolve_resnet50_weights(weights)
-            sha = sha256_file(path)
-            prefix = path.stem.rsplit("-", 1)[-1]
-            if source == "hub-cache" and path.name in RESNET50_URLS and not sha.startswith(prefix):
-                raise ModelError(
-                    f"cached weights {path} are corrupt (SHA-256 does not start with {prefix}); delete the file and retry"
-                )
-            net = ResNet50Net()
-            load_checked_weights(net, path, "torchvision ResNet-50", "fc.")
-            self.weights_sha256 = sha
-            self.weights_source = f"{source}:{path}"
-        net.fc = nn.Identity()  # classifier removed: forward gives the pooled 2048-D vector
+    build = staticmethod(ResNet50Net)
+
+    def load(self, weights: str | os.PathLike[str] | None) -> tuple[nn.Module, Path, str, str]:
+        """torchvision's ImageNet weights (``weights`` None: hub cache or download) or a file, checked."""
+        path, source = resolve_resnet50_weights(weights)
+        sha = sha256_file(path)
+        prefix = path.stem.rsplit("-", 1)[-1]
+        if source == "hub-cache" and path.name in RESNET50_URLS and not sha.startswith(prefix):
+            raise ModelError(
+                f"cached weights {path} are corrupt (SHA-256 does not start with {prefix}); delete the file and retry"
+            )
+        net = ResNet50Net()
+        load_checked_weights(net, path, "torchvision ResNet-50", "fc.")
+        return net, path, source, sha
+
+    def head(self, net: nn.Module, pooling: str, gem_p: float, optimize: bool) -> nn.Module:
+        """The network without its classifier: forward gives the pooled 2048-D vector."""
+        assert isinstance(net, ResNet50Net)
+        net.fc = nn.Identity()
         if pooling == "gem":
             net.avgpool = GlobalPool(pooling, gem_p)  # type: ignore[assignment]
         if optimize:
             optimize_resnet(net)
-        super().__init__(net, dev, channels_last=optimize)
+        return net

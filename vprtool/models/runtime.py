@@ -41,7 +41,7 @@ from numpy.typing import NDArray
 from torch import nn
 
 from vprtool.errors import ModelError
-from vprtool.models.embed import Preprocessing, TorchBackbone, resize_batch
+from vprtool.models.embed import BackboneIdentity, Preprocessing, TorchBackbone, resize_batch
 
 RUNTIMES: tuple[str, ...] = ("torch", "onnx", "openvino")
 CACHE_ENV = "VPRTOOL_CACHE_DIR"
@@ -151,14 +151,12 @@ def export_onnx(bb: TorchBackbone, root: Path | None = None) -> Path:
     return path
 
 
-class CompiledBackbone(abc.ABC):
+class CompiledBackbone(BackboneIdentity, abc.ABC):
     """A backbone whose forward pass runs in a compiled runtime (protocol of ``base.Backbone``).
 
     Keeps the torch backbone's identity (name, dim, preprocessing, weights hash/source), so a
     database built with one runtime is searched with another.
     """
-
-    runtime = ""
 
     def __init__(self, bb: TorchBackbone) -> None:
         self.name = bb.name
@@ -167,22 +165,6 @@ class CompiledBackbone(abc.ABC):
         self.weights_sha256 = bb.weights_sha256
         self.weights_source = bb.weights_source
         self.threads = runtime_threads()
-
-    @property
-    def input_size(self) -> tuple[int, int]:
-        """(height, width) in pixels the network sees."""
-        return self.preprocessing.input_size
-
-    def describe(self) -> dict[str, Any]:
-        """What goes into a database's ``meta.json`` about this backbone (plus the runtime)."""
-        return {
-            "backbone": self.name,
-            "dim": self.dim,
-            "weights_sha256": self.weights_sha256,
-            "weights_source": self.weights_source,
-            "preprocessing": self.preprocessing.to_dict(),
-            "runtime": self.runtime,
-        }
 
     @abc.abstractmethod
     def forward_uint8(self, batch: NDArray[np.uint8]) -> NDArray[np.float32]:
