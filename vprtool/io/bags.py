@@ -16,13 +16,14 @@ from __future__ import annotations
 import os
 import shutil
 import tempfile
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from types import TracebackType
 from typing import Any, Literal
 
 from vprtool.core.tf import TfBuffer
+from vprtool.core.types import Transform
 from vprtool.errors import BagError, TfError
 from vprtool.io import bag_types as bt
 from vprtool.io.bag_types import (
@@ -478,12 +479,17 @@ class BagReader:
             self.corrupt_images += 1
         return img
 
-    def read_tf(self, tolerance_ns: int = 0, topics: Iterable[str] | None = None) -> TfBuffer:
+    def read_tf(
+        self,
+        tolerance_ns: int = 0,
+        topics: Iterable[str] | None = None,
+        on_add: Callable[[Transform], None] | None = None,
+    ) -> TfBuffer:
         """Fill a :class:`TfBuffer` from the bag's TF topics (streamed).
 
         Default topics: every TFMessage topic; those named ``.../tf_static`` are static.
         Transforms from a frame to itself or with an empty frame name are skipped, as tf2
-        rejects them.
+        rejects them. ``on_add`` sees every transform the buffer took (its stamps, its flip).
         """
         names = self.topics_of_type(*TF_TYPES) if topics is None else list(topics)
         buf = TfBuffer(tolerance_ns=tolerance_ns)
@@ -494,6 +500,8 @@ class BagReader:
                     buf.add(tf, static=static)
                 except TfError:
                     continue
+                if on_add is not None:
+                    on_add(tf)
         return buf
 
 

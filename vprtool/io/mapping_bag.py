@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from vprtool.config import Config
 from vprtool.core.geometry import interpolate_pose
-from vprtool.core.tf import TfBuffer
+from vprtool.core.types import Transform
 from vprtool.errors import BagError, DatabaseError, TfError
 from vprtool.io.bags import ODOM_TYPES, POSE_TYPES, TF_TYPES, BagReader
 from vprtool.io.mounts import MountTf, camera_yaw, mount_tf_from_bag
@@ -65,18 +65,14 @@ class TfPoses:
             )
         # One pass builds the buffer (as BagReader.read_tf does) and keeps every edge's stamps,
         # so that an image in a gap of the TF stream is skipped rather than interpolated across.
-        self.buf = TfBuffer(tolerance_ns=tol_ns)
         stamps: dict[frozenset[str], list[int]] = {}
-        for topic, _, tfs in bag.messages(topics):
-            static = topic.rstrip("/").endswith("tf_static")
-            for tf in tfs:
-                try:
-                    self.buf.add(tf, static=static)
-                except TfError:
-                    continue
-                stamps.setdefault(frozenset((tf.parent.lstrip("/"), tf.child.lstrip("/"))), []).append(
-                    int(tf.t_ns)
-                )
+
+        def keep(tf: Transform) -> None:
+            stamps.setdefault(frozenset((tf.parent.lstrip("/"), tf.child.lstrip("/"))), []).append(
+                int(tf.t_ns)
+            )
+
+        self.buf = bag.read_tf(tol_ns, topics, on_add=keep)
         edges = {frozenset((p, c)): st for p, c, st, _ in self.buf.edges()}
         path = self._path(edges)
         self.dynamic = [

@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from vprtool.core.tf import TfBuffer
-from vprtool.core.types import LaserScan
+from vprtool.core.types import LaserScan, Transform
 from vprtool.errors import ConfigError, TfError
 
 
@@ -160,19 +160,12 @@ def mount_tf_from_bag(bag: object, tolerance_ns: int = 500_000_000) -> MountTf:
 
     ``tolerance_ns``: how far a scan stamp may lie outside a dynamic mount's TF coverage.
     """
-    from vprtool.io.bag_types import TF_TYPES
-
-    buf = TfBuffer(tolerance_ns=tolerance_ns)
     flips: dict[tuple[str, str], bool] = {}
-    names = bag.topics_of_type(*TF_TYPES)  # type: ignore[attr-defined]
-    for topic, _, tfs in bag.messages(names):  # type: ignore[attr-defined]
-        static = topic.rstrip("/").endswith("tf_static")
-        for tf in tfs:
-            try:
-                buf.add(tf, static=static)
-            except TfError:
-                continue
-            flips.setdefault((tf.parent.lstrip("/"), tf.child.lstrip("/")), bool(tf.flipped))
+
+    def flip(tf: Transform) -> None:
+        flips.setdefault((tf.parent.lstrip("/"), tf.child.lstrip("/")), bool(tf.flipped))
+
+    buf = bag.read_tf(tolerance_ns, on_add=flip)  # type: ignore[attr-defined]
     return MountTf(buf, flips)
 
 
