@@ -54,20 +54,11 @@ def sim_cmd(
 
     cfg = shared.cfg()
     sc = cfg.sim
-    if world is not None:
-        sc.world = world
-    if trials is not None:
-        sc.trials = trials
-    if env is not None:
-        sc.env = env
-    if fmt is not None:
-        sc.format = fmt
-    if camera_rate is not None:
-        sc.camera_rate_hz = camera_rate
-    if gt_format is not None:
-        sc.gt_format = gt_format
-    if profile is not None:
-        sc.profile = profile
+    given = {"world": world, "trials": trials, "env": env, "format": fmt, "camera_rate_hz": camera_rate}
+    given |= {"gt_format": gt_format, "profile": profile}
+    for key, value in given.items():
+        if value is not None:  # a flag wins over the config; simulate() checks the values
+            setattr(sc, key, value)
     if image_size is not None:
         try:
             w, h = (int(v) for v in image_size.lower().split("x"))

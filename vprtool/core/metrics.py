@@ -424,6 +424,10 @@ def comparison_table(
     def row(key: str, label: str, dec: int, fn: Callable[[list[RunMetrics]], float | None]) -> Row:
         return Row(key, label, dec, tuple(fn(s) for s in sels))
 
+    def stat(key: str, label: str, dec: int, attr: str, which: str) -> Row:
+        """A row of one summary statistic (``mean``, ``median``) of a run attribute per column."""
+        return row(key, label, dec, lambda s: _stat(summarize([getattr(r, attr) for r in s]), which))
+
     rows = (
         row("success_pct", "Success (%)", 1, lambda s: _nan(percent([r.success for r in s]))),
         row("converged_pct", "Converged (%)", 1, lambda s: _nan(percent([r.converged for r in s]))),
@@ -435,36 +439,11 @@ def comparison_table(
         ),
         row("ambiguous_pct", "Ambiguous (%)", 1, lambda s: _nan(percent([r.ambiguous for r in s]))),
         row("precision_pct", "Precision (%)", 1, lambda s: _nan(precision(s))),
-        row(
-            "ttc_mean_s",
-            "Time to converge, mean (s)",
-            2,
-            lambda s: _stat(summarize([r.time_to_converge_s for r in s]), "mean"),
-        ),
-        row(
-            "spin_mean_s",
-            "Trigger → spin end, mean (s)",
-            2,
-            lambda s: _stat(summarize([r.spin_time_s for r in s]), "mean"),
-        ),
-        row(
-            "filter_mean_s",
-            "Spin end → converged, mean (s)",
-            2,
-            lambda s: _stat(summarize([r.filter_time_s for r in s]), "mean"),
-        ),
-        row(
-            "final_mean_m",
-            "Final error, mean (m)",
-            3,
-            lambda s: _stat(summarize([r.final_error_m for r in s]), "mean"),
-        ),
-        row(
-            "final_median_m",
-            "Final error, median (m)",
-            3,
-            lambda s: _stat(summarize([r.final_error_m for r in s]), "median"),
-        ),
+        stat("ttc_mean_s", "Time to converge, mean (s)", 2, "time_to_converge_s", "mean"),
+        stat("spin_mean_s", "Trigger → spin end, mean (s)", 2, "spin_time_s", "mean"),
+        stat("filter_mean_s", "Spin end → converged, mean (s)", 2, "filter_time_s", "mean"),
+        stat("final_mean_m", "Final error, mean (m)", 3, "final_error_m", "mean"),
+        stat("final_median_m", "Final error, median (m)", 3, "final_error_m", "median"),
         row("runs", "Runs (n)", 0, lambda s: float(len(s))),
     )
     return GroupedTable(title=title, columns=tuple(columns), rows=rows)

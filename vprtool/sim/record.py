@@ -281,26 +281,15 @@ def record_run(
     sign = -1.0 if rig.laser_flipped else 1.0
 
     with BagWriter(bag_path, fmt) as bag:
+        # the sensor mounts: base → laser (upside down on some robots) and base → camera
         static = [
             Transform(
-                int(t0),
-                rig.base_frame,
-                rig.laser_frame,
-                float(rig.laser[0]),
-                float(rig.laser[1]),
-                float(rig.laser[2]),
-                float(rig.laser[3]),
-                flipped=rig.laser_flipped,
-            ),
-            Transform(
-                int(t0),
-                rig.base_frame,
-                rig.camera_frame,
-                float(rig.camera[0]),
-                float(rig.camera[1]),
-                float(rig.camera[2]),
-                float(rig.camera[3]),
-            ),
+                int(t0), rig.base_frame, child, float(p[0]), float(p[1]), float(p[2]), float(p[3]), flipped
+            )
+            for child, p, flipped in (
+                (rig.laser_frame, rig.laser, rig.laser_flipped),
+                (rig.camera_frame, rig.camera, False),
+            )
         ]
         bag.write_tf(static, static=True)
         for n_done, e in enumerate(order):
