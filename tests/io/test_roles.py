@@ -113,3 +113,22 @@ def test_bag_info_prints_the_tf_tree_and_roles(tmp_path: Path, capsys: pytest.Ca
     text = capsys.readouterr().out
     assert "odom   topic  /odometry/filtered" in text
     assert "base   frame  base_link  (given)" in text and "laser  frame  laser  (header of /scan)" in text
+
+
+def test_initial_pose_from_tf_at_the_first_scan_or_the_first_map_odom_stamp() -> None:
+    from vprtool.core.tf import TfBuffer
+    from vprtool.core.types import Transform
+    from vprtool.errors import RunError
+    from vprtool.io.roles import initial_pose_from_tf
+
+    buf = TfBuffer(tolerance_ns=0)
+    for t in (0, 10, 20):
+        buf.add(Transform(t, "odom", "base_link", 0.1 * t, 0.0, 0.0))
+    with pytest.raises(RunError, match="--initial-pose"):
+        initial_pose_from_tf(buf, 0, "map", "base_link")  # no map frame at all
+    buf.add(Transform(10, "map", "odom", 1.0, 2.0, 0.0))
+    buf.add(Transform(20, "map", "odom", 1.0, 2.0, 0.0))
+    pose, t = initial_pose_from_tf(buf, 0, "map", "base_link")  # map→odom starts later
+    assert t == 10 and pose == pytest.approx((2.0, 2.0, 0.0))
+    pose, t = initial_pose_from_tf(buf, 20, "map", "base_link")
+    assert t == 20 and pose == pytest.approx((3.0, 2.0, 0.0))

@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from vprtool.config import FramesConfig, TopicsConfig
 from vprtool.core.tf import TfBuffer
-from vprtool.errors import BagError, ConfigError, TfError
+from vprtool.errors import BagError, ConfigError, RunError, TfError
 from vprtool.io.bag_types import IMAGE_TYPES, ODOM_TYPES, SCAN_TYPES, TF_TYPES, normalize_msgtype
 
 #: role → (accepted message types, CLI flag, words used in messages)
@@ -350,3 +350,27 @@ def open_robot(bag: Any, cfg: Any, need: Iterable[str] = ("scan", "odom")) -> Ro
     if rep:
         notes.append(rep)
     return RobotBag(topics, frames, mtf, odom, mount, filter_laser_pose(mount), cam, t0, notes)
+
+
+def initial_pose_from_tf(
+    tf: TfBuffer, t_ns: int, map_frame: str, base_frame: str
+) -> tuple[tuple[float, float, float], int]:
+    """Pose of ``base_frame`` in ``map_frame`` (m, rad) at ``t_ns`` (a run's first scan), or at
+    the first ``map → odom`` stamp after it; returns the pose and the time (ns) it holds at.
+    RunError naming ``--initial-pose`` when the bag's TF has neither."""
+    try:
+        p = tf.lookup(map_frame, base_frame, t_ns)
+        return (float(p[0]), float(p[1]), float(p[2])), t_ns
+    except TfError as first:
+        for a, b in ((map_frame, "odom"), ("odom", map_frame)):
+            try:
+                rng = tf.time_range(a, b)
+            except TfError:
+                continue
+            if rng is not None and rng[0] >= t_ns:
+                p = tf.lookup(map_frame, base_frame, rng[0])
+                return (float(p[0]), float(p[1]), float(p[2])), rng[0]
+        raise RunError(
+            f"no initial pose: the bag has no {map_frame}→{base_frame} transform at its first "
+            f"scan ({first}); give the start pose with --initial-pose x,y,yaw"
+        ) from None

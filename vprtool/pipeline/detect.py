@@ -47,14 +47,13 @@ from vprtool.core.detectors import (
     wfast_wslow,
 )
 from vprtool.core.particle_filter import ScanSample, run_updates
-from vprtool.core.tf import TfBuffer
-from vprtool.errors import ConfigError, RunError, TfError
+from vprtool.errors import ConfigError, RunError
 from vprtool.io.bags import open_bag
 from vprtool.io.files import atomic_write_text, staged_output
 from vprtool.io.maps import load_map
 from vprtool.io.mounts import prepare_scan
 from vprtool.io.odometry import scans_with_odometry
-from vprtool.io.roles import open_robot
+from vprtool.io.roles import initial_pose_from_tf, open_robot
 from vprtool.io.runs import EventsFile, KidnapEvent, write_events
 from vprtool.pipeline.filtering import make_filter
 
@@ -111,32 +110,6 @@ class TrackInfo(TypedDict):
     p_min: float
 
 
-# ============================================================================ bag input
-
-
-def _initial_pose_from_tf(
-    tf: TfBuffer, t_ns: int, map_frame: str, base_frame: str
-) -> tuple[tuple[float, float, float], int]:
-    """Pose of ``base_frame`` in ``map_frame`` at the first scan, or at the first
-    ``map → odom`` stamp after it; returns the pose and the time it holds at."""
-    try:
-        p = tf.lookup(map_frame, base_frame, t_ns)
-        return (float(p[0]), float(p[1]), float(p[2])), t_ns
-    except TfError as first:
-        for a, b in ((map_frame, "odom"), ("odom", map_frame)):
-            try:
-                rng = tf.time_range(a, b)
-            except TfError:
-                continue
-            if rng is not None and rng[0] >= t_ns:
-                p = tf.lookup(map_frame, base_frame, rng[0])
-                return (float(p[0]), float(p[1]), float(p[2])), rng[0]
-        raise RunError(
-            f"no initial pose: the bag has no {map_frame}→{base_frame} transform at its first "
-            f"scan ({first}); give the start pose with --initial-pose x,y,yaw"
-        ) from None
-
-
 # ============================================================================ tracking
 
 
@@ -185,7 +158,7 @@ def track(
         t0 = robot.first_scan_ns
         start_ns: int | None = None
         if initial_pose is None:
-            pose0, t_init = _initial_pose_from_tf(tf, t0, map_frame, base_frame)
+            pose0, t_init = initial_pose_from_tf(tf, t0, map_frame, base_frame)
             if t_init != t0:
                 start_ns = t_init
                 notes.append(
