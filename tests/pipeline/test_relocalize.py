@@ -362,3 +362,36 @@ def test_a_clear_candidate_answers_even_when_the_filter_did_not_converge(
         assert "the filter did not converge" in a.reason and a.final_fit is not None and a.final_fit >= 0.93
         t = _truth_at(lab, a.name, a.final_pose.t_s, a.bag_start_ns)
         assert math.hypot(a.final_pose.x - t[0], a.final_pose.y - t[1]) < 0.3
+
+
+def test_each_bag_is_opened_and_its_odometry_read_once(
+    lab: Path, lab_db: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # the VPR stage, the look-alike search and the filter share one reader and one odometry
+    import vprtool.io.odometry as odometry_io
+    import vprtool.pipeline.relocalize as reloc
+
+    opened: list[str] = []
+    reads: list[str] = []
+    real_open, real_read = reloc.open_bag, odometry_io.read_odometry
+
+    def counting_open(path: object) -> object:
+        opened.append(str(path))
+        return real_open(path)  # type: ignore[arg-type]
+
+    def counting_read(*args: object, **kw: object) -> object:
+        reads.append("odom")
+        return real_read(*args, **kw)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(reloc, "open_bag", counting_open)
+    monkeypatch.setattr(odometry_io, "read_odometry", counting_read)
+    cfg = small_cfg(**{"filter.time_limit_s": 2})
+    assert cfg.outcome.enabled and cfg.outcome.global_candidates  # the look-alike search runs
+    bag = lab / "bags" / "trial_01_static"
+    res = relocalize([bag], lab / "map.yaml", tmp_path / "v", lab_db, "vpr", cfg, plots=False)
+    assert res[0].timings.get("lookalikes_s", 0.0) > 0.0
+    assert opened == [str(bag)] and reads == ["odom"]
+    opened.clear()
+    reads.clear()
+    relocalize([bag], lab / "map.yaml", tmp_path / "s", None, "scan", cfg, plots=False)
+    assert opened == [str(bag)] and reads == ["odom"]

@@ -30,7 +30,7 @@ import os
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 from numpy.typing import NDArray
@@ -38,6 +38,7 @@ from numpy.typing import NDArray
 from vprtool.config import Config, write_effective_config
 from vprtool.core.detectors import (
     SPECS,
+    DetectionScore,
     Event,
     TrackTrace,
     events_from_trace,
@@ -46,14 +47,13 @@ from vprtool.core.detectors import (
     wfast_wslow,
 )
 from vprtool.core.particle_filter import ScanSample, run_updates
-from vprtool.core.tf import TfBuffer
-from vprtool.errors import ConfigError, RunError, TfError
+from vprtool.errors import ConfigError, RunError
 from vprtool.io.bags import open_bag
 from vprtool.io.files import atomic_write_text, staged_output
 from vprtool.io.maps import load_map
 from vprtool.io.mounts import prepare_scan
 from vprtool.io.odometry import scans_with_odometry
-from vprtool.io.roles import open_robot
+from vprtool.io.roles import initial_pose_from_tf, open_robot
 from vprtool.io.runs import EventsFile, KidnapEvent, write_events
 from vprtool.pipeline.filtering import make_filter
 
@@ -86,7 +86,7 @@ class DetectResult:
     score_csv: Path
     plot: Path
     events_json: Path
-    evaluation: dict[str, Any] | None = None
+    evaluation: DetectionScore | None = None
     notes: list[str] = field(default_factory=list)
 
     @property
@@ -94,30 +94,20 @@ class DetectResult:
         return self.trace.series(self.detector)
 
 
-# ============================================================================ bag input
+class TrackInfo(TypedDict):
+    """What :func:`track` read besides the trace: the topics, the initial pose (``map``, m/rad)
+    and the laser's pose in the base, the bag's start (ns) and length (s), notes, and the
+    sensor model's per-beam likelihood bounds."""
 
-
-def _initial_pose_from_tf(
-    tf: TfBuffer, t_ns: int, map_frame: str, base_frame: str
-) -> tuple[tuple[float, float, float], int]:
-    """Pose of ``base_frame`` in ``map_frame`` at the first scan, or at the first
-    ``map → odom`` stamp after it; returns the pose and the time it holds at."""
-    try:
-        p = tf.lookup(map_frame, base_frame, t_ns)
-        return (float(p[0]), float(p[1]), float(p[2])), t_ns
-    except TfError as first:
-        for a, b in ((map_frame, "odom"), ("odom", map_frame)):
-            try:
-                rng = tf.time_range(a, b)
-            except TfError:
-                continue
-            if rng is not None and rng[0] >= t_ns:
-                p = tf.lookup(map_frame, base_frame, rng[0])
-                return (float(p[0]), float(p[1]), float(p[2])), rng[0]
-        raise RunError(
-            f"no initial pose: the bag has no {map_frame}→{base_frame} transform at its first "
-            f"scan ({first}); give the start pose with --initial-pose x,y,yaw"
-        ) from None
+    scan_topic: str
+    odom_topic: str | None
+    initial_pose: tuple[float, float, float]
+    laser_pose: tuple[float, ...]
+    bag_start_ns: int
+    duration_s: float
+    notes: list[str]
+    p_max: float
+    p_min: float
 
 
 # ============================================================================ tracking
@@ -135,7 +125,7 @@ def track(
     init_sigma_xy: float | None = None,
     init_sigma_yaw: float | None = None,
     rng: np.random.Generator | None = None,
-) -> tuple[TrackTrace, dict[str, Any]]:
+) -> tuple[TrackTrace, TrackInfo]:
     """Run the tracking filter over a bag; per-update detector inputs and scores.
 
     Filter settings from ``cfg.filter`` (particles, alphas, sensor model, beams, update
@@ -143,7 +133,7 @@ def track(
     ``init_sigma_xy`` (m) / ``init_sigma_yaw`` (rad): spread of the initial particles around
     the initial pose (default ``cfg.detect.init_sigma_xy``/``init_sigma_yaw`` when the config
     has them, else 0.1 m / 0.1 rad: the robot is localised when tracking starts).
-    Returns the trace and an info dict (topics, initial pose, laser pose, notes).
+    Returns the trace and :class:`TrackInfo` (topics, initial pose, laser pose, notes).
     """
     f = cfg.filter
     d = cfg.detect
@@ -168,7 +158,7 @@ def track(
         t0 = robot.first_scan_ns
         start_ns: int | None = None
         if initial_pose is None:
-            pose0, t_init = _initial_pose_from_tf(tf, t0, map_frame, base_frame)
+            pose0, t_init = initial_pose_from_tf(tf, t0, map_frame, base_frame)
             if t_init != t0:
                 start_ns = t_init
                 notes.append(
@@ -236,7 +226,7 @@ def track(
         n_scans, skipped = counts["scans"], counts["skipped"]
         if progress is not None:
             progress("detect", n_scans, total)
-        info = {
+        info: TrackInfo = {
             "scan_topic": st,
             "odom_topic": robot.topics.odom,
             "initial_pose": pose0,
