@@ -7,8 +7,13 @@ import math
 
 import numpy as np
 
-from vprtool.core.evidence import query_similarity, spin_agreement
+from vprtool.core.evidence import query_similarity, spin_evidence
 from vprtool.core.geometry import wrap_angle
+
+
+def spin_agreement(*args, **kw):
+    """The appearance score alone (the first half of spin_evidence)."""
+    return spin_evidence(*args, **kw)[0]
 
 
 def _db(rng):
@@ -53,8 +58,6 @@ def test_a_place_the_database_never_saw_scores_zero_and_cosine_works():
 
 
 def test_coverage_is_the_share_of_the_spin_the_database_saw_from_there():
-    from vprtool.core.evidence import spin_evidence
-
     rng = np.random.default_rng(2)
     db_poses, db_desc, base = _db(rng)
     rel = np.array([(0.0, 0.0, j * math.pi / 6) for j in range(12)])

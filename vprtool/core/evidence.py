@@ -5,7 +5,7 @@ recurs, and the votes of a few distinctive-looking but wrong matches can outweig
 A *hypothesis* ``(x, y, yaw)`` says more: for every query image of the spin it predicts the
 robot's pose when that image was taken (the hypothesis moved by the odometry between the
 reference time and the query), and so *which* database images that query should resemble —
-those taken near that position, looking the same way. :func:`spin_agreement` scores each
+those taken near that position, looking the same way. :func:`spin_evidence` scores each
 hypothesis by how well the spin's images agree with those predictions, over the whole turn.
 
 :func:`query_similarity` turns descriptor distances into per-query similarities in [0, 1]
@@ -54,19 +54,6 @@ def _predicted_views(
     dxy = np.hypot(db[None, :, 0] - pred[:, None, 0], db[None, :, 1] - pred[:, None, 1])
     dyaw = np.abs(angle_diff(db[None, :, 2], pred[:, None, 2]))
     return np.asarray((dxy <= radius) & (dyaw <= yaw_tol), dtype=np.bool_)
-
-
-def spin_agreement(
-    candidates: ArrayLike,
-    query_rel: ArrayLike,
-    similarity: ArrayLike,
-    db_poses: ArrayLike,
-    radius: float = 1.5,
-    yaw_tol: float = math.radians(30.0),
-) -> NDArray[np.float64]:
-    """Whole-spin appearance score in [0, 1] of each candidate pose (the first half of
-    :func:`spin_evidence`)."""
-    return spin_evidence(candidates, query_rel, similarity, db_poses, radius, yaw_tol)[0]
 
 
 def spin_evidence(

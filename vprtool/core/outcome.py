@@ -17,7 +17,7 @@ scan fit — and the same rule turns them into a status:
 ``scan_score`` is the comparison key (the likelihood-field convergence score in [0, 1] of
 :meth:`vprtool.core.sensor.LikelihoodField.score`), so ``min_fit`` and ``margin`` are in
 score units. With a camera, ``appearance_score`` (the whole spin's agreement with the
-database views a candidate predicts, :func:`vprtool.core.evidence.spin_agreement`) adds to the
+database views a candidate predicts, :func:`vprtool.core.evidence.spin_evidence`) adds to the
 deciding vote between places that the scan cannot tell apart — only when it is clear (a high
 score that leads the rivals by a margin), because look-alike rooms also look alike.
 """

@@ -4,7 +4,7 @@
 Candidates are the filter's final mode and every VPR hypothesis (and, in scan mode, the
 global matcher's poses), all brought to the time of the filter's last update with odometry,
 refined against that scan and scored: scan fit there, appearance agreement over the whole
-spin (:func:`vprtool.core.evidence.spin_agreement`), particle mass near them.
+spin (:func:`vprtool.core.evidence.spin_evidence`), particle mass near them.
 """
 
 from __future__ import annotations
