@@ -46,6 +46,7 @@ from vprtool.io.bag_types import (
 )
 from vprtool.io.bag_writer import FORMATS, BagFormat, BagWriter, describe_error, writer_typestore
 from vprtool.io.files import require_regular
+from vprtool.io.roles import TopicWording, choose_topic
 
 __all__ = [
     "BagFormat",
@@ -225,6 +226,15 @@ def _find_bag(path: Path) -> tuple[Path, Storage | None]:
     return path, _sniff(path)
 
 
+#: the words of :meth:`BagReader.resolve_topic`'s errors (see :class:`~vprtool.io.roles.TopicWording`)
+_BAG_WORDING = TopicWording(
+    wrong_type="topic {topic} in {path} has type {type}, not a {what} type ({types}); {what} topics in "
+    "this bag: {listing}",
+    not_in_bag="topic {topic} is not in {path}; {what} topics ({types}) in this bag: {listing}; choose one "
+    "with {flag}",
+    no_topic="no {what} topic ({types}) in {path}; topics in this bag: {others}",
+    several="several {what} topics: {cands}; choose one with {flag}",
+)
 _ROLE_FLAGS = {
     "laser scan": "--scan-topic",
     "scan": "--scan-topic",
@@ -358,30 +368,13 @@ class BagReader:
         Given ``topic``: it must exist with one of ``msgtypes``. None: the single topic of those
         types. Otherwise BagError listing the candidates.
         """
-        cands = self.topics_of_type(*msgtypes)
         # the flags every bag-reading command has (vprtool.io.roles); never a made-up one
         flag = _ROLE_FLAGS.get(what, "--set topics.ROLE=TOPIC")
-        types = ", ".join(msgtypes)
-        if topic is not None:
-            info = self.topics.get(topic)
-            if info is not None and info.msgtype in {normalize_msgtype(m) for m in msgtypes}:
-                return topic
-            listing = ", ".join(cands) if cands else "none"
-            if info is not None:
-                raise BagError(
-                    f"topic {topic} in {self.path} has type {info.msgtype}, not a {what} type "
-                    f"({types}); {what} topics in this bag: {listing}"
-                )
-            raise BagError(
-                f"topic {topic} is not in {self.path}; {what} topics ({types}) in this bag: "
-                f"{listing}; choose one with {flag}"
-            )
-        if len(cands) == 1:
-            return cands[0]
-        if not cands:
-            allt = ", ".join(f"{t.name} ({t.msgtype})" for t in self.topics.values()) or "none"
-            raise BagError(f"no {what} topic ({types}) in {self.path}; topics in this bag: {allt}")
-        raise BagError(f"several {what} topics: {', '.join(cands)}; choose one with {flag}")
+        table = {name: t.msgtype for name, t in self.topics.items()}
+        return choose_topic(
+            str(self.path), table, msgtypes, topic, what=what, role=what, flag=flag, types=", ".join(msgtypes),
+            wording=_BAG_WORDING,
+        )  # fmt: skip
 
     # ------------------------------------------------------------------ messages
 

@@ -9,7 +9,7 @@ exact flag that picks one; when none fits it says which message type is needed.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -75,37 +75,78 @@ def _topic_table(bag: Any) -> tuple[str, dict[str, str]]:
     return str(bag.path), {t.name: normalize_msgtype(t.msgtype) for t in items}
 
 
+@dataclass(frozen=True)
+class TopicWording:
+    """How one topic chooser words its four errors: ``str.format`` templates over the fields
+    ``topic`` (the given one), ``path``, ``type`` (the given topic's type), ``what``, ``types``,
+    ``listing`` (the candidates, or "none"), ``others`` (every topic with its type), ``flag``,
+    ``cands`` (all candidates), ``first`` and ``second`` (the first two)."""
+
+    wrong_type: str
+    not_in_bag: str
+    no_topic: str
+    several: str
+
+
+_ROLE_WORDING = TopicWording(
+    wrong_type="topic {topic} in {path} is a {type}, not a {what} topic ({types}); {what} topics "
+    "in this bag: {listing}; choose one with {flag} TOPIC",
+    not_in_bag="topic {topic} is not in {path}; {what} topics ({types}) in this bag: {listing}; "
+    "choose one with {flag} TOPIC",
+    no_topic="no {what} topic in {path}: needs a {types} topic; topics in this bag: {others}",
+    several="several {what} topics in {path}: {cands}; choose one with {flag} {first} (or {flag} {second})",
+)
+
+
+def choose_topic(
+    path: str,
+    table: dict[str, str],
+    msgtypes: Sequence[str],
+    given: str | None,
+    *,
+    what: str,
+    role: str,
+    flag: str,
+    types: str,
+    wording: TopicWording,
+) -> str:
+    """The topic of ``table`` (``{topic: type}``, sorted by name) for ``what`` (the role's name
+    in messages; ``role`` goes into :class:`AmbiguousTopicError`).
+
+    Given: it must be in the bag with one of ``msgtypes`` (any ROS spelling). None: the single
+    topic of those types. Otherwise BagError worded by ``wording`` (``types``: the accepted
+    types as the message shows them; ``flag``: the flag that picks a topic);
+    :class:`AmbiguousTopicError` when several fit.
+    """
+    want = {normalize_msgtype(m) for m in msgtypes}
+    cands = [t for t, ty in table.items() if ty in want]
+    fields = {"path": path, "what": what, "flag": flag, "types": types, "topic": given}
+    if given is not None:
+        ty = table.get(given)
+        if ty in want:
+            return given
+        fields["listing"] = ", ".join(cands) if cands else "none"
+        template = wording.not_in_bag if ty is None else wording.wrong_type
+        raise BagError(template.format(type=ty, **fields))
+    if len(cands) == 1:
+        return cands[0]
+    if not cands:
+        others = ", ".join(f"{t} ({ty})" for t, ty in table.items()) or "none"
+        raise BagError(wording.no_topic.format(others=others, **fields))
+    message = wording.several.format(cands=", ".join(cands), first=cands[0], second=cands[1], **fields)
+    raise AmbiguousTopicError(message, role, cands, flag)
+
+
 def _pick(path: str, table: dict[str, str], role: str, given: str | None) -> tuple[str, str | None]:
     """``(topic, note)`` for one role; BagError when the given topic is wrong or the choice is unclear."""
     types, flag, what = ROLE_TYPES[role]
-    cands = sorted(t for t, ty in table.items() if ty in types)
-    type_list = " or ".join(types)
+    topic = choose_topic(
+        path, dict(sorted(table.items())), types, given, what=what, role=role, flag=flag, types=" or ".join(types),
+        wording=_ROLE_WORDING,
+    )  # fmt: skip
     if given is not None:
-        ty = table.get(given)
-        if ty in types:
-            return given, None
-        listing = ", ".join(cands) if cands else "none"
-        if ty is not None:
-            raise BagError(
-                f"topic {given} in {path} is a {ty}, not a {what} topic ({type_list}); {what} topics "
-                f"in this bag: {listing}; choose one with {flag} TOPIC"
-            )
-        raise BagError(
-            f"topic {given} is not in {path}; {what} topics ({type_list}) in this bag: {listing}; "
-            f"choose one with {flag} TOPIC"
-        )
-    if len(cands) == 1:
-        return cands[0], f"{what}: {cands[0]} (the only {types[0].rsplit('/', 1)[-1]} topic)"
-    if not cands:
-        others = ", ".join(f"{t} ({ty})" for t, ty in sorted(table.items())) or "none"
-        raise BagError(f"no {what} topic in {path}: needs a {type_list} topic; topics in this bag: {others}")
-    raise AmbiguousTopicError(
-        f"several {what} topics in {path}: {', '.join(cands)}; choose one with {flag} {cands[0]}"
-        + (f" (or {flag} {cands[1]})" if len(cands) > 1 else ""),
-        role,
-        cands,
-        flag,
-    )
+        return topic, None
+    return topic, f"{what}: {topic} (the only {types[0].rsplit('/', 1)[-1]} topic)"
 
 
 def resolve_topics(bag: Any, topics: TopicsConfig, need: Iterable[str] = ("scan", "odom", "image")) -> Topics:
