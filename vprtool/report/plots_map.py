@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from matplotlib.axes import Axes
@@ -225,16 +226,11 @@ def plot_matches_on_map(
     matched_xy: ArrayLike,
     labels: ArrayLike | None,
     out_png: Path | str,
-    db_xy: ArrayLike | None = None,
-    centroids: ArrayLike | None = None,
-    true_pose: ArrayLike | None = None,
-    title: str | None = None,
-    seed: ArrayLike | None = None,
-    seed_label: str = "chosen seed",
+    **options: Any,
 ) -> Path:
-    """Write :func:`matches_figure` to ``out_png``."""
-    fig = matches_figure(grid, matched_xy, labels, db_xy, centroids, true_pose, title, seed, seed_label)
-    return _save(fig, out_png)
+    """Write :func:`matches_figure` to ``out_png``; ``options``: its optional arguments (``db_xy``,
+    ``centroids``, ``true_pose``, ``title``, ``seed``, ``seed_label``), by name."""
+    return _save(matches_figure(grid, matched_xy, labels, **options), out_png)
 
 
 def matches_figure(
@@ -323,23 +319,15 @@ def plot_particles(
     scan_xy: ArrayLike | None = None,
     true_pose: ArrayLike | None = None,
     out_png: Path | str | None = None,
-    weights: ArrayLike | None = None,
-    estimate: ArrayLike | None = None,
-    title: str | None = None,
-    seed: ArrayLike | None = None,
-    estimate_label: str = "estimate",
+    **options: Any,
 ) -> Path:
-    """Particle cloud on the map (thesis Figs 3.9–3.11): particles ``(N, 3)`` as short arrows
-    (coloured by ``weights`` if given), the laser scan ``scan_xy`` ``(M, 2)`` already in the
-    ``map`` frame as red dots, the filter ``estimate`` (labelled ``estimate_label``), the VPR
-    ``seed`` and the ``true_pose``. ``out_png`` is required (it has a default only so the
-    signature can keep this argument order)."""
+    """Write :func:`particles_figure` to ``out_png``: the particle cloud on the map (thesis Figs
+    3.9–3.11); ``options``: its other optional arguments (``weights``, ``estimate``, ``title``,
+    ``seed``, ``estimate_label``), by name. ``out_png`` is required (it has a default only so
+    the signature can keep this argument order)."""
     if out_png is None:
         raise ValueError("plot_particles needs out_png")
-    fig = particles_figure(
-        grid, particles, scan_xy, true_pose, weights, estimate, title, seed, estimate_label
-    )
-    return _save(fig, out_png)
+    return _save(particles_figure(grid, particles, scan_xy, true_pose, **options), out_png)
 
 
 def particles_figure(
@@ -353,7 +341,10 @@ def particles_figure(
     seed: ArrayLike | None = None,
     estimate_label: str = "estimate",
 ) -> Figure:
-    """The figure of :func:`plot_particles`; a converged cloud (90 % of the particles within
+    """Particle cloud on the map (thesis Figs 3.9–3.11): particles ``(N, 3)`` as short arrows
+    (coloured by ``weights`` if given), the laser scan ``scan_xy`` ``(M, 2)`` already in the
+    ``map`` frame as red dots, the filter ``estimate`` (labelled ``estimate_label``), the VPR
+    ``seed`` and the ``true_pose``; a converged cloud (90 % of the particles within
     :data:`ZOOM_HALF_M` of the ``estimate``) gets a zoom inset around the estimate."""
     p = _points(particles)
     if p.shape[1] == 2:
