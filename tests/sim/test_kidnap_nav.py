@@ -14,7 +14,7 @@ from vprtool.io.bags import open_bag
 from vprtool.io.groundtruth import read_trajectory
 from vprtool.io.maps import load_map
 from vprtool.sim.kidnap_nav import RunSpec, make_kidnap_set, navigation_motion, random_free_pose
-from vprtool.sim.robot import PlanningGrid
+from vprtool.sim.robot import PlanningGrid, TrialSpin
 from vprtool.sim.worlds import make_world
 
 RUNS = (RunSpec("k", "static", True), RunSpec("d", "dynamic", False))
@@ -90,7 +90,9 @@ def test_kidnap_spin_motion_truth_jumps_wheels_do_not() -> None:
     pg = PlanningGrid.from_grid(w.truth_grid(0.05), 0.1)
     put = (2.0, 1.0, 0.5)
     t0 = 1_000_000_000
-    m = kidnap_spin_motion(pg, t0, put, np.random.default_rng(3), drive_s=6.0, notice_s=2.0, extra_s=1.0)
+    m = kidnap_spin_motion(
+        pg, t0, put, np.random.default_rng(3), drive_s=6.0, notice_s=2.0, spin=TrialSpin(extra_s=1.0)
+    )
     assert m.kidnap_time_s == pytest.approx(6.0)
     t = t0 + np.arange(0, int(m.duration_s * 1e9), 50_000_000, dtype=np.int64)
     truth, felt = m.poses(t), m.felt(t)

@@ -39,7 +39,7 @@ from vprtool.errors import SimError
 from vprtool.sim.dynamic import make_walkers, rearrange_furniture
 from vprtool.sim.lidar import LidarModel
 from vprtool.sim.odometry import simulate_odometry
-from vprtool.sim.robot import Motion, MotionLimits, PlanningGrid, plan_tour
+from vprtool.sim.robot import Motion, MotionLimits, PlanningGrid, TrialSpin, plan_tour
 from vprtool.sim.world import Scene, World
 
 F64 = NDArray[np.float64]
@@ -272,15 +272,13 @@ def kidnap_spin_motion(
     rng: np.random.Generator,
     drive_s: float = 8.0,
     notice_s: float = 2.0,
-    extra_s: float = 10.0,
-    w: float = 1.0,
-    aw: float = 2.0,
+    spin: TrialSpin = TrialSpin(),
     min_jump_m: float = 3.0,
 ) -> KidnapMotion:
     """The thesis scenario in one run: the robot navigates from a random free pose for
     ``drive_s`` s, is lifted at least ``min_jump_m`` m from ``put_down`` and carried to ``put_down`` (x, y, yaw
     in ``map``) at that instant, turns 30–50° on towards its route (its localisation notices
-    the kidnap), stands ``notice_s`` s, then spins 360° at ``w`` rad/s and ``extra_s`` s more (like a trial), and stands 1 s."""
+    the kidnap), stands ``notice_s`` s, then makes the trial ``spin``, and stands 1 s."""
     k_ns = int(t0_ns) + int(round(drive_s * 1e9))
     for _ in range(50):
         start = random_free_pose(pg, rng, away_from=np.asarray(put_down[:2]), min_dist=min_jump_m)
@@ -297,7 +295,7 @@ def kidnap_spin_motion(
     # sees the scans no longer fit), stops when it notices, then spins.
     b.turn(float(rng.choice([-1.0, 1.0]) * rng.uniform(0.5, 0.9)), MotionLimits())
     b.wait(notice_s)
-    b.spin(2.0 * math.pi + w * extra_s, w, aw)
+    spin.add_to(b)
     b.wait(1.0)
     return KidnapMotion(a, b, k_ns)
 

@@ -410,18 +410,30 @@ def mapping_motion(
     return m
 
 
+@dataclass(frozen=True)
+class TrialSpin:
+    """The spin of a kidnap trial (a plain trial and a kidnap run alike): 360° at ``w`` rad/s
+    (angular acceleration ``aw`` rad/s²), then ``extra_s`` s more at that rate."""
+
+    extra_s: float = 10.0
+    w: float = 1.0
+    aw: float = 2.0
+
+    def add_to(self, m: Motion) -> None:
+        """Append the spin to ``m``."""
+        m.spin(2.0 * np.pi + self.w * self.extra_s, self.w, self.aw)
+
+
 def trial_motion(
     t0_ns: int,
     pose: tuple[float, float, float],
     still_s: float = 1.0,
-    extra_s: float = 10.0,
-    w: float = 1.0,
-    aw: float = 2.0,
+    spin: TrialSpin = TrialSpin(),
     end_s: float = 1.0,
 ) -> Motion:
-    """Kidnap trial: stand ``still_s``, spin 360° at ``w`` rad/s and keep spinning ``extra_s`` more."""
+    """Kidnap trial: stand ``still_s``, then the trial ``spin``, then stand ``end_s``."""
     m = Motion(t0_ns, pose)
     m.wait(still_s)
-    m.spin(2.0 * np.pi + w * extra_s, w, aw)
+    spin.add_to(m)
     m.wait(end_s)
     return m
