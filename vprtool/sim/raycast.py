@@ -197,6 +197,46 @@ class GridHits:
     side: I64
 
 
+def _start_cells(
+    occupied: NDArray[np.bool_],
+    resolution: float,
+    origin: tuple[float, float, float],
+    origins: np.ndarray,
+    dirs: np.ndarray,
+) -> tuple[F64, F64, F64, F64, I64, I64, NDArray[np.bool_]]:
+    """The rays in grid units (start ``px``, ``py`` and direction ``vx``, ``vy``, in cells from
+    the corner of cell (0, 0)), the column and row of each start cell, and whether it is inside
+    the grid."""
+    ox, oy, dx, dy = _rays(origins, dirs)
+    h, w = occupied.shape
+    px, py, vx, vy = _grid_rays(ox, oy, dx, dy, origin, resolution)
+    ci = np.floor(px).astype(np.int64)
+    ri = np.floor(py).astype(np.int64)
+    inside = (ci >= 0) & (ci < w) & (ri >= 0) & (ri < h)
+    return px, py, vx, vy, ci, ri, inside
+
+
+def _hits_at_start(start_hit: NDArray[np.bool_], ri: I64, ci: I64) -> tuple[F64, I64, I64, I64]:
+    """The result arrays (``t``, ``row``, ``col``, ``side``) before the walk: a ray that starts
+    in an occupied cell (``start_hit``) hits it at 0, face 0; the others have no hit yet."""
+    t_out = np.where(start_hit, 0.0, np.inf)
+    row_out = np.where(start_hit, ri, -1).astype(np.int64)
+    col_out = np.where(start_hit, ci, -1).astype(np.int64)
+    side_out = np.where(start_hit, 0, -1).astype(np.int64)
+    return t_out, row_out, col_out, side_out
+
+
+def _cell_steps(vx: F64, vy: F64) -> tuple[I64, I64, F64, F64]:
+    """Per ray (direction ``vx``, ``vy`` in cells): the cell step in x and y (+1 or -1) and the
+    ray length between two x and two y cell faces (inf along an axis the ray is parallel to)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        stepx = np.where(vx > 0, 1, -1).astype(np.int64)
+        stepy = np.where(vy > 0, 1, -1).astype(np.int64)
+        tdx = np.where(np.abs(vx) > _EPS, 1.0 / np.abs(vx), np.inf)
+        tdy = np.where(np.abs(vy) > _EPS, 1.0 / np.abs(vy), np.inf)
+    return stepx, stepy, tdx, tdy
+
+
 def cast_grid(
     occupied: NDArray[np.bool_],
     resolution: float,
@@ -213,31 +253,15 @@ def cast_grid(
     The loop is over cell steps (at most about 2·max_range/resolution), vectorised over rays
     still travelling.
     """
-    ox, oy, dx, dy = _rays(origins, dirs)
-    n = ox.size
+    px, py, vx, vy, ci, ri, inside = _start_cells(occupied, resolution, origin, origins, dirs)
+    n = px.size
     h, w = occupied.shape
-    px, py, vx, vy = _grid_rays(ox, oy, dx, dy, origin, resolution)
-
-    t_out = np.full(n, np.inf)
-    row_out = np.full(n, -1, dtype=np.int64)
-    col_out = np.full(n, -1, dtype=np.int64)
-    side_out = np.full(n, -1, dtype=np.int64)
-
-    ci = np.floor(px).astype(np.int64)
-    ri = np.floor(py).astype(np.int64)
-    inside = (ci >= 0) & (ci < w) & (ri >= 0) & (ri < h)
     start_hit = np.zeros(n, dtype=bool)
     start_hit[inside] = occupied[ri[inside], ci[inside]]
-    t_out[start_hit] = 0.0
-    row_out[start_hit] = ri[start_hit]
-    col_out[start_hit] = ci[start_hit]
-    side_out[start_hit] = 0
+    t_out, row_out, col_out, side_out = _hits_at_start(start_hit, ri, ci)
+    stepx, stepy, tdx, tdy = _cell_steps(vx, vy)
 
     with np.errstate(divide="ignore", invalid="ignore"):
-        stepx = np.where(vx > 0, 1, -1).astype(np.int64)
-        stepy = np.where(vy > 0, 1, -1).astype(np.int64)
-        tdx = np.where(np.abs(vx) > _EPS, 1.0 / np.abs(vx), np.inf)
-        tdy = np.where(np.abs(vy) > _EPS, 1.0 / np.abs(vy), np.inf)
         nx = np.where(vx > 0, ci + 1 - px, px - ci)
         ny = np.where(vy > 0, ri + 1 - py, py - ri)
         tmx = np.where(np.isfinite(tdx), nx * tdx, np.inf)
@@ -385,32 +409,16 @@ def cast_grid_fast(
     cell (exact DDA), so the hit cell and face are exactly those of the DDA. Rays must start
     inside the grid (others fall back to :func:`cast_grid`).
     """
-    ox, oy, dx, dy = _rays(origins, dirs)
-    n = ox.size
+    px, py, vx, vy, ci, ri, inside = _start_cells(occupied, resolution, origin, origins, dirs)
     h, w = occupied.shape
-    px, py, vx, vy = _grid_rays(ox, oy, dx, dy, origin, resolution)
-    ci = np.floor(px).astype(np.int64)
-    ri = np.floor(py).astype(np.int64)
-    inside = (ci >= 0) & (ci < w) & (ri >= 0) & (ri < h)
     if not np.all(inside):
         return cast_grid(occupied, resolution, origin, origins, dirs, max_range)
 
-    t_out = np.full(n, np.inf)
-    row_out = np.full(n, -1, dtype=np.int64)
-    col_out = np.full(n, -1, dtype=np.int64)
-    side_out = np.full(n, -1, dtype=np.int64)
     start_hit = occupied[ri, ci]
-    t_out[start_hit] = 0.0
-    row_out[start_hit] = ri[start_hit]
-    col_out[start_hit] = ci[start_hit]
-    side_out[start_hit] = 0
+    t_out, row_out, col_out, side_out = _hits_at_start(start_hit, ri, ci)
 
     max_t = max_range / resolution if np.isfinite(max_range) else float(2 * (w + h))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        stepx = np.where(vx > 0, 1, -1).astype(np.int64)
-        stepy = np.where(vy > 0, 1, -1).astype(np.int64)
-        tdx = np.where(np.abs(vx) > _EPS, 1.0 / np.abs(vx), np.inf)
-        tdy = np.where(np.abs(vy) > _EPS, 1.0 / np.abs(vy), np.inf)
+    stepx, stepy, tdx, tdy = _cell_steps(vx, vy)
     dflat = dist_cells.ravel()
     oflat = occupied.ravel()
 
