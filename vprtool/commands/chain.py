@@ -14,6 +14,7 @@ from rich.table import Table
 from vprtool.commands.common import (
     BaseFrameOpt,
     ImageTopicOpt,
+    MapOpt,
     OdomTopicOpt,
     RichProgress,
     ScanTopicOpt,
@@ -85,7 +86,7 @@ def build_db_cmd(
 @shared_options("scan_topic", "odom_topic", "image_topic", "base_frame", "force", "seed", "config", "sets")
 def relocalize_cmd(
     bags: Annotated[list[Path], typer.Argument(help="Query bags, or a simulator manifest.json.")],
-    map_yaml: Annotated[Path, typer.Option("--map", help="Saved map (map_server YAML).")],
+    map_yaml: MapOpt,
     out_dir: Annotated[Path, typer.Option("--out", "-o", help="Run folder; one sub-folder per bag.")],
     db: Annotated[Path | None, typer.Option("--db", help="Image database (required in vpr mode).")] = None,
     mode: Annotated[
@@ -237,7 +238,7 @@ def _parse_pose(text: str) -> tuple[float, float, float]:
 @shared_options("scan_topic", "odom_topic", "base_frame", "force", "seed", "config", "sets")
 def detect_cmd(
     bag: Annotated[Path, typer.Argument(help="A recorded run (scans + odometry).")],
-    map_yaml: Annotated[Path, typer.Option("--map", help="Saved map (map_server YAML).")],
+    map_yaml: MapOpt,
     out_dir: Annotated[
         Path, typer.Option("--out", "-o", help="Folder for the score CSV, plot and events.")
     ] = Path("detect"),

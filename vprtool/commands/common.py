@@ -13,6 +13,7 @@ import typing
 from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import datetime, timezone
+from pathlib import Path
 from typing import Annotated, Any, TypeVar
 
 import typer
@@ -24,6 +25,7 @@ __all__ = [
     "ConfigOpt",
     "ForceOpt",
     "ImageTopicOpt",
+    "MapOpt",
     "OdomTopicOpt",
     "RichProgress",
     "ScanTopicOpt",
@@ -62,6 +64,7 @@ ImageTopicOpt = Annotated[str | None, typer.Option("--image-topic", help="Image 
 BaseFrameOpt = Annotated[
     str | None, typer.Option("--base-frame", help="Robot base frame (auto: odometry child).")
 ]
+MapOpt = Annotated[Path, typer.Option("--map", help="Saved map (map_server YAML).")]
 
 
 def role_flags(scan: str | None, odom: str | None, image: str | None, base: str | None) -> dict[str, Any]:

@@ -11,6 +11,7 @@ import typer
 from rich.table import Table
 
 from vprtool.commands.common import (
+    MapOpt,
     Shared,
     fmt_time,
     load_cfg,
@@ -119,7 +120,7 @@ def db_sparsify_cmd(
 
 def db_plot_cmd(
     db: Annotated[Path, typer.Argument(help="Database folder.")],
-    map_yaml: Annotated[Path, typer.Option("--map", help="Saved map (map_server YAML).")],
+    map_yaml: MapOpt,
     out_png: Annotated[Path, typer.Option("--out", "-o", help="PNG to write.")] = Path("database.png"),
     bag: Annotated[
         Path | None,
