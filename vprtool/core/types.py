@@ -6,10 +6,15 @@ nanoseconds; poses are ``(x, y, yaw)`` in metres/radians in the frame named by `
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
+
+#: ``progress(stage, done, total)``: the progress callback of the long-running steps (``total``
+#: None when unknown); what the CLI's progress display is given.
+Progress = Callable[[str, int, "int | None"], None]
 
 
 @dataclass

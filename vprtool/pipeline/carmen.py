@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -41,14 +40,12 @@ from vprtool.core.odom_synth import (
     synthesize_odometry,
 )
 from vprtool.core.trajectory import Trajectory
-from vprtool.core.types import Odometry, PoseStamped, Transform
+from vprtool.core.types import Odometry, PoseStamped, Progress, Transform
 from vprtool.errors import BagError, RunError
 from vprtool.io.bags import BagWriter
 from vprtool.io.carmen import CarmenLaser, flaser_geometry, iter_carmen, laser_to_scan
 from vprtool.io.files import atomic_write_json, staged_output
 from vprtool.io.maps import save_map
-
-Progress = Callable[[str, int, "int | None"], None]
 
 __all__ = [
     "CarmenImport",

@@ -8,15 +8,14 @@ from __future__ import annotations
 
 import json
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from vprtool.config import Config
+from vprtool.core.types import Progress
 from vprtool.errors import RunError
 
-Progress = Callable[[str, int, "int | None"], None]
 SAMPLES = Path(__file__).resolve().parent.parent.parent / "data-samples" / "lab"
 
 

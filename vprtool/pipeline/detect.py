@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TypedDict
@@ -47,6 +47,7 @@ from vprtool.core.detectors import (
     wfast_wslow,
 )
 from vprtool.core.particle_filter import ScanSample, run_updates
+from vprtool.core.types import Progress
 from vprtool.errors import ConfigError, RunError
 from vprtool.io.bags import open_bag
 from vprtool.io.files import atomic_write_text, staged_output
@@ -56,8 +57,6 @@ from vprtool.io.odometry import scans_with_odometry
 from vprtool.io.roles import initial_pose_from_tf, open_robot
 from vprtool.io.runs import EventsFile, KidnapEvent, write_events
 from vprtool.pipeline.filtering import make_filter
-
-Progress = Callable[[str, int, "int | None"], None]
 
 __all__ = ["DetectResult", "detect", "score_detection", "track", "TrackTrace"]
 

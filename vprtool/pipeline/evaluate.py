@@ -39,7 +39,6 @@ dynamic side by side), ``runs.csv``, ``results.json`` (everything, full precisio
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -59,6 +58,7 @@ from vprtool.core.metrics import (
     table51,
 )
 from vprtool.core.trajectory import Trajectory, TrajectoryRangeError
+from vprtool.core.types import Progress
 from vprtool.errors import GroundTruthError
 from vprtool.io.files import staged_output
 from vprtool.io.runs import (
@@ -76,8 +76,6 @@ from vprtool.io.runs import (
     run_bag_start_ns,
     run_labels,
 )
-
-Progress = Callable[[str, int, "int | None"], None]
 
 
 @dataclass

@@ -25,7 +25,6 @@ from __future__ import annotations
 import dataclasses
 import shutil
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -34,6 +33,7 @@ import numpy as np
 
 from vprtool.config import SimConfig
 from vprtool.core.geometry import se2_compose, se2_inverse
+from vprtool.core.types import Progress
 from vprtool.errors import SimError
 from vprtool.io.files import atomic_write_json, staged_output
 from vprtool.io.maps import save_map
@@ -59,8 +59,6 @@ from vprtool.sim.robot import MotionLimits, PlanningGrid, mapping_motion, trial_
 from vprtool.sim.truth import WalkerTruth, vicon_truth, walker_truth, world_truth
 from vprtool.sim.world import RouteParams
 from vprtool.sim.worlds import make_world
-
-Progress = Callable[[str, int, "int | None"], None]
 
 EPOCH_NS = 1_700_000_000_000_000_000  # bag clock of the first mapping message (2023-11-14)
 MAPPING_CAMERA_HZ = 5.0

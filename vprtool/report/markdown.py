@@ -11,7 +11,7 @@ import dataclasses
 import math
 import os
 import re
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 
 from vprtool.config import Config, EvalConfig, config_to_yaml
 from vprtool.core.metrics import ENVS, mode_label, summarize
+from vprtool.core.types import Progress
 from vprtool.io.files import atomic_write_json, atomic_write_text
 from vprtool.io.runs import Calibration, calibration_yaml
 from vprtool.io.runs._json import jsonable
@@ -28,7 +29,6 @@ from vprtool.io.runs._json import jsonable
 if TYPE_CHECKING:
     from vprtool.pipeline.evaluate import EvalResult, RunEvaluation
 
-Progress = Callable[[str, int, "int | None"], None]
 TABLE_CAPTION = "Results of the tests on relocalization phase"
 # A calibration worse than this (RMS, metres) is flagged in the report: every error in the
 # table carries it.

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -34,7 +33,7 @@ from vprtool.core.geometry import se2_compose, se2_inverse, wrap_angle
 from vprtool.core.grid import OccupancyGrid
 from vprtool.core.mapping import LogOddsMap, MappingParams
 from vprtool.core.trajectory import Trajectory
-from vprtool.core.types import LaserScan, Odometry, PoseStamped, Transform
+from vprtool.core.types import LaserScan, Odometry, PoseStamped, Progress, Transform
 from vprtool.errors import SimError
 from vprtool.sim.dynamic import make_walkers, rearrange_furniture
 from vprtool.sim.lidar import LidarModel
@@ -43,7 +42,6 @@ from vprtool.sim.robot import Motion, MotionLimits, PlanningGrid, TrialSpin, pla
 from vprtool.sim.world import Scene, World
 
 F64 = NDArray[np.float64]
-Progress = Callable[[str, int, "int | None"], None]
 
 __all__ = [
     "DEFAULT_RUNS",

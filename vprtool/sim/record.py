@@ -11,7 +11,6 @@ Vicon world frame offset from ``map``.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -20,7 +19,7 @@ from numpy.typing import NDArray
 
 from vprtool.core.geometry import se2_compose, se2_inverse
 from vprtool.core.trajectory import Trajectory
-from vprtool.core.types import Image, LaserScan, Odometry, Transform
+from vprtool.core.types import Image, LaserScan, Odometry, Progress, Transform
 from vprtool.io.groundtruth import write_timestamped_csv, write_vicon_tracker_csv
 from vprtool.sim.camera import CameraModel, Light
 from vprtool.sim.dynamic import Rearrangement, Walker, make_walkers
@@ -31,7 +30,6 @@ from vprtool.sim.robot import Motion, PlanningGrid
 from vprtool.sim.world import Prism, World
 
 F64 = NDArray[np.float64]
-Progress = Callable[[str, int, "int | None"], None]
 
 # SLAM keyframes: a scan joins the map after this much travel (SLAM Toolbox uses 0.5 m / 0.5 rad).
 # JPEG quality of the camera stream: typical of image_transport's compressed images, and
