@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -272,6 +273,14 @@ class TfBuffer:
         self._paths[key] = path
         return path
 
+    def _hops(self, target: str, source: str) -> Iterator[tuple[_Edge, bool]]:
+        """The stored edges along the path from ``target`` to ``source``, each with whether it
+        is walked backwards (stored the other way round, so its pose is to be inverted)."""
+        path = self._path(target, source)
+        for a, b in zip(path[:-1], path[1:], strict=True):
+            fwd = self._edges.get((a, b))
+            yield (fwd, False) if fwd is not None else (self._edges[(b, a)], True)
+
     def lookup_many(self, target: str, source: str, t_ns: ArrayLike) -> FloatArray:
         """Poses (N, 3) ``[x, y, yaw]`` of frame ``source`` in frame ``target`` at ``t_ns`` (N,).
 
@@ -283,14 +292,9 @@ class TfBuffer:
         out = np.zeros((t.size, 3), dtype=np.float64)
         if _frame(target) == _frame(source):
             return out
-        path = self._path(target, source)
-        for a, b in zip(path[:-1], path[1:], strict=True):
-            fwd = self._edges.get((a, b))
-            if fwd is not None:
-                step = fwd.poses_at(t, self.tolerance_ns)
-            else:
-                step = se2_inverse(self._edges[(b, a)].poses_at(t, self.tolerance_ns))
-            out = se2_compose(out, step)
+        for edge, backwards in self._hops(target, source):
+            step = edge.poses_at(t, self.tolerance_ns)
+            out = se2_compose(out, se2_inverse(step) if backwards else step)
         return out
 
     def lookup(self, target: str, source: str, t_ns: int) -> FloatArray:
@@ -302,14 +306,9 @@ class TfBuffer:
         t = int(t_ns)
         out: Pose = (0.0, 0.0, 0.0)
         if _frame(target) != _frame(source):
-            path = self._path(target, source)
-            for a, b in zip(path[:-1], path[1:], strict=True):
-                fwd = self._edges.get((a, b))
-                if fwd is not None:
-                    step = fwd.pose_at(t, self.tolerance_ns)
-                else:
-                    step = _inverse(self._edges[(b, a)].pose_at(t, self.tolerance_ns))
-                out = _compose(out, step)
+            for edge, backwards in self._hops(target, source):
+                step = edge.pose_at(t, self.tolerance_ns)
+                out = _compose(out, _inverse(step) if backwards else step)
         return np.array(out, dtype=np.float64)
 
     def can_transform(self, target: str, source: str, t_ns: int) -> bool:
