@@ -10,7 +10,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Iterable, Iterator
-from typing import Any
+from typing import Any, TypedDict
 
 import cv2
 import numpy as np
@@ -104,6 +104,18 @@ def _yaw(q: Any) -> float:
     return float(yaw_from_quaternion(q.x, q.y, q.z, q.w))
 
 
+class _Planar(TypedDict):
+    x: float
+    y: float
+    yaw: float
+
+
+def _planar(position: Any, orientation: Any) -> _Planar:
+    """A ROS position (m) and orientation quaternion as the planar ``x``, ``y`` (m) and ``yaw``
+    (rad) of the message types."""
+    return {"x": float(position.x), "y": float(position.y), "yaw": _yaw(orientation)}
+
+
 def _flipped(q: Any) -> bool:
     """Whether the rotation turns the z axis downwards (R[2, 2] < 0): roll or pitch near pi."""
     x, y, z, w = float(q.x), float(q.y), float(q.z), float(q.w)
@@ -135,9 +147,7 @@ def odometry_from_ros(msg: Any) -> Odometry:
         t_ns=stamp_ns(msg.header),
         frame_id=str(msg.header.frame_id),
         child_frame_id=str(msg.child_frame_id),
-        x=float(p.position.x),
-        y=float(p.position.y),
-        yaw=_yaw(p.orientation),
+        **_planar(p.position, p.orientation),
         vx=float(tw.linear.x),
         vy=float(tw.linear.y),
         wz=float(tw.angular.z),
@@ -154,9 +164,7 @@ def transforms_from_ros(msg: Any) -> list[Transform]:
                 t_ns=stamp_ns(ts.header),
                 parent=str(ts.header.frame_id),
                 child=str(ts.child_frame_id),
-                x=float(tr.translation.x),
-                y=float(tr.translation.y),
-                yaw=_yaw(tr.rotation),
+                **_planar(tr.translation, tr.rotation),
                 z=float(tr.translation.z),
                 flipped=_flipped(tr.rotation),
             )
@@ -175,9 +183,7 @@ def pose_from_ros(msg: Any, msgtype: str) -> PoseStamped:
     return PoseStamped(
         t_ns=stamp_ns(msg.header),
         frame_id=str(msg.header.frame_id),
-        x=float(pose.position.x),
-        y=float(pose.position.y),
-        yaw=_yaw(pose.orientation),
+        **_planar(pose.position, pose.orientation),
         covariance=cov,
     )
 
