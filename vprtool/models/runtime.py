@@ -27,6 +27,7 @@ from __future__ import annotations
 import abc
 import copy
 import hashlib
+import importlib
 import json
 import os
 import tempfile
@@ -177,18 +178,25 @@ class CompiledBackbone(BackboneIdentity, abc.ABC):
         return self.forward_uint8(resize_batch(images, self.input_size))
 
 
+def _import_runtime(module: str, missing: str) -> Any:
+    """The Python module of an optional runtime; ModelError ``missing`` (how to install it, or
+    what to use instead) when it is not installed."""
+    try:
+        return importlib.import_module(module)
+    except ImportError:
+        raise ModelError(missing) from None
+
+
 class OnnxBackbone(CompiledBackbone):
     """``model.runtime=onnx``: the exported graph run by ONNX Runtime on the CPU."""
 
     runtime = "onnx"
 
     def __init__(self, bb: TorchBackbone, root: Path | None = None) -> None:
-        try:
-            import onnxruntime as ort
-        except ImportError:
-            raise ModelError(
-                "model.runtime=onnx needs onnxruntime: pip install onnxruntime, or use --set model.runtime=torch"
-            ) from None
+        ort = _import_runtime(
+            "onnxruntime",
+            "model.runtime=onnx needs onnxruntime: pip install onnxruntime, or use --set model.runtime=torch",
+        )
         super().__init__(bb)
         self.model_path = export_onnx(bb, root)
         so = ort.SessionOptions()
@@ -213,13 +221,11 @@ class OpenVinoBackbone(CompiledBackbone):
     runtime = "openvino"
 
     def __init__(self, bb: TorchBackbone, root: Path | None = None) -> None:
-        try:
-            import openvino as ov
-        except ImportError:
-            raise ModelError(
-                "model.runtime=openvino needs OpenVINO: pip install 'vprtool[openvino]', or use "
-                "--set model.runtime=onnx"
-            ) from None
+        ov = _import_runtime(
+            "openvino",
+            "model.runtime=openvino needs OpenVINO: pip install 'vprtool[openvino]', or use "
+            "--set model.runtime=onnx",
+        )
         super().__init__(bb)
         self.model_path = export_onnx(bb, root)
         core = ov.Core()
