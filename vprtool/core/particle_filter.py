@@ -20,7 +20,7 @@ plus a bound on the spread.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Literal, get_args
 
@@ -29,6 +29,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from vprtool.core.geometry import circular_mean, wrap_angle
 from vprtool.core.motion import sample_motion_odometry, wrap_scalar
+from vprtool.core.pf_modes import cluster_labels, heaviest_modes, resample_modes, systematic_resample
+from vprtool.core.pf_modes import logsumexp as _logsumexp
 from vprtool.core.sensor import Beams, LikelihoodField
 
 ScoreModel = Literal["field", "occlusion"]
@@ -72,24 +74,6 @@ class Estimate:
     mode_mass: float = 1.0
     #: sqrt(var x + var y) of that cluster alone (m, weighted)
     mode_spread: float = 0.0
-
-
-def _logsumexp(a: NDArray[np.float64]) -> float:
-    m = float(np.max(a))
-    if not math.isfinite(m):
-        return m
-    return m + math.log(float(np.sum(np.exp(a - m))))
-
-
-def systematic_resample(weights: ArrayLike, m: int, rng: np.random.Generator) -> NDArray[np.int64]:
-    """Low-variance resampling (Thrun et al., table 4.4): ``m`` parent indices drawn with
-    one uniform offset; ``weights`` need not be normalised."""
-    w = np.asarray(weights, dtype=np.float64).ravel()
-    c = np.cumsum(w)
-    c /= c[-1]
-    u = (rng.random() + np.arange(m)) / m
-    idx = np.searchsorted(c, u, side="right")
-    return np.minimum(idx, w.size - 1).astype(np.int64)
 
 
 def kld_bound(k: ArrayLike, pf_err: float, pf_z: float) -> NDArray[np.float64]:
@@ -421,7 +405,7 @@ class ParticleFilter:
     def resample(self, rng: np.random.Generator) -> None:
         """Low-variance resampling to uniform weights (KLD-adaptive count if enabled); with
         ``mode_quota`` > 0, per-mode resampling that keeps look-alike modes apart
-        (:meth:`_resample_modes`)."""
+        (:func:`vprtool.core.pf_modes.resample_modes`)."""
         self._require()
         w = self.weights
         if not self.kld:
@@ -434,7 +418,9 @@ class ParticleFilter:
             idx = cand[:m]
         log_w: NDArray[np.float64] | None = None
         if self.mode_quota > 0.0:
-            idx, log_w = self._resample_modes(w, m, rng)
+            idx, log_w = resample_modes(
+                self.particles, self.log_weights, m, self.mode_quota, self.mode_max, self.mode_min_mass, rng
+            )
         elif idx is None:
             idx = systematic_resample(w, m, rng)
         # Keep pointing at a copy of the best particle for the score / estimate.
@@ -447,53 +433,6 @@ class ParticleFilter:
         self.particles = self.particles[idx]
         self.log_weights = log_w if log_w is not None else np.full(idx.size, -math.log(idx.size))
         self._best = new_best
-
-    def _resample_modes(
-        self, w: NDArray[np.float64], m: int, rng: np.random.Generator
-    ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
-        """``m`` indices drawn mode by mode, and their log-weights.
-
-        Each of the ``mode_max`` heaviest clusters holding at least ``mode_min_mass`` of the
-        weight gets at least ``mode_quota`` of the particles (at most an equal split); the
-        other clusters share the rest in proportion to their weight (the counts are drawn
-        systematically from these shares); inside a cluster the draw is
-        systematic on its weights. A particle's weight is its cluster's mass over the
-        cluster's count, so the posterior each mode carries is unchanged by the quota.
-        """
-        labels = self._cluster_labels(self.particles)
-        k = int(labels.max()) + 1
-        # Cluster masses in log space: a twin mode's weight can fall far below 1e-300 by
-        # chance (see the class docstring) and must still be ranked.
-        log_mass = np.full(k, -np.inf)
-        np.logaddexp.at(log_mass, labels, self.log_weights)
-        log_mass -= _logsumexp(log_mass)
-        share = np.exp(log_mass)
-        top = np.argsort(-log_mass)[: self.mode_max]
-        floor = math.log(self.mode_min_mass) if self.mode_min_mass > 0 else -np.inf
-        top = top[log_mass[top] >= floor]
-        if top.size > 1:
-            # Light modes get the quota (at most an equal split); the rest share what is left
-            # in proportion to their weight.
-            q = min(self.mode_quota, 1.0 / top.size)
-            boost = top[share[top] < q]
-            rest = np.ones(k, dtype=bool)
-            rest[boost] = False
-            left = 1.0 - q * boost.size
-            share[rest] *= left / share[rest].sum()
-            share[boost] = q
-        counts = np.bincount(systematic_resample(share / share.sum(), m, rng), minlength=k)
-        idx_parts: list[NDArray[np.int64]] = []
-        lw_parts: list[NDArray[np.float64]] = []
-        for c in np.nonzero(counts)[0]:
-            members = np.nonzero(labels == c)[0]
-            lw_c = self.log_weights[members]
-            wc = np.exp(lw_c - lw_c.max())
-            pick = members[systematic_resample(wc / wc.sum(), int(counts[c]), rng)]
-            idx_parts.append(pick)
-            lw_parts.append(np.full(pick.size, float(log_mass[c]) - math.log(pick.size)))
-        idx = np.concatenate(idx_parts)
-        lw = np.concatenate(lw_parts)
-        return idx, lw - _logsumexp(lw)
 
     def _kld_count(self, cand: NDArray[np.float64]) -> int:
         """Smallest prefix of ``cand`` whose size meets the KLD bound of its occupied bins."""
@@ -655,47 +594,13 @@ class ParticleFilter:
 
     def modes(self, k: int = 8, min_mass: float = 1e-3) -> list[tuple[NDArray[np.float64], float]]:
         """The ``k`` heaviest particle clusters holding at least ``min_mass`` of the weight,
-        heaviest first: each its weighted mean pose (x, y, yaw in ``map``) and weight share."""
+        heaviest first: each its weighted mean pose (x, y, yaw in ``map``) and weight share
+        (:func:`vprtool.core.pf_modes.heaviest_modes`)."""
         self._require()
-        p, w = self.particles, self.weights
-        labels = self._cluster_labels(p)
-        mass = np.bincount(labels, weights=w) / float(w.sum())
-        out: list[tuple[NDArray[np.float64], float]] = []
-        for c in np.argsort(-mass)[:k]:
-            if mass[c] < min_mass:
-                break
-            sel = labels == c
-            ws = w[sel]
-            pose = np.array(
-                [
-                    float(ws @ p[sel, 0] / ws.sum()),
-                    float(ws @ p[sel, 1] / ws.sum()),
-                    circular_mean(p[sel, 2], ws),
-                ]
-            )
-            out.append((pose, float(mass[c])))
-        return out
-
-    def _cluster_labels(self, p: NDArray[np.float64]) -> NDArray[np.int64]:
-        """Cluster label (0..k-1) of every particle: 0.5 m bins, 8-connected bins form a
-        cluster (like AMCL's kd-tree clusters, without yaw). A cloud spread over more than
-        2 km is one cluster (the bin image would be too large)."""
-        from scipy import ndimage
-
-        b = 0.5
-        ix = np.floor(p[:, 0] / b).astype(np.int64)
-        iy = np.floor(p[:, 1] / b).astype(np.int64)
-        ix -= ix.min()
-        iy -= iy.min()
-        if ix.max() > 4000 or iy.max() > 4000:
-            return np.zeros(p.shape[0], dtype=np.int64)
-        occ = np.zeros((int(iy.max()) + 1, int(ix.max()) + 1), dtype=bool)
-        occ[iy, ix] = True
-        lab, _ = ndimage.label(occ, structure=np.ones((3, 3), dtype=bool))
-        return np.asarray(lab, dtype=np.int64)[iy, ix] - 1
+        return heaviest_modes(self.particles, self.weights, k, min_mass)
 
     def _best_cluster(self, p: NDArray[np.float64], w: NDArray[np.float64]) -> NDArray[np.int64]:
-        pl = self._cluster_labels(p)
+        pl = cluster_labels(p)
         mass = np.bincount(pl, weights=w)
         return np.nonzero(pl == int(np.argmax(mass)))[0].astype(np.int64)
 
@@ -708,55 +613,5 @@ class ParticleFilter:
         """Thesis rule plus a spread bound: score >= threshold and spread <= spread_max (m)."""
         if self.n == 0 or self.updates == 0:
             return False
-        return ConvergenceRule(score_threshold, spread_max).holds(self.estimate())
-
-
-@dataclass
-class ConvergenceRule:
-    """When a filter counts as converged: the best particle's convergence score at least
-    ``score`` and the spread at most ``spread`` (m), for ``updates`` consecutive updates
-    (thesis: 0.85, once). :meth:`observe` is fed every estimate and keeps the streak.
-
-    ``dominance`` > 0 (a filter that keeps modes apart): the heaviest cluster must hold at
-    least this share of the weight, and ``spread`` bounds that cluster's own spread; the
-    far-away modes kept alive by the quota would otherwise keep the overall spread large
-    even when their weight is negligible."""
-
-    score: float = 0.85
-    spread: float = 0.3
-    updates: int = 1
-    streak: int = 0
-    dominance: float = 0.0
-
-    def holds(self, est: Estimate) -> bool:
-        if self.dominance > 0.0:
-            return (
-                est.score >= self.score and est.mode_mass >= self.dominance and est.mode_spread <= self.spread
-            )
-        return est.score >= self.score and est.spread <= self.spread
-
-    def observe(self, est: Estimate) -> bool:
-        """Count this update; True once the rule has held ``updates`` times in a row."""
-        self.streak = self.streak + 1 if self.holds(est) else 0
-        return self.streak >= max(1, self.updates)
-
-
-#: One scan for :func:`run_updates`: ``(t_ns, odom_pose, beams)`` where ``odom_pose`` is the
-#: odometry pose at the scan (``odom`` frame; None: no odometry, the scan is skipped) and
-#: ``beams()`` gives ``(ranges, angles, range_min, range_max)``, called only when the filter
-#: updates (so deskewing is paid only for the scans that are used).
-ScanSample = tuple[int, "NDArray[np.float64] | None", Callable[[], tuple[Any, Any, float, float]]]
-
-
-def run_updates(
-    pf: ParticleFilter, samples: Iterable[ScanSample], rng: np.random.Generator
-) -> Iterator[tuple[int, Estimate]]:
-    """The filter loop every command shares (relocalize, detect): AMCL's gated
-    :meth:`ParticleFilter.step` over a stream of scans; yields ``(t_ns, estimate)`` after each
-    update. The caller decides when to stop (a convergence rule) or what to record."""
-    for t, odom, beams in samples:
-        if odom is None or not pf.due(odom):
-            continue
-        ranges, angles, rmin, rmax = beams()
-        pf.step(odom, ranges, angles, rng, rmin, rmax)
-        yield t, pf.estimate()
+        est = self.estimate()  # the rule of vprtool.core.filter_loop.ConvergenceRule, once
+        return est.score >= score_threshold and est.spread <= spread_max

@@ -46,7 +46,7 @@ from vprtool.core.detectors import (
     score_detection,
     wfast_wslow,
 )
-from vprtool.core.particle_filter import ScanSample, run_updates
+from vprtool.core.filter_loop import ScanSample, run_updates
 from vprtool.core.types import Progress
 from vprtool.errors import ConfigError, RunError
 from vprtool.io.bags import open_bag

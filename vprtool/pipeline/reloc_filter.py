@@ -16,8 +16,9 @@ import numpy as np
 
 from vprtool.config import ClusterConfig, Config, FilterConfig
 from vprtool.core.clustering import Hypothesis
+from vprtool.core.filter_loop import ConvergenceRule, ScanSample, run_updates
 from vprtool.core.geometry import se2_between
-from vprtool.core.particle_filter import ConvergenceRule, ParticleFilter, ScanSample, run_updates
+from vprtool.core.particle_filter import ParticleFilter
 from vprtool.core.scan import scan_beams
 from vprtool.core.scanmatch import ScanCheckParams, refine_hypotheses
 from vprtool.errors import RunError

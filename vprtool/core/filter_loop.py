@@ -1,0 +1,67 @@
+"""The filter loop every command shares, and when a filter counts as converged.
+
+:func:`run_updates` runs AMCL's gated :meth:`ParticleFilter.step` over a stream of scans
+(relocalize and detect both use it); :class:`ConvergenceRule` says when to stop.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from vprtool.core.particle_filter import Estimate, ParticleFilter
+
+
+@dataclass
+class ConvergenceRule:
+    """When a filter counts as converged: the best particle's convergence score at least
+    ``score`` and the spread at most ``spread`` (m), for ``updates`` consecutive updates
+    (thesis: 0.85, once). :meth:`observe` is fed every estimate and keeps the streak.
+
+    ``dominance`` > 0 (a filter that keeps modes apart): the heaviest cluster must hold at
+    least this share of the weight, and ``spread`` bounds that cluster's own spread; the
+    far-away modes kept alive by the quota would otherwise keep the overall spread large
+    even when their weight is negligible."""
+
+    score: float = 0.85
+    spread: float = 0.3
+    updates: int = 1
+    streak: int = 0
+    dominance: float = 0.0
+
+    def holds(self, est: Estimate) -> bool:
+        if self.dominance > 0.0:
+            return (
+                est.score >= self.score and est.mode_mass >= self.dominance and est.mode_spread <= self.spread
+            )
+        return est.score >= self.score and est.spread <= self.spread
+
+    def observe(self, est: Estimate) -> bool:
+        """Count this update; True once the rule has held ``updates`` times in a row."""
+        self.streak = self.streak + 1 if self.holds(est) else 0
+        return self.streak >= max(1, self.updates)
+
+
+#: One scan for :func:`run_updates`: ``(t_ns, odom_pose, beams)`` where ``odom_pose`` is the
+#: odometry pose at the scan (``odom`` frame; None: no odometry, the scan is skipped) and
+#: ``beams()`` gives ``(ranges, angles, range_min, range_max)``, called only when the filter
+#: updates (so deskewing is paid only for the scans that are used).
+ScanSample = tuple[int, "NDArray[np.float64] | None", Callable[[], tuple[Any, Any, float, float]]]
+
+
+def run_updates(
+    pf: ParticleFilter, samples: Iterable[ScanSample], rng: np.random.Generator
+) -> Iterator[tuple[int, Estimate]]:
+    """The filter loop every command shares (relocalize, detect): AMCL's gated
+    :meth:`ParticleFilter.step` over a stream of scans; yields ``(t_ns, estimate)`` after each
+    update. The caller decides when to stop (a convergence rule) or what to record."""
+    for t, odom, beams in samples:
+        if odom is None or not pf.due(odom):
+            continue
+        ranges, angles, rmin, rmax = beams()
+        pf.step(odom, ranges, angles, rng, rmin, rmax)
+        yield t, pf.estimate()
