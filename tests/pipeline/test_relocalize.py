@@ -327,8 +327,16 @@ def test_lookalikes_and_verified_appearance_feed_the_outcome(lab: Path, lab_db: 
     """outcome.lookalikes bounds the global matcher's places handed to the outcome, and
     outcome.verify blends ORB-verified views into the appearance of the tied places."""
     job = [lab / "bags" / "trial_01_static"]
-    plain = small_cfg(**{"outcome.verify": "none", "outcome.lookalikes": 1})
-    checked = small_cfg(**{"outcome.verify": "orb", "outcome.lookalikes": 10, "outcome.verify_weight": 1.0})
+    # margin 1: every place is tied, so the verification runs (it is skipped when one place fits best)
+    plain = small_cfg(**{"outcome.verify": "none", "outcome.lookalikes": 1, "outcome.margin": 1.0})
+    checked = small_cfg(
+        **{
+            "outcome.verify": "orb",
+            "outcome.lookalikes": 10,
+            "outcome.verify_weight": 1.0,
+            "outcome.margin": 1.0,
+        }
+    )
     (a,) = relocalize(job, lab / "map.yaml", tmp_path / "a", lab_db, "vpr", plain, plots=False)
     (b,) = relocalize(job, lab / "map.yaml", tmp_path / "b", lab_db, "vpr", checked, plots=False)
     n_scan = [sum(c.source == "scan" for c in r.candidates) for r in (a, b)]
@@ -337,13 +345,16 @@ def test_lookalikes_and_verified_appearance_feed_the_outcome(lab: Path, lab_db: 
         assert all(
             c.appearance_coverage is not None and 0.0 <= c.appearance_coverage <= 1.0 for c in r.candidates
         )
-    # the best place is the same; its appearance is now the verified score, not the global one
-    pa, pb = a.candidates[0], b.candidates[0]
+    # the same place; its appearance is now the verified score, not the global one
+    pa = a.candidates[0]
+    pb = min(b.candidates, key=lambda c: math.hypot(c.x - pa.x, c.y - pa.y))
     assert math.hypot(pa.x - pb.x, pa.y - pb.y) < 0.3
     assert pb.appearance_score is not None and pa.appearance_score is not None
     assert pb.appearance_score != pytest.approx(pa.appearance_score, abs=1e-6)
     doc = json.loads((tmp_path / "b" / "trial_01_static" / "result.json").read_text())
-    assert doc["candidates"][0]["appearance_coverage"] == pytest.approx(pb.appearance_coverage)
+    assert [c["appearance_coverage"] for c in doc["candidates"]] == pytest.approx(
+        [c.appearance_coverage for c in b.candidates]
+    )
 
 
 def test_a_clear_candidate_answers_even_when_the_filter_did_not_converge(

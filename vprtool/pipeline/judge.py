@@ -141,6 +141,8 @@ def judge(
             # ones whose appearance matters to the decision): their score blends the
             # global-descriptor agreement with the verified one (outcome.verify_weight).
             near = np.nonzero(fits >= float(np.max(fits)) - o.margin)[0]
+            if near.size < 2:
+                near = near[:0]  # one place fits best: the images decide nothing, skip the cost
             feats: dict[int, Any] = {}
             images = spin["query_images"]
 
