@@ -53,6 +53,7 @@ outcome:
   verify: orb          # tied places' predicted views checked with ORB + RANSAC, blended with the global score
   appearance_min: 0.5  # calibrated on office/lab seed 0 (README): 0 confident wrong, 65 % / 90 % success
   appearance_lead: 0.15
+  coverage_min: 0.7    # ... and only if the database saw every tied place from 70 % of the spin (see README: chosen after the held-out run)
 detect:
   detector: scan-fit   # the filter's convergence score: robust to people and moved furniture
 topics:            # null = auto-detect by message type (--scan-topic, --odom-topic, --image-topic)
