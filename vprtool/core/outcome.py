@@ -207,7 +207,8 @@ def decide(
             )
         gap = math.hypot(r.x - w.x, r.y - w.y)
         why = (
-            f"the database holds few views from {len(thin)} of them (coverage below {coverage_min:.2f})"
+            f"the database holds few views from {len(thin)} of them (coverage below {coverage_min:.2f}; "
+            "a mapping run that turns around in those rooms lets the images decide)"
             if thin and wa >= appearance_min and wa - ra >= appearance_lead
             else f"the images do not tell them apart ({wa:.2f} against {ra:.2f})"
         )
