@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import asdict, dataclass, replace
@@ -239,7 +240,7 @@ class TorchBackbone(BackboneIdentity):
         return np.ascontiguousarray(fm.float().cpu().numpy(), dtype=np.float32)
 
 
-class PretrainedBackbone(TorchBackbone):
+class PretrainedBackbone(TorchBackbone, ABC):
     """A :class:`TorchBackbone` built from checked ImageNet weights, or a seeded random net.
 
     ``weights``: None (the subclass's default source), a weights file, or
@@ -272,18 +273,18 @@ class PretrainedBackbone(TorchBackbone):
         super().__init__(self.head(net, pooling, gem_p, optimize), dev, channels_last=optimize)
 
     @staticmethod
+    @abstractmethod
     def build() -> torch.nn.Module:
         """A fresh network with random weights (the architecture)."""
-        raise NotImplementedError
 
+    @abstractmethod
     def load(self, weights: str | os.PathLike[str] | None) -> tuple[torch.nn.Module, Path, str, str]:
         """The network with the checked weights ``weights`` (None: the default source), the
         weights file, where it came from and its SHA-256; ModelError when they do not fit."""
-        raise NotImplementedError
 
+    @abstractmethod
     def head(self, net: torch.nn.Module, pooling: str, gem_p: float, optimize: bool) -> torch.nn.Module:
         """``net`` as a module from a normalised batch to pooled descriptors ``(B, dim)``."""
-        raise NotImplementedError
 
 
 def iter_batches(items: Iterable[Any], batch_size: int) -> Iterator[list[Any]]:
