@@ -447,3 +447,28 @@ def sim_database(manifest: Path, cfg: Any, fresh: bool = False) -> tuple[Path, b
     res = build_db(bag, out, cfg, force=True)
     _MADE_HERE.add(out)
     return out, False, res
+
+
+# --------------------------------------------------------------------------- relocalization workers
+#: Per worker process (accuracy.py, honesty.py): loaded maps and VPR contexts, reused across the
+#: tasks that share them.
+WORKER_CACHE: dict[Any, Any] = {}
+
+
+def worker_init(threads: int) -> None:
+    """ProcessPoolExecutor initializer: ``threads`` BLAS/OpenMP/torch threads per worker."""
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        os.environ[var] = str(threads)
+    import torch
+
+    torch.set_num_threads(threads)
+
+
+def cached_map(path: str) -> Any:
+    """The occupancy grid at ``path`` (map_server YAML), loaded once per process."""
+    from vprtool.io.maps import load_map
+
+    grid = WORKER_CACHE.get(("map", path))
+    if grid is None:
+        grid = WORKER_CACHE[("map", path)] = load_map(Path(path))
+    return grid

@@ -59,7 +59,9 @@ from _common import (
     DATASETS,
     DB_SOURCES,
     ROOT,
+    WORKER_CACHE,
     cache_dir,
+    cached_map,
     content_key,
     machine_info,
     machine_line,
@@ -69,6 +71,7 @@ from _common import (
     smoke,
     source_hash,
     value_line,
+    worker_init,
     write_json,
 )
 
@@ -315,35 +318,19 @@ def centre_error(result: dict[str, Any], gt_pose: dict[str, float] | None) -> fl
     return math.hypot(x - gt_pose["x"], y - gt_pose["y"])
 
 
-# Per worker process: loaded maps and VPR contexts (database + index + backbone), reused
-# across the tasks that share them.
-_WORKER: dict[Any, Any] = {}
-
-
-def _worker_init(threads: int) -> None:
-    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
-        os.environ[var] = str(threads)
-    import torch
-
-    torch.set_num_threads(threads)
-
-
 def reloc_task(task: dict[str, Any]) -> dict[str, Any]:
     """Relocalize one trial bag (runs in a worker process or inline); returns a small record."""
     from vprtool.errors import VprError
-    from vprtool.io.maps import load_map
     from vprtool.pipeline.relocalize import BagJob, load_vpr, relocalize_bag
 
     cfg = task["cfg"]
-    grid = _WORKER.get(("map", task["map"]))
-    if grid is None:
-        grid = _WORKER[("map", task["map"])] = load_map(Path(task["map"]))
+    grid = cached_map(task["map"])
     vpr = None
     if task["mode"] == "vpr":
         key = ("vpr", task["db"], cfg.retrieval.metric, cfg.model.backbone, cfg.model.weights)
-        vpr = _WORKER.get(key)
+        vpr = WORKER_CACHE.get(key)
         if vpr is None:
-            vpr = _WORKER[key] = load_vpr(Path(task["db"]), cfg)
+            vpr = WORKER_CACHE[key] = load_vpr(Path(task["db"]), cfg)
     t = time.perf_counter()
     try:
         res = relocalize_bag(
@@ -537,7 +524,7 @@ def _run_tasks(tasks: list[dict[str, Any]], jobs: int, log: Log) -> list[dict[st
     # spawn: the parent has torch (and its thread pool) loaded; forking that is unsafe.
     ctx = mp.get_context("spawn")
     threads = max(1, (os.cpu_count() or 1) // jobs)
-    with ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_worker_init, initargs=(threads,)) as ex:
+    with ProcessPoolExecutor(jobs, mp_context=ctx, initializer=worker_init, initargs=(threads,)) as ex:
         futs = [ex.submit(reloc_task, t) for t in tasks]
         for i, f in enumerate(as_completed(futs)):
             records.append(f.result())

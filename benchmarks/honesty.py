@@ -55,13 +55,16 @@ from typing import Any
 
 from _common import (
     ROOT,
+    WORKER_CACHE,
     cache_dir,
+    cached_map,
     machine_info,
     machine_line,
     sim_database,
     sim_dataset,
     smoke,
     value_line,
+    worker_init,
     write_json,
 )
 
@@ -136,32 +139,19 @@ def make_plan(args: argparse.Namespace) -> dict[str, Any]:
 
 # =========================================================================== relocalize
 
-_WORKER: dict[Any, Any] = {}
-
-
-def _worker_init(threads: int) -> None:
-    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
-        os.environ[var] = str(threads)
-    import torch
-
-    torch.set_num_threads(threads)
-
 
 def reloc_task(task: dict[str, Any]) -> dict[str, Any]:
     """Relocalize one trial bag (in a worker process or inline); returns a small record."""
     from vprtool.errors import VprError
-    from vprtool.io.maps import load_map
     from vprtool.pipeline.relocalize import BagJob, load_vpr, relocalize_bag
 
     cfg = task["cfg"]
-    grid = _WORKER.get(("map", task["map"]))
-    if grid is None:
-        grid = _WORKER[("map", task["map"])] = load_map(Path(task["map"]))
+    grid = cached_map(task["map"])
     vpr = None
     if task["db"] is not None:
-        vpr = _WORKER.get(("vpr", task["db"]))
+        vpr = WORKER_CACHE.get(("vpr", task["db"]))
         if vpr is None:
-            vpr = _WORKER[("vpr", task["db"])] = load_vpr(Path(task["db"]), cfg)
+            vpr = WORKER_CACHE[("vpr", task["db"])] = load_vpr(Path(task["db"]), cfg)
     t = time.perf_counter()
     rec = {k: task[k] for k in ("world", "seed", "mode", "name", "run_dir")}
     try:
@@ -200,7 +190,7 @@ def run_tasks(tasks: list[dict[str, Any]], jobs: int) -> list[dict[str, Any]]:
 
     ctx = mp.get_context("spawn")  # the parent has torch loaded: forking it is unsafe
     threads = max(1, (os.cpu_count() or 1) // jobs)
-    with ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_worker_init, initargs=(threads,)) as ex:
+    with ProcessPoolExecutor(jobs, mp_context=ctx, initializer=worker_init, initargs=(threads,)) as ex:
         futs = [ex.submit(reloc_task, t) for t in tasks]
         for i, f in enumerate(as_completed(futs)):
             records.append(f.result())
