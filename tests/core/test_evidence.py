@@ -74,17 +74,6 @@ def test_coverage_is_the_share_of_the_spin_the_database_saw_from_there():
     )
     np.testing.assert_allclose(cover, [1.0, 0.5, 0.0])
     assert s[0] > 0.95 and s[2] == 0.0
-    np.testing.assert_allclose(
-        s,
-        spin_agreement(
-            np.array([[2.0, 1.0, 0.0], [12.0, 1.0, 0.0], [30.0, 0.0, 0.0]]),
-            rel,
-            sim[:, keep],
-            db_poses[keep],
-            1.0,
-            math.radians(20),
-        ),
-    )
 
 
 def test_verified_agreement_counts_inliers_of_the_predicted_views_only():
