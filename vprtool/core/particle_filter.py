@@ -613,5 +613,6 @@ class ParticleFilter:
         """Thesis rule plus a spread bound: score >= threshold and spread <= spread_max (m)."""
         if self.n == 0 or self.updates == 0:
             return False
-        est = self.estimate()  # the rule of vprtool.core.filter_loop.ConvergenceRule, once
-        return est.score >= score_threshold and est.spread <= spread_max
+        from vprtool.core.filter_loop import ConvergenceRule  # filter_loop imports this module
+
+        return ConvergenceRule(score_threshold, spread_max).holds(self.estimate())
