@@ -108,20 +108,19 @@ def judge(
         poses.append(se2_compose(np.asarray(p, dtype=np.float64), move))
         sources.append(src)
     at_final = np.array(poses)
-    if recent:
-        refined, last_fit = fit_poses(pf, at_final, *recent[-1][1])
-        fits = _mean_fit(pf, refined, t_final, recent, odom, last_fit)
-    else:
-        refined, fits = at_final, np.zeros(len(poses))
     through: list[float | None] = [None] * len(poses)
     if recent:
         r, a, rmin, rmax = recent[-1][1]
+        refined, last_fit = fit_poses(pf, at_final, r, a, rmin, rmax)
+        fits = _mean_fit(pf, refined, t_final, recent, odom, last_fit)
         through = [
             float(v)
             for v in see_through(
                 pf.sensor.grid, refined, pf.sensor.laser_pose, r, a, rmin, rmax, o.see_through_tol
             )
         ]
+    else:
+        refined, fits = at_final, np.zeros(len(poses))
     appearance: list[float | None] = [None] * len(poses)
     coverage: list[float | None] = [None] * len(poses)
     if spin is not None and len(spin["query_t_ns"]):
@@ -136,13 +135,12 @@ def judge(
         appearance = [float(v) for v in scores]
         coverage = [float(v) for v in cover]
         verifier = spin.get("verifier")
-        if verifier is not None and len(fits):
-            # Local features decide between the places the scan cannot tell apart (the only
-            # ones whose appearance matters to the decision): their score blends the
-            # global-descriptor agreement with the verified one (outcome.verify_weight).
-            near = np.nonzero(fits >= float(np.max(fits)) - o.margin)[0]
-            if near.size < 2:
-                near = near[:0]  # one place fits best: the images decide nothing, skip the cost
+        # Local features decide between the places the scan cannot tell apart (the only ones
+        # whose appearance matters to the decision): their score blends the global-descriptor
+        # agreement with the verified one (outcome.verify_weight). One place fitting best is
+        # decided whatever the images say, so then the cost is skipped.
+        near = np.nonzero(fits >= float(np.max(fits)) - o.margin)[0] if len(fits) else fits[:0]
+        if verifier is not None and near.size >= 2:
             feats: dict[int, Any] = {}
             images = spin["query_images"]
 
