@@ -200,7 +200,10 @@ class OutcomeConfig:
     appearance_lead: float = num(0.15, 0.0, 1.0)  # ... and leading every tied rival by this
     coverage_min: float = num(
         0.0, 0.0, 1.0
-    )  # ... and only when the database saw every tied place from this share of the spin's views
+    )  # ... and only when the database saw every tied place (each pair of them) from this share of the spin's views
+    fit_trade: float = num(
+        0.0, 0.0
+    )  # ... plus this times the scan fit by which a rival fits better: fit and looks weighed together
     max_see_through: float = num(
         1.0, 0.0, 1.0
     )  # a place where more of the scan's beams pass through the map's walls cannot be the answer
@@ -216,6 +219,7 @@ class OutcomeConfig:
     separation_deg: float = num(30.0, 0.0, 180.0, open_lo=True)
     view_radius: float = num(1.5, 0.0, open_lo=True)  # m: database images a predicted view may come from
     view_yaw_deg: float = num(30.0, 0.0, 180.0, open_lo=True)  # and how far their heading may differ
+    view_sight: bool = True  # ... and only images in sight of the place on the map (not behind a wall)
     global_candidates: bool = True  # also weigh the global scan matcher's look-alikes (section scanmatch)
     verify: Rerank = "none"  # none | orb | sift: tied places' predicted views checked with local features
     verify_queries: int = num(8, 1)  # spin images checked per tied place (evenly spaced over the turn)

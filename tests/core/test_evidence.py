@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from vprtool.core.evidence import query_similarity, spin_evidence
 from vprtool.core.geometry import wrap_angle
@@ -76,8 +77,31 @@ def test_coverage_is_the_share_of_the_spin_the_database_saw_from_there():
     assert s[0] > 0.95 and s[2] == 0.0
 
 
-def test_verified_agreement_counts_inliers_of_the_predicted_views_only():
-    from vprtool.core.evidence import verified_agreement
+def test_view_scores_mark_unseen_views_and_paired_lead_compares_on_shared_ones():
+    from vprtool.core.evidence import paired_lead, view_scores
+
+    rng = np.random.default_rng(2)
+    db_poses, db_desc, base = _db(rng)
+    rel = np.array([(0.0, 0.0, j * math.pi / 6) for j in range(12)])
+    sim = query_similarity(base, db_desc, "euclidean")
+    keep = ~((db_poses[:, 0] > 10) & (np.arange(len(db_poses)) % 12 < 6))
+    cands = np.array([[2.0, 1.0, 0.0], [12.0, 1.0, 0.0]])
+    v = view_scores(cands, rel, sim[:, keep], db_poses[keep], 1.0, math.radians(20))
+    assert v.shape == (2, 12)
+    assert np.isfinite(v[0]).all() and np.isnan(v[1, :6]).all() and np.isfinite(v[1, 6:]).all()
+    s, cover = spin_evidence(cands, rel, sim[:, keep], db_poses[keep], 1.0, math.radians(20))
+    np.testing.assert_allclose(s, np.where(np.isfinite(v), v, 0.0).mean(axis=1))
+    np.testing.assert_allclose(cover, [1.0, 0.5])
+    a, b, share = paired_lead(v[0], v[1])
+    assert share == 0.5  # only views 6..11 exist for both
+    assert a == pytest.approx(v[0, 6:].mean()) and b == pytest.approx(v[1, 6:].mean())
+    assert paired_lead([np.nan, 1.0], [0.5, np.nan]) == (0.0, 0.0, 0.0)
+    with pytest.raises(ValueError, match="different spins"):
+        paired_lead([1.0], [1.0, 2.0])
+
+
+def test_verified_views_count_inliers_of_the_predicted_views_only():
+    from vprtool.core.evidence import verified_views
 
     rng = np.random.default_rng(3)
     db_poses, db_desc, base = _db(rng)
@@ -90,7 +114,7 @@ def test_verified_agreement_counts_inliers_of_the_predicted_views_only():
         # room A's images (index < 12) verify with 60 inliers when they show the same view
         return 60 if b < 12 and b == j else 6
 
-    s = verified_agreement(
+    v = verified_views(
         np.array([[2.0, 1.0, 0.0], [12.0, 1.0, 0.0], [40.0, 0.0, 0.0]]),
         rel,
         sim,
@@ -102,9 +126,14 @@ def test_verified_agreement_counts_inliers_of_the_predicted_views_only():
         views=1,
         full=30,
     )
-    np.testing.assert_allclose(s, [1.0, 0.2, 0.0])  # capped at 1; 6/30; no view predicted
     qs = sorted({j for j, _ in asked})
     assert qs == [0, 4, 7, 11]  # 4 queries evenly over the 12-image spin
+    assert v.shape == (3, 12)
+    # capped at 1; 6/30; NaN: not checked, or no view predicted (candidate 3 stands nowhere seen)
+    np.testing.assert_allclose(v[0, qs], 1.0)
+    np.testing.assert_allclose(v[1, qs], 0.2)
+    assert np.isnan(v[2]).all()
+    assert np.isnan(np.delete(v[:2], qs, axis=1)).all()
     assert all(len([a for a in asked if a[0] == j]) == 2 for j in qs)  # one view per candidate with views
 
 
@@ -129,3 +158,27 @@ def test_see_through_counts_beams_that_pass_through_the_maps_walls():
     assert 0.15 < moved < 0.6
     # beams at or beyond the range limit are not evidence
     assert see_through(grid, pose[None], (0, 0, 0), np.full(180, 20.0), angles, 0.1, 20.0)[0] == 0.0
+
+
+def test_in_sight_drops_database_images_behind_a_wall():
+    from vprtool.core.evidence import in_sight, view_scores
+    from vprtool.core.grid import OccupancyGrid
+
+    res = 0.05
+    d = np.zeros((80, 160), np.int16)  # 8 m x 4 m, a wall at x = 4 m splits two rooms
+    d[:, 80] = 100
+    grid = OccupancyGrid(d, res, (0.0, 0.0, 0.0))
+    db = np.array([[3.0, 2.0, 0.0], [5.0, 2.0, 0.0], [3.5, 3.0, 1.0], [7.5, 2.0, 0.0]])
+    vis = in_sight(grid, np.array([[3.2, 2.0, 0.0], [4.6, 2.0, 0.0]]), db, 1.5)
+    # left place: its own room's two images; right place: only the image in its room
+    np.testing.assert_array_equal(vis, [[True, False, True, False], [False, True, False, False]])
+    # a predicted view through the wall no longer counts: no view there, not a bad one
+    sim = np.array([[0.1, 0.9, 0.0, 0.0]])
+    rel = np.zeros((1, 3))
+    v = view_scores(np.array([[3.9, 2.0, 0.0]]), rel, sim, db, 1.5, math.radians(30))
+    assert v[0, 0] == pytest.approx(0.9)  # the image through the wall scores it
+    vis = in_sight(grid, np.array([[3.9, 2.0, 0.0]]), db, 1.5)
+    v = view_scores(np.array([[3.9, 2.0, 0.0]]), rel, sim, db, 1.5, math.radians(30), vis)
+    assert v[0, 0] == pytest.approx(0.1)
+    with pytest.raises(ValueError, match="visible must be"):
+        view_scores(np.array([[3.9, 2.0, 0.0]]), rel, sim, db, 1.5, math.radians(30), vis[:, :2])

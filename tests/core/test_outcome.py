@@ -153,3 +153,59 @@ def test_a_place_whose_scan_passes_through_walls_cannot_be_the_answer():
         and "passes through the map's walls" in out.reason
         and "right map" not in out.reason
     )
+
+
+def _viewed(x: float, app: float, views: list[float], yaw: float = 0.0) -> Candidate:
+    return Candidate(x, 1, yaw, 0.5, app, 0.99, "scan", None, None, tuple(views))
+
+
+NAN = math.nan
+
+
+def test_vpr_tied_places_are_compared_on_the_views_both_have():
+    """Views the database lacks for one place neither rule it out nor count against it."""
+    # The true place looks right on all 8 views; the rival has views for the last 6 only,
+    # where it looks clearly worse: the images decide (its missing views are not needed).
+    true = _viewed(1, 0.8, [0.8] * 8)
+    rival = _viewed(12, 0.3, [NAN, NAN] + [0.4] * 6)
+    out = decide([true, rival], **KW, coverage_min=0.5)
+    assert out.status == "converged" and out.best is not None and out.best.x == 1
+    assert "at least 0.80 against at most 0.40 on the views both places have" in out.reason
+    # The same rival, but on its 6 views it looks just as right: ambiguous, whatever the
+    # whole-spin means (0.8 against 0.6) say.
+    twin = _viewed(12, 0.6, [NAN, NAN] + [0.8] * 6)
+    out = decide([true, twin], **KW, coverage_min=0.5)
+    assert out.status == "ambiguous" and "do not tell them apart (0.80 against 0.80" in out.reason
+    # Too few shared views (2 of 8 < coverage_min): no comparison, ambiguous, and it says why.
+    thin = _viewed(12, 0.1, [NAN] * 6 + [0.1, 0.1])
+    out = decide([true, thin], **KW, coverage_min=0.5)
+    assert out.status == "ambiguous" and "for only 25 % of the spin (need 50 %" in out.reason
+    assert out.best is not None and out.best.to_dict()["view_scores"] == [0.8] * 8
+    assert thin.to_dict()["view_scores"] == [None] * 6 + [0.1, 0.1]
+
+
+def test_vpr_the_answer_must_beat_every_tied_place_not_only_the_runner_up():
+    a = _viewed(1, 0.7, [0.7] * 8)
+    b = _viewed(12, 0.4, [0.4] * 8)
+    # c has a lower whole-spin score (fewer views) but on the views it shares with a it is as good
+    c = _viewed(24, 0.35, [NAN] * 4 + [0.7] * 4)
+    assert decide([a, b], **KW, coverage_min=0.5).status == "converged"
+    out = decide([a, b, c], **KW, coverage_min=0.5)
+    assert out.status == "ambiguous"
+    # a later place in the appearance order can be the answer when it beats every other one
+    low = _viewed(30, 0.65, [0.2] * 8)
+    out = decide([low, _viewed(2, 0.6, [0.9] * 8), _viewed(40, 0.2, [0.2] * 8)], **KW, coverage_min=0.5)
+    assert out.status == "converged" and out.best is not None and out.best.x == 2
+
+
+def test_vpr_a_place_the_scan_prefers_is_overruled_only_by_clearer_images():
+    looks = Candidate(1, 1, 0.0, 0.5, 0.7, 0.96, "scan", None, None, (0.7,) * 8)
+    fits = Candidate(5, 1, 0.0, 0.5, 0.5, 0.99, "scan", None, None, (0.5,) * 8)  # 0.03 better fit
+    kw = {"min_fit": 0.9, "margin": 0.04, "appearance_min": 0.5, "appearance_lead": 0.15, "coverage_min": 0.5}
+    assert decide([looks, fits], **kw).status == "converged"  # fit not weighed: a 0.2 lead suffices
+    out = decide([looks, fits], **kw, fit_trade=4.0)  # needs 0.15 + 4 x 0.03 = 0.27
+    assert out.status == "ambiguous"
+    # the place that fits better needs only the plain lead
+    fits_looks = Candidate(5, 1, 0.0, 0.5, 0.9, 0.99, "scan", None, None, (0.9,) * 8)
+    out = decide([looks, fits_looks], **kw, fit_trade=4.0)
+    assert out.status == "converged" and out.best is not None and out.best.x == 5

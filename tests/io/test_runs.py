@@ -58,7 +58,10 @@ def _result(**kw: object) -> RunResult:
         "matches": 90,
         "clusters": ({"label": 0, "x": 1.0, "y": -0.4, "members": 40},),
         "hypotheses": ({"x": 1.2, "y": -0.5, "yaw": 0.7, "kept": True, "extent": [0.0, -1.0, 2.0, 0.0]},),
-        "candidates": (Candidate(1.3, -0.45, 0.7, 0.6, 0.8, 0.9), Candidate(4.0, 2.0, -3.0, 0.4, None, 0.85)),
+        "candidates": (
+            Candidate(1.3, -0.45, 0.7, 0.6, 0.8, 0.9),
+            Candidate(4.0, 2.0, -3.0, 0.4, None, 0.85, view_scores=(0.5, 0.25)),
+        ),
         "timings": {"vpr_s": 1.5, "filter_s": 3.25},
         "env": "static",
         "position": "1",
@@ -89,8 +92,18 @@ def test_result_round_trip(tmp_path: Path) -> None:
     assert doc["status"] == "ambiguous" and doc["converged"] is False
     assert doc["candidates"][0] == {
         "x": 1.3, "y": -0.45, "yaw": 0.7, "weight": 0.6, "appearance_score": 0.8, "scan_score": 0.9,
-        "source": "", "appearance_coverage": None, "see_through": None,
+        "source": "", "appearance_coverage": None, "see_through": None, "view_scores": None,
     }  # fmt: skip
+    assert doc["candidates"][1]["view_scores"] == [0.5, 0.25]
+    # a view the database lacks is null in the file and NaN in the record
+    doc["candidates"][1]["view_scores"] = [None, 0.5]
+    path.write_text(json.dumps(doc))
+    vs = read_result(tmp_path / "run").candidates[1].view_scores
+    assert vs is not None and math.isnan(vs[0]) and vs[1] == 0.5
+    doc["candidates"][1]["view_scores"] = "0.5"
+    path.write_text(json.dumps(doc))
+    with pytest.raises(RunError, match=r"candidates\[1\]\.view_scores must be a list"):
+        read_result(tmp_path / "run")
     # a heading that was not estimated is null in the file and NaN in the record
     write_result(tmp_path / "r2.json", _result(final_pose=TimedPose(1.0, 2.0, math.nan, 3.0)))
     assert json.loads((tmp_path / "r2.json").read_text())["final_pose"]["yaw"] is None

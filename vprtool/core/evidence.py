@@ -47,13 +47,94 @@ def query_similarity(
 
 
 def _predicted_views(
-    pred: NDArray[np.float64], db: NDArray[np.float64], radius: float, yaw_tol: float
+    pred: NDArray[np.float64],
+    db: NDArray[np.float64],
+    radius: float,
+    yaw_tol: float,
+    visible: NDArray[np.bool_] | None = None,
 ) -> NDArray[np.bool_]:
     """(q, n): which database images (poses ``db``) show what a camera at each predicted pose
-    (``pred``, (q, 3)) sees: taken within ``radius`` m, heading within ``yaw_tol`` rad."""
+    (``pred``, (q, 3)) sees: taken within ``radius`` m, heading within ``yaw_tol`` rad, and
+    (``visible``, (n,), when given) in sight of the place."""
     dxy = np.hypot(db[None, :, 0] - pred[:, None, 0], db[None, :, 1] - pred[:, None, 1])
     dyaw = np.abs(angle_diff(db[None, :, 2], pred[:, None, 2]))
-    return np.asarray((dxy <= radius) & (dyaw <= yaw_tol), dtype=np.bool_)
+    ok = (dxy <= radius) & (dyaw <= yaw_tol)
+    if visible is not None:
+        ok &= np.asarray(visible, dtype=np.bool_)[None, :]
+    return np.asarray(ok, dtype=np.bool_)
+
+
+def in_sight(grid: OccupancyGrid, places: ArrayLike, db_poses: ArrayLike, radius: float) -> NDArray[np.bool_]:
+    """(k, n): which database images were taken within ``radius`` m of each place (``places``
+    (k, ≥2), ``map``) *and* in sight of it on the map — no occupied cell on the straight line
+    between them. An image taken 1 m away on the other side of a wall shows the next room,
+    not what a robot here sees; counting it as a predicted view would score the place by
+    its neighbour's looks."""
+    pl = np.asarray(places, dtype=np.float64).reshape(-1, np.shape(places)[-1])[:, :2]
+    db = np.asarray(db_poses, dtype=np.float64).reshape(-1, 3)
+    out = np.zeros((pl.shape[0], db.shape[0]), dtype=np.bool_)
+    slack = 1.5 * float(grid.resolution)  # the first occupied cell may hold the image's own pose
+    for i, c in enumerate(pl):
+        d = np.hypot(db[:, 0] - c[0], db[:, 1] - c[1])
+        near = np.nonzero(d <= radius)[0]
+        if near.size == 0:
+            continue
+        bearing = np.arctan2(db[near, 1] - c[1], db[near, 0] - c[0])
+        hit = raycast(grid, (c[0], c[1], 0.0), bearing, radius + slack)
+        out[i, near] = ~(hit < d[near] - slack)  # inf (nothing hit) is in sight
+    return out
+
+
+def view_scores(
+    candidates: ArrayLike,
+    query_rel: ArrayLike,
+    similarity: ArrayLike,
+    db_poses: ArrayLike,
+    radius: float = 1.5,
+    yaw_tol: float = math.radians(30.0),
+    visible: ArrayLike | None = None,
+) -> NDArray[np.float64]:
+    """(k, q): how well each spin image agrees with what each candidate pose predicts it shows.
+
+    ``candidates`` (k, 3): base poses in ``map`` at the reference time t_ref (m, rad);
+    ``query_rel`` (q, 3): the base pose at each query's time seen from the base at t_ref
+    (odometry ``odom(t_ref)^-1 ⊕ odom(t_query)``; yaw only, for a spin in place);
+    ``similarity`` (q, n): :func:`query_similarity`; ``db_poses`` (n, 3): the database
+    images' poses (``map``, the camera heading as the database records it).
+
+    For candidate c and query j the predicted pose is ``c ⊕ query_rel[j]``; the database
+    images within ``radius`` m of it whose heading is within ``yaw_tol`` of its heading are
+    what query j should look like, and entry (c, j) is the query's best similarity among
+    them — NaN when there is none: the mapping tour never looked that way from there, which
+    says nothing about the place. ``visible`` (k, n), when given (:func:`in_sight`), leaves
+    out database images not in sight of the candidate.
+    """
+    cand = np.asarray(candidates, dtype=np.float64).reshape(-1, 3)
+    rel = np.asarray(query_rel, dtype=np.float64).reshape(-1, 3)
+    sim = np.asarray(similarity, dtype=np.float64)
+    db = np.asarray(db_poses, dtype=np.float64).reshape(-1, 3)
+    if sim.shape != (rel.shape[0], db.shape[0]):
+        raise ValueError(
+            f"similarity must be (queries, database) = {(rel.shape[0], db.shape[0])}, got {sim.shape}"
+        )
+    out = np.full((cand.shape[0], rel.shape[0]), np.nan)
+    if rel.shape[0] == 0 or db.shape[0] == 0:
+        return out
+    vis = _visibility(visible, cand.shape[0], db.shape[0])
+    for i, c in enumerate(cand):
+        ok = _predicted_views(se2_compose(c, rel), db, radius, yaw_tol, None if vis is None else vis[i])
+        seen = ok.any(axis=1)
+        out[i, seen] = np.max(np.where(ok, sim, 0.0), axis=1)[seen]
+    return out
+
+
+def _visibility(visible: ArrayLike | None, k: int, n: int) -> NDArray[np.bool_] | None:
+    if visible is None:
+        return None
+    v = np.asarray(visible, dtype=np.bool_)
+    if v.shape != (k, n):
+        raise ValueError(f"visible must be (candidates, database) = {(k, n)}, got {v.shape}")
+    return v
 
 
 def spin_evidence(
@@ -66,41 +147,35 @@ def spin_evidence(
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Whole-spin appearance score in [0, 1] of each candidate pose, and its coverage.
 
-    ``candidates`` (k, 3): base poses in ``map`` at the reference time t_ref (m, rad);
-    ``query_rel`` (q, 3): the base pose at each query's time seen from the base at t_ref
-    (odometry ``odom(t_ref)^-1 ⊕ odom(t_query)``; yaw only, for a spin in place);
-    ``similarity`` (q, n): :func:`query_similarity`; ``db_poses`` (n, 3): the database
-    images' poses (``map``, the camera heading as the database records it).
-
-    For candidate c and query j the predicted pose is ``c ⊕ query_rel[j]``; the database
-    images within ``radius`` m of it whose heading is within ``yaw_tol`` of its heading are
-    what query j should look like. The query's score is its best similarity among those
-    (0 when none exists: the candidate predicts a view the database never saw there), and
-    the candidate's score the mean over the queries. Its *coverage* is the share of the
-    queries for which such a database image exists: a low score with a low coverage says
-    the mapping tour never looked around there, not that the place looks different, so
-    the score of a poorly covered candidate is no evidence against it.
+    Arguments as in :func:`view_scores`. The score is the mean over the spin's queries of
+    :func:`view_scores` (0 where the candidate predicts a view the database never saw); the
+    *coverage* is the share of the queries for which such a database image exists: a low
+    score with a low coverage says the mapping tour never looked around there, not that the
+    place looks different, so the score of a poorly covered candidate is no evidence
+    against it (:func:`paired_lead` compares two candidates on the views both have).
     """
-    cand = np.asarray(candidates, dtype=np.float64).reshape(-1, 3)
-    rel = np.asarray(query_rel, dtype=np.float64).reshape(-1, 3)
-    sim = np.asarray(similarity, dtype=np.float64)
-    db = np.asarray(db_poses, dtype=np.float64).reshape(-1, 3)
-    if sim.shape != (rel.shape[0], db.shape[0]):
-        raise ValueError(
-            f"similarity must be (queries, database) = {(rel.shape[0], db.shape[0])}, got {sim.shape}"
-        )
-    out = np.zeros(cand.shape[0])
-    cover = np.zeros(cand.shape[0])
-    if rel.shape[0] == 0 or db.shape[0] == 0:
-        return out, cover
-    for i, c in enumerate(cand):
-        ok = _predicted_views(se2_compose(c, rel), db, radius, yaw_tol)
-        out[i] = float(np.mean(np.max(np.where(ok, sim, 0.0), axis=1)))
-        cover[i] = float(np.mean(ok.any(axis=1)))
-    return out, cover
+    v = view_scores(candidates, query_rel, similarity, db_poses, radius, yaw_tol)
+    if v.shape[1] == 0:
+        return np.zeros(v.shape[0]), np.zeros(v.shape[0])
+    seen = np.isfinite(v)
+    return np.where(seen, v, 0.0).mean(axis=1), seen.mean(axis=1)
 
 
-def verified_agreement(
+def paired_lead(a: ArrayLike, b: ArrayLike) -> tuple[float, float, float]:
+    """Compare two candidates' per-query view scores (:func:`view_scores`, NaN = no view) on
+    the queries *both* have a database view for: ``(mean a, mean b, shared share of the
+    spin)`` over those queries (means 0 when none is shared). A place the mapping tour saw
+    from fewer headings is thus neither punished nor favoured for it."""
+    va, vb = np.asarray(a, dtype=np.float64).ravel(), np.asarray(b, dtype=np.float64).ravel()
+    if va.shape != vb.shape:
+        raise ValueError(f"view scores of different spins: {va.shape} and {vb.shape}")
+    both = np.isfinite(va) & np.isfinite(vb)
+    if va.size == 0 or not both.any():
+        return 0.0, 0.0, 0.0
+    return float(va[both].mean()), float(vb[both].mean()), float(both.mean())
+
+
+def verified_views(
     candidates: ArrayLike,
     query_rel: ArrayLike,
     similarity: ArrayLike,
@@ -111,41 +186,50 @@ def verified_agreement(
     queries: int = 8,
     views: int = 2,
     full: int = 30,
+    visible: ArrayLike | None = None,
 ) -> NDArray[np.float64]:
-    """Whole-spin appearance score in [0, 1] of each candidate, from geometrically verified
-    local-feature matches instead of global descriptors.
+    """(k, q): per spin image, the agreement in [0, 1] of each candidate's predicted views
+    with it from geometrically verified local-feature matches instead of global descriptors.
 
     Global descriptors of two rooms furnished from the same catalogue are close; which
     poster hangs on *this* wall, seen from *here*, is not. For ``queries`` spin images
     spread evenly over the turn, each candidate predicts its views as in
-    :func:`spin_evidence`; the ``views`` predicted database images most alike in the global
+    :func:`view_scores`; the ``views`` predicted database images most alike in the global
     descriptor are checked with ``inliers(query_index, db_index)`` (RANSAC inliers of local
     features, :class:`vprtool.models.rerank.Reranker`), the best count is taken, and
-    ``min(count / full, 1)`` is that query's score (0 when the candidate predicts no view);
-    the candidate's score is the mean over the checked queries. Arguments otherwise as in
-    :func:`spin_evidence`.
+    ``min(count / full, 1)`` is the entry. NaN for the images not checked and where the
+    candidate predicts no view. Arguments otherwise as in :func:`view_scores`.
     """
     cand = np.asarray(candidates, dtype=np.float64).reshape(-1, 3)
     rel = np.asarray(query_rel, dtype=np.float64).reshape(-1, 3)
     sim = np.asarray(similarity, dtype=np.float64)
     db = np.asarray(db_poses, dtype=np.float64).reshape(-1, 3)
-    out = np.zeros(cand.shape[0])
     nq = rel.shape[0]
+    out = np.full((cand.shape[0], nq), np.nan)
     if nq == 0 or db.shape[0] == 0:
         return out
-    picked = np.unique(np.linspace(0, nq - 1, min(max(queries, 1), nq)).round().astype(np.int64))
+    picked = checked_queries(nq, queries)
+    vis = _visibility(visible, cand.shape[0], db.shape[0])
     for i, c in enumerate(cand):
-        seen = _predicted_views(se2_compose(c, rel[picked]), db, radius, yaw_tol)
-        total = 0.0
+        seen = _predicted_views(
+            se2_compose(c, rel[picked]), db, radius, yaw_tol, None if vis is None else vis[i]
+        )
         for row, j in enumerate(picked):
             ok = np.nonzero(seen[row])[0]
             if ok.size == 0:
                 continue
             best = ok[np.argsort(-sim[j, ok], kind="stable")[: max(views, 1)]]
             count = max(int(inliers(int(j), int(b))) for b in best)
-            total += min(count / float(max(full, 1)), 1.0)
-        out[i] = total / picked.size
+            out[i, j] = min(count / float(max(full, 1)), 1.0)
     return out
+
+
+def checked_queries(n_queries: int, queries: int) -> NDArray[np.int64]:
+    """The indices of ``queries`` spin images spread evenly over ``n_queries`` (all when fewer)."""
+    if n_queries <= 0:
+        return np.zeros(0, dtype=np.int64)
+    k = min(max(queries, 1), n_queries)
+    return np.unique(np.linspace(0, n_queries - 1, k).round().astype(np.int64))
 
 
 def see_through(

@@ -32,6 +32,8 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from vprtool.core.evidence import paired_lead
+
 Status = Literal["converged", "ambiguous", "failed"]
 
 __all__ = ["Candidate", "Outcome", "Status", "decide", "merge_modes", "normalise_weights"]
@@ -49,6 +51,10 @@ class Candidate:
     view from this pose (:func:`vprtool.core.evidence.spin_evidence`; None: not known).
     ``see_through``: the share of the scan's beams that pass through the map's walls from
     this pose (:func:`vprtool.core.evidence.see_through`; None: not known).
+    ``view_scores``: per spin image, how well it agrees with the view this pose predicts
+    (:func:`vprtool.core.evidence.view_scores`, verified where checked; NaN: the database
+    has no view from there that way; None: not known). Tied places are compared on the
+    images both have views for.
     """
 
     x: float
@@ -60,14 +66,15 @@ class Candidate:
     source: str = ""
     appearance_coverage: float | None = None
     see_through: float | None = None
+    view_scores: tuple[float, ...] | None = None
 
     @property
     def pose(self) -> NDArray[np.float64]:
         return np.array([self.x, self.y, self.yaw], dtype=np.float64)
 
-    def to_dict(self) -> dict[str, float | str | None]:
+    def to_dict(self) -> dict[str, float | str | list[float | None] | None]:
         """The result.json form (``x, y, yaw, weight, appearance_score, scan_score, source,
-        appearance_coverage, see_through``)."""
+        appearance_coverage, see_through, view_scores``; a NaN view score is null)."""
         return {
             "x": self.x,
             "y": self.y,
@@ -78,6 +85,9 @@ class Candidate:
             "source": self.source,
             "appearance_coverage": self.appearance_coverage,
             "see_through": self.see_through,
+            "view_scores": None
+            if self.view_scores is None
+            else [float(v) if math.isfinite(v) else None for v in self.view_scores],
         }
 
 
@@ -143,6 +153,7 @@ def decide(
     min_separation_rad: float = math.radians(30.0),
     coverage_min: float = 0.0,
     max_see_through: float = 1.0,
+    fit_trade: float = 0.0,
 ) -> Outcome:
     """Turn candidates into ``converged`` / ``ambiguous`` / ``failed`` (see the module docstring).
 
@@ -153,7 +164,11 @@ def decide(
     other tied mode by ``appearance_lead``, and every tied mode's ``appearance_coverage`` (when
     known) is at least ``coverage_min`` — a rival the database never saw from where it stands
     scores low for want of pictures, not because it looks different; otherwise, and without
-    appearance, ambiguous. A mode whose ``see_through`` exceeds ``max_see_through`` is
+    appearance, ambiguous. When every tied mode carries per-image ``view_scores``, the
+    comparison is made pair by pair on the spin images both places have database views for
+    instead: the answer must score ``appearance_min`` and lead by ``appearance_lead`` against
+    each other tied mode on the views they share, and share at least ``coverage_min`` of
+    the spin with each (fewer shared views: those two cannot be compared, ambiguous). A mode whose ``see_through`` exceeds ``max_see_through`` is
     contradicted by the scan (its beams pass through walls the map has there): it is listed
     but can neither be the answer nor tie with it; when every mode is, the run fails (the
     wrong map, most often). Separations in metres and radians. The returned candidates are the distinct modes, best
@@ -190,6 +205,9 @@ def decide(
         second = f"; next distinct place {modes[1].scan_score:.3f}" if len(modes) > 1 else ""
         return Outcome("converged", top, modes, f"best scan fit {top.scan_score:.3f}{second}")
     scored = appearance_min is not None and all(m.appearance_score is not None for m in tied)
+    if scored and all(m.view_scores is not None for m in tied):
+        assert appearance_min is not None
+        return _by_paired_views(tied, modes, margin, appearance_min, appearance_lead, coverage_min, fit_trade)
     if scored:
         by_look = sorted(tied, key=lambda m: -(m.appearance_score or 0.0))
         w, r = by_look[0], by_look[1]
@@ -205,21 +223,13 @@ def decide(
                 f"{len(tied)} places fit alike (scan {w.scan_score:.3f}); the spin's images pick this one "
                 f"({wa:.2f} against {ra:.2f})",
             )
-        gap = math.hypot(r.x - w.x, r.y - w.y)
         why = (
             f"the database holds few views from {len(thin)} of them (coverage below {coverage_min:.2f}; "
             "a mapping run that turns around in those rooms lets the images decide)"
             if thin and wa >= appearance_min and wa - ra >= appearance_lead
             else f"the images do not tell them apart ({wa:.2f} against {ra:.2f})"
         )
-        return Outcome(
-            "ambiguous",
-            w,
-            ranked,
-            f"{len(tied)} places fit alike (scan {w.scan_score:.3f} and {r.scan_score:.3f}, margin {margin:.3f}) "
-            f"and {why}; the nearest rival is "
-            f"{gap:.2f} m and {math.degrees(_yaw_gap(r.yaw, w.yaw)):.0f} deg away",
-        )
+        return _ambiguous_by_look(tied, ranked, w, r, margin, why)
     r = tied[1]
     gap = math.hypot(r.x - top.x, r.y - top.y)
     return Outcome(
@@ -229,3 +239,76 @@ def decide(
         f"two places fit alike: {top.scan_score:.3f} and {r.scan_score:.3f} (margin {margin:.3f}), "
         f"{gap:.2f} m and {math.degrees(_yaw_gap(r.yaw, top.yaw)):.0f} deg apart",
     )
+
+
+def _ambiguous_by_look(
+    tied: list[Candidate],
+    ranked: tuple[Candidate, ...],
+    w: Candidate,
+    r: Candidate,
+    margin: float,
+    why: str,
+) -> Outcome:
+    gap = math.hypot(r.x - w.x, r.y - w.y)
+    return Outcome(
+        "ambiguous",
+        w,
+        ranked,
+        f"{len(tied)} places fit alike (scan {w.scan_score:.3f} and {r.scan_score:.3f}, margin {margin:.3f}) "
+        f"and {why}; the nearest rival is "
+        f"{gap:.2f} m and {math.degrees(_yaw_gap(r.yaw, w.yaw)):.0f} deg away",
+    )
+
+
+def _by_paired_views(
+    tied: list[Candidate],
+    modes: tuple[Candidate, ...],
+    margin: float,
+    appearance_min: float,
+    appearance_lead: float,
+    coverage_min: float,
+    fit_trade: float,
+) -> Outcome:
+    """Places tied on geometry, told apart by their per-image view scores: the answer is the
+    one that, against *every* other tied place and on the spin images both have database
+    views for (at least ``coverage_min`` of the spin), scores at least ``appearance_min``
+    and leads by ``appearance_lead`` — plus ``fit_trade`` times the scan fit by which the
+    rival fits better, if it does: appearance and scan fit are weighed together, so a
+    place the scan prefers is overruled only by clearer images. Comparing on shared views only means a place the
+    mapping tour saw from fewer headings is neither ruled out nor favoured for it; a pair
+    with too few shared views cannot be told apart, so it stays ambiguous."""
+    by_look = sorted(tied, key=lambda m: -(m.appearance_score or 0.0))
+    first_failure: tuple[Candidate, float, float, float] | None = None
+    for w in by_look:
+        rivals = [(r, *paired_lead(w.view_scores or (), r.view_scores or ())) for r in tied if r is not w]
+        failing = [
+            (r, sw, sr, share)
+            for r, sw, sr, share in rivals
+            if share < coverage_min
+            or sw < appearance_min
+            or sw - sr < appearance_lead + fit_trade * max(0.0, r.scan_score - w.scan_score)
+        ]
+        if not failing:
+            best_rival = max(sr for _, _, sr, _ in rivals)
+            return Outcome(
+                "converged",
+                w,
+                (w, *[m for m in modes if m is not w]),
+                f"{len(tied)} places fit alike (scan {w.scan_score:.3f}); the spin's images pick this one "
+                f"(at least {min(sw for _, sw, _, _ in rivals):.2f} against at most {best_rival:.2f} "
+                "on the views both places have)",
+            )
+        if first_failure is None:
+            first_failure = min(failing, key=lambda f: (f[3] >= coverage_min, f[1] - f[2]))
+    assert first_failure is not None
+    w = by_look[0]
+    r, sw, sr, share = first_failure
+    if share < coverage_min:
+        why = (
+            f"the database has views of both the best-looking place and a rival for only {100 * share:.0f} % "
+            f"of the spin (need {100 * coverage_min:.0f} %; a mapping run that turns around in those rooms "
+            "lets the images decide)"
+        )
+    else:
+        why = f"the images do not tell them apart ({sw:.2f} against {sr:.2f} on the views both have)"
+    return _ambiguous_by_look(tied, (w, *[m for m in modes if m is not w]), w, r, margin, why)

@@ -17,7 +17,14 @@ import numpy as np
 
 from vprtool.config import Config
 from vprtool.core.clustering import Hypothesis
-from vprtool.core.evidence import query_similarity, see_through, spin_evidence, verified_agreement
+from vprtool.core.evidence import (
+    checked_queries,
+    in_sight,
+    query_similarity,
+    see_through,
+    verified_views,
+    view_scores,
+)
 from vprtool.core.geometry import angle_diff, se2_between, se2_compose
 from vprtool.core.outcome import Candidate, Outcome, decide
 from vprtool.core.particle_filter import ParticleFilter
@@ -123,22 +130,26 @@ def judge(
         refined, fits = at_final, np.zeros(len(poses))
     appearance: list[float | None] = [None] * len(poses)
     coverage: list[float | None] = [None] * len(poses)
+    per_view: list[tuple[float, ...] | None] = [None] * len(poses)
     if spin is not None and len(spin["query_t_ns"]):
         back = se2_between(*odom.at(np.array([t_final, t_ref], dtype=np.int64)))
         at_ref = se2_compose(refined, back)
         o_ref = odom.at(np.array([t_ref], dtype=np.int64))[0]
         rel = se2_between(o_ref, odom.at(np.asarray(spin["query_t_ns"], dtype=np.int64)))
         sim = query_similarity(spin["query_desc"], spin["db_desc"], spin["metric"])
-        scores, cover = spin_evidence(
-            at_ref, rel, sim, spin["db_poses"], o.view_radius, math.radians(o.view_yaw_deg)
+        vis = in_sight(pf.sensor.grid, at_ref, spin["db_poses"], o.view_radius) if o.view_sight else None
+        views = view_scores(
+            at_ref, rel, sim, spin["db_poses"], o.view_radius, math.radians(o.view_yaw_deg), vis
         )
-        appearance = [float(v) for v in scores]
-        coverage = [float(v) for v in cover]
+        seen = np.isfinite(views)
+        scores = np.where(seen, views, 0.0).mean(axis=1) if views.shape[1] else np.zeros(len(poses))
+        coverage = [float(v) for v in (seen.mean(axis=1) if views.shape[1] else np.zeros(len(poses)))]
         verifier = spin.get("verifier")
         # Local features decide between the places the scan cannot tell apart (the only ones
-        # whose appearance matters to the decision): their score blends the global-descriptor
-        # agreement with the verified one (outcome.verify_weight). One place fitting best is
-        # decided whatever the images say, so then the cost is skipped.
+        # whose appearance matters to the decision): per checked spin image, and in the
+        # whole-spin score, they blend with the global-descriptor agreement
+        # (outcome.verify_weight). One place fitting best is decided whatever the images
+        # say, so then the cost is skipped.
         near = np.nonzero(fits >= float(np.max(fits)) - o.margin)[0] if len(fits) else fits[:0]
         if verifier is not None and near.size >= 2:
             feats: dict[int, Any] = {}
@@ -149,7 +160,7 @@ def judge(
                     feats[j] = verifier.extract(images[j])
                 return int(verifier.inliers(feats[j], np.array([b], dtype=np.int64))[0])
 
-            checked = verified_agreement(
+            checked = verified_views(
                 at_ref[near],
                 rel,
                 sim,
@@ -160,15 +171,22 @@ def judge(
                 o.verify_queries,
                 o.verify_views,
                 o.verify_inliers,
+                None if vis is None else vis[near],
             )
             share = o.verify_weight
-            for k, v in zip(near, checked, strict=True):
-                appearance[int(k)] = (1.0 - share) * float(scores[int(k)]) + share * float(v)
+            picked = checked_queries(views.shape[1], o.verify_queries)
+            whole = np.where(np.isfinite(checked[:, picked]), checked[:, picked], 0.0).mean(axis=1)
+            for row, k in enumerate(near):
+                scores[k] = (1.0 - share) * scores[k] + share * whole[row]
+                ok = np.isfinite(checked[row])
+                views[k, ok] = (1.0 - share) * views[k, ok] + share * checked[row, ok]
+        appearance = [float(v) for v in scores]
+        per_view = [tuple(float(v) for v in row) for row in views]
     mass = _mass_near(pf, refined, o.separation_m, sep_rad) + 1e-9
     cands = [
-        Candidate(float(p[0]), float(p[1]), float(p[2]), float(m), a, float(f), s, c, st)
-        for p, m, a, f, s, c, st in zip(
-            refined, mass, appearance, fits, sources, coverage, through, strict=True
+        Candidate(float(p[0]), float(p[1]), float(p[2]), float(m), a, float(f), s, c, st, v)
+        for p, m, a, f, s, c, st, v in zip(
+            refined, mass, appearance, fits, sources, coverage, through, per_view, strict=True
         )
     ]
     out = decide(
@@ -181,6 +199,7 @@ def judge(
         min_separation_rad=sep_rad,
         coverage_min=o.coverage_min,
         max_see_through=o.max_see_through,
+        fit_trade=o.fit_trade,
     )
     if not filter_converged:
         # The filter's cloud went elsewhere or stayed wide, yet the candidates may still

@@ -211,7 +211,17 @@ def _candidate(c: Mapping[str, Any], where: str) -> Candidate:
         source=str(c.get("source") or ""),
         appearance_coverage=opt_num(c.get("appearance_coverage"), f"{where}.appearance_coverage"),
         see_through=opt_num(c.get("see_through"), f"{where}.see_through"),
+        view_scores=_view_scores(c.get("view_scores"), f"{where}.view_scores"),
     )
+
+
+def _view_scores(v: Any, where: str) -> tuple[float, ...] | None:
+    """Per-image view scores: a list of numbers and nulls (null = no database view: NaN)."""
+    if v is None:
+        return None
+    if not isinstance(v, list):
+        raise RunError(f"{where} must be a list of numbers, got {v!r}; {RERUN}")
+    return tuple(math.nan if x is None else num(x, f"{where}[{i}]") for i, x in enumerate(v))
 
 
 def _status(res: Mapping[str, Any], path: Path) -> str:
