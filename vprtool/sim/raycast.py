@@ -196,6 +196,13 @@ class GridHits:
     col: I64
     side: I64
 
+    def record(self, rays: I64, t: F64, row: I64, col: I64, side: I64) -> None:
+        """Set the hit of the rays at indices ``rays``."""
+        self.t[rays] = t
+        self.row[rays] = row
+        self.col[rays] = col
+        self.side[rays] = side
+
 
 def _start_cells(
     occupied: NDArray[np.bool_],
@@ -216,14 +223,15 @@ def _start_cells(
     return px, py, vx, vy, ci, ri, inside
 
 
-def _hits_at_start(start_hit: NDArray[np.bool_], ri: I64, ci: I64) -> tuple[F64, I64, I64, I64]:
-    """The result arrays (``t``, ``row``, ``col``, ``side``) before the walk: a ray that starts
-    in an occupied cell (``start_hit``) hits it at 0, face 0; the others have no hit yet."""
-    t_out = np.where(start_hit, 0.0, np.inf)
-    row_out = np.where(start_hit, ri, -1).astype(np.int64)
-    col_out = np.where(start_hit, ci, -1).astype(np.int64)
-    side_out = np.where(start_hit, 0, -1).astype(np.int64)
-    return t_out, row_out, col_out, side_out
+def _hits_at_start(start_hit: NDArray[np.bool_], ri: I64, ci: I64) -> GridHits:
+    """The result before the walk: a ray that starts in an occupied cell (``start_hit``) hits
+    it at 0, face 0; the others have no hit yet."""
+    return GridHits(
+        np.where(start_hit, 0.0, np.inf),
+        np.where(start_hit, ri, -1).astype(np.int64),
+        np.where(start_hit, ci, -1).astype(np.int64),
+        np.where(start_hit, 0, -1).astype(np.int64),
+    )
 
 
 def _cell_steps(vx: F64, vy: F64) -> tuple[I64, I64, F64, F64]:
@@ -235,6 +243,14 @@ def _cell_steps(vx: F64, vy: F64) -> tuple[I64, I64, F64, F64]:
         tdx = np.where(np.abs(vx) > _EPS, 1.0 / np.abs(vx), np.inf)
         tdy = np.where(np.abs(vy) > _EPS, 1.0 / np.abs(vy), np.inf)
     return stepx, stepy, tdx, tdy
+
+
+def _next_face(q: F64, v: F64, cell: F64 | I64, td: F64) -> F64:
+    """Ray length (cells) from ``q``, a coordinate inside ``cell`` along one grid axis, to the
+    cell's next face that way: ``v`` is the ray's direction component and ``td`` its length
+    between two faces (inf, and the result inf, where the ray is parallel to the axis)."""
+    with np.errstate(invalid="ignore"):
+        return np.where(np.isfinite(td), np.where(v > 0, cell + 1 - q, q - cell) * td, np.inf)
 
 
 def cast_grid(
@@ -258,14 +274,10 @@ def cast_grid(
     h, w = occupied.shape
     start_hit = np.zeros(n, dtype=bool)
     start_hit[inside] = occupied[ri[inside], ci[inside]]
-    t_out, row_out, col_out, side_out = _hits_at_start(start_hit, ri, ci)
+    hits = _hits_at_start(start_hit, ri, ci)
     stepx, stepy, tdx, tdy = _cell_steps(vx, vy)
-
-    with np.errstate(divide="ignore", invalid="ignore"):
-        nx = np.where(vx > 0, ci + 1 - px, px - ci)
-        ny = np.where(vy > 0, ri + 1 - py, py - ri)
-        tmx = np.where(np.isfinite(tdx), nx * tdx, np.inf)
-        tmy = np.where(np.isfinite(tdy), ny * tdy, np.inf)
+    tmx = _next_face(px, vx, ci, tdx)
+    tmy = _next_face(py, vy, ri, tdy)
 
     # Rays starting outside the grid are advanced to where they enter it (slab test), so the
     # DDA only walks cells inside.
@@ -302,25 +314,18 @@ def cast_grid(
             rik = np.clip(np.floor(qy).astype(np.int64), 0, h - 1)
             ci[keep] = cik
             ri[keep] = rik
-            with np.errstate(invalid="ignore"):
-                tmx[keep] = np.where(
-                    np.isfinite(tdx[keep]),
-                    np.where(vx[keep] > 0, cik + 1 - px[keep], px[keep] - cik) * tdx[keep],
-                    np.inf,
-                )
-                tmy[keep] = np.where(
-                    np.isfinite(tdy[keep]),
-                    np.where(vy[keep] > 0, rik + 1 - py[keep], py[keep] - rik) * tdy[keep],
-                    np.inf,
-                )
+            tmx[keep] = _next_face(px[keep], vx[keep], cik, tdx[keep])
+            tmy[keep] = _next_face(py[keep], vy[keep], rik, tdy[keep])
             entry_side = np.where(tx_lo[enters] >= ty_lo[enters], 0, 1)
             hit_now = occupied[rik, cik]
             if np.any(hit_now):
-                hk = keep[hit_now]
-                t_out[hk] = np.maximum(t_in[enters][hit_now], 0.0) * resolution
-                row_out[hk] = rik[hit_now]
-                col_out[hk] = cik[hit_now]
-                side_out[hk] = entry_side[hit_now]
+                hits.record(
+                    keep[hit_now],
+                    np.maximum(t_in[enters][hit_now], 0.0) * resolution,
+                    rik[hit_now],
+                    cik[hit_now],
+                    entry_side[hit_now],
+                )
             drop = np.zeros(n, dtype=bool)
             drop[oi[~enters]] = True
             drop[keep[hit_now]] = True
@@ -346,17 +351,13 @@ def cast_grid(
         hit = np.zeros(act.size, dtype=bool)
         hit[inb] = occupied[a_ri[inb], a_ci[inb]]
         if np.any(hit):
-            hi = act[hit]
-            t_out[hi] = tc[hit] * resolution
-            row_out[hi] = a_ri[hit]
-            col_out[hi] = a_ci[hit]
-            side_out[hi] = np.where(mx[hit], 0, 1)
+            hits.record(act[hit], tc[hit] * resolution, a_ri[hit], a_ci[hit], np.where(mx[hit], 0, 1))
         keep = inb & ~hit
         if not np.all(keep):
             act = act[keep]
             a_ci, a_ri, a_tmx, a_tmy = a_ci[keep], a_ri[keep], a_tmx[keep], a_tmy[keep]
             a_sx, a_sy, a_tdx, a_tdy = a_sx[keep], a_sy[keep], a_tdx[keep], a_tdy[keep]
-    return GridHits(t_out, row_out, col_out, side_out)
+    return hits
 
 
 def cast_naive(
@@ -415,7 +416,7 @@ def cast_grid_fast(
         return cast_grid(occupied, resolution, origin, origins, dirs, max_range)
 
     start_hit = occupied[ri, ci]
-    t_out, row_out, col_out, side_out = _hits_at_start(start_hit, ri, ci)
+    hits = _hits_at_start(start_hit, ri, ci)
 
     max_t = max_range / resolution if np.isfinite(max_range) else float(2 * (w + h))
     stepx, stepy, tdx, tdy = _cell_steps(vx, vy)
@@ -448,17 +449,8 @@ def cast_grid_fast(
             tt = S[T, enter]
             qx = S[PX, enter] + tt * S[VX, enter]
             qy = S[PY, enter] + tt * S[VY, enter]
-            with np.errstate(invalid="ignore"):
-                S[TMX, enter] = np.where(
-                    np.isfinite(S[TDX, enter]),
-                    tt + np.where(S[VX, enter] > 0, cic[enter] + 1 - qx, qx - cic[enter]) * S[TDX, enter],
-                    np.inf,
-                )
-                S[TMY, enter] = np.where(
-                    np.isfinite(S[TDY, enter]),
-                    tt + np.where(S[VY, enter] > 0, ric[enter] + 1 - qy, qy - ric[enter]) * S[TDY, enter],
-                    np.inf,
-                )
+            S[TMX, enter] = tt + _next_face(qx, S[VX, enter], cic[enter], S[TDX, enter])
+            S[TMY, enter] = tt + _next_face(qy, S[VY, enter], ric[enter], S[TDY, enter])
             dda = dda | enter
         dda &= dcur < far
         # Candidate moves: a safe sphere step, or one DDA cell step.
@@ -479,12 +471,14 @@ def cast_grid_fast(
         lin = np.where(ok, nr * w + nc, 0).astype(np.int64)
         hit = ok & dda & oflat[lin]
         if np.any(hit):
-            hi = S[IDX, hit].astype(np.int64)
-            t_out[hi] = t_new[hit] * resolution
-            row_out[hi] = nr[hit].astype(np.int64)
-            col_out[hi] = nc[hit].astype(np.int64)
-            side_out[hi] = np.where(mx[hit], 0, 1)
+            hits.record(
+                S[IDX, hit].astype(np.int64),
+                t_new[hit] * resolution,
+                nr[hit].astype(np.int64),
+                nc[hit].astype(np.int64),
+                np.where(mx[hit], 0, 1),
+            )
         keep = ok & ~hit
         if not np.all(keep):
             S = S[:, keep]
-    return GridHits(t_out, row_out, col_out, side_out)
+    return hits
