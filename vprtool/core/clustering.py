@@ -59,16 +59,8 @@ class Cluster:
     y: float
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready summary (without the member list)."""
-        return {
-            "label": self.label,
-            "size": self.size,
-            "votes": self.votes,
-            "queries": self.queries,
-            "mean_distance": self.mean_distance,
-            "x": self.x,
-            "y": self.y,
-        }
+        """JSON-ready summary: every field but the member list, in field order."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "members"}
 
 
 @dataclass
