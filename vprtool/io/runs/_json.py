@@ -34,6 +34,25 @@ def opt_num(v: Any, where: str, fix: str = RERUN, error: type[VprError] = RunErr
     return None if v is None else num(v, where, fix, error)
 
 
+def opt_str(v: Any) -> str | None:
+    """``v`` as a string, None for null / absent."""
+    return None if v is None else str(v)
+
+
+def pose_json(p: Sequence[float] | None) -> JsonObject | None:
+    """A pose (x, y, yaw) as the ``{x, y, yaw}`` object the run files hold (None stays null)."""
+    return None if p is None else {"x": p[0], "y": p[1], "yaw": p[2]}
+
+
+def read_pose(
+    o: Mapping[str, Any], where: str, fix: str = RERUN, error: type[VprError] = RunError
+) -> tuple[float, float, float]:
+    """The pose (x, y, yaw) of a ``{x, y, yaw}`` object; ``error`` (see :func:`num`) for a
+    missing or non-number part, named ``where.x`` etc."""
+    x, y, yaw = (num(o.get(k), f"{where}.{k}", fix, error) for k in ("x", "y", "yaw"))
+    return x, y, yaw
+
+
 def finite_or_none(v: Any) -> float | None:
     """``v`` as a finite float, None for anything else (hints that may be absent or junk)."""
     return float(v) if is_num(v) and math.isfinite(v) else None

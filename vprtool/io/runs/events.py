@@ -9,7 +9,18 @@ from typing import Any
 
 from vprtool.errors import RunError
 from vprtool.io.files import atomic_write_json
-from vprtool.io.runs._json import JsonObject, extra_keys, jsonable, load_json, num, opt_int, opt_num
+from vprtool.io.runs._json import (
+    JsonObject,
+    extra_keys,
+    jsonable,
+    load_json,
+    num,
+    opt_int,
+    opt_num,
+    opt_str,
+    pose_json,
+    read_pose,
+)
 
 # =========================================================================== events.json
 
@@ -73,8 +84,7 @@ _EVENT_HEAD = (
 def write_events(path: Path, ev: EventsFile) -> Path:
     """Write ``events.json`` (key order as detect has always used), atomically."""
     d: JsonObject = {k: getattr(ev, k) for k in _EVENT_HEAD}
-    p = ev.initial_pose
-    d["initial_pose"] = None if p is None else {"x": p[0], "y": p[1], "yaw": p[2]}
+    d["initial_pose"] = pose_json(ev.initial_pose)
     d["updates"] = ev.updates
     d["scans"] = ev.scans
     d["events"] = [e.to_json() for e in ev.events]
@@ -103,18 +113,15 @@ def read_events(path: Path) -> EventsFile:
         for i, e in enumerate(raw)
     )
     ip = d.get("initial_pose")
-    pose = None
-    if isinstance(ip, dict):
-        x, y, yaw = (num(ip.get(k), f"{path}: initial_pose.{k}", fix) for k in ("x", "y", "yaw"))
-        pose = (x, y, yaw)
+    pose = read_pose(ip, f"{path}: initial_pose", fix) if isinstance(ip, dict) else None
     opt = {k: opt_num(d.get(k), f"{path}: {k}", fix) for k in ("threshold", "release", "min_duration_s")}
     ev = d.get("evaluation")
     return EventsFile(
         events=events,
-        bag=None if d.get("bag") is None else str(d["bag"]),
-        map=None if d.get("map") is None else str(d["map"]),
-        detector=None if d.get("detector") is None else str(d["detector"]),
-        fires=None if d.get("fires") is None else str(d["fires"]),
+        bag=opt_str(d.get("bag")),
+        map=opt_str(d.get("map")),
+        detector=opt_str(d.get("detector")),
+        fires=opt_str(d.get("fires")),
         armed_at_s=opt_num(d.get("armed_at_s"), f"{path}: armed_at_s", fix),
         bag_start_ns=opt_int(d.get("bag_start_ns"), f"{path}: bag_start_ns", fix),
         duration_s=opt_num(d.get("duration_s"), f"{path}: duration_s", fix),

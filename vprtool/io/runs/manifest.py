@@ -16,7 +16,17 @@ from typing import Any
 
 from vprtool.errors import RunError, VprError
 from vprtool.io.files import atomic_write_json
-from vprtool.io.runs._json import JsonObject, extra_keys, jsonable, load_json, num, opt_int, opt_num
+from vprtool.io.runs._json import (
+    JsonObject,
+    extra_keys,
+    jsonable,
+    load_json,
+    opt_int,
+    opt_num,
+    opt_str,
+    pose_json,
+    read_pose,
+)
 
 MANIFEST_FILE = "manifest.json"
 _FIX = "pass the manifest.json written by vprtool sim"
@@ -104,8 +114,7 @@ def manifest_to_json(m: Manifest) -> JsonObject:
 
     def trial(t: ManifestTrial) -> JsonObject:
         d = {k: getattr(t, k) for k in _TRIAL_KEYS}
-        p = t.kidnap_pose
-        d["kidnap_pose"] = None if p is None else {"x": p[0], "y": p[1], "yaw": p[2]}
+        d["kidnap_pose"] = pose_json(t.kidnap_pose)
         return _compact(d, t.extra)
 
     d = {k: getattr(m, k) for k in _TOP_KEYS}
@@ -122,10 +131,6 @@ def write_manifest(path: Path, m: Manifest) -> Path:
     return p
 
 
-def _opt_str(v: Any) -> str | None:
-    return None if v is None else str(v)
-
-
 def _trial(t: Any, i: int, path: Path, require: Sequence[str], error: type[VprError]) -> ManifestTrial:
     where = f"{path}: trials[{i}]"
     if not isinstance(t, dict) or "name" not in t or any(not t.get(k) for k in require):
@@ -136,8 +141,7 @@ def _trial(t: Any, i: int, path: Path, require: Sequence[str], error: type[VprEr
     if kp is not None:
         if not isinstance(kp, dict):
             raise error(f"{where}.kidnap_pose must be {{x, y, yaw}}; {_FIX}")
-        x, y, yaw = (num(kp.get(k), f"{where}.kidnap_pose.{k}", _FIX, error) for k in ("x", "y", "yaw"))
-        pose = (x, y, yaw)
+        pose = read_pose(kp, f"{where}.kidnap_pose", _FIX, error)
     pos = t.get("position")
 
     def opt(k: str) -> float | None:
@@ -145,12 +149,12 @@ def _trial(t: Any, i: int, path: Path, require: Sequence[str], error: type[VprEr
 
     return ManifestTrial(
         name=str(t["name"]),
-        env=_opt_str(t.get("env")),
-        bag=_opt_str(t.get("bag")),
-        gt=_opt_str(t.get("gt")),
+        env=opt_str(t.get("env")),
+        bag=opt_str(t.get("bag")),
+        gt=opt_str(t.get("gt")),
         kidnap_pose=pose,
         kidnap_time_s=opt("kidnap_time_s"),
-        position=pos if isinstance(pos, (int, str)) and not isinstance(pos, bool) else _opt_str(pos),
+        position=pos if isinstance(pos, (int, str)) and not isinstance(pos, bool) else opt_str(pos),
         spin_start_s=opt("spin_start_s"),
         spin_end_s=opt("spin_end_s"),
         duration_s=opt("duration_s"),
@@ -166,8 +170,8 @@ def _mapping(v: Any, path: Path, error: type[VprError]) -> ManifestRun | None:
         return None
     return ManifestRun(
         name=str(v.get("name") or "mapping"),
-        bag=_opt_str(v.get("bag")),
-        gt=_opt_str(v.get("gt")),
+        bag=opt_str(v.get("bag")),
+        gt=opt_str(v.get("gt")),
         duration_s=opt_num(v.get("duration_s"), f"{path}: mapping.duration_s", _FIX, error),
         camera_rate_hz=opt_num(v.get("camera_rate_hz"), f"{path}: mapping.camera_rate_hz", _FIX, error),
         extra=extra_keys(v, _RUN_KEYS),
@@ -193,14 +197,14 @@ def read_manifest(path: Path, require: Sequence[str] = (), error: type[VprError]
         raise error(f"{p} is not a simulator manifest (no 'trials' list); {_FIX}")
     return Manifest(
         trials=tuple(_trial(t, i, p, require, error) for i, t in enumerate(trials)),
-        world=_opt_str(d.get("world")),
+        world=opt_str(d.get("world")),
         seed=opt_int(d.get("seed"), f"{p}: seed", _FIX, error),
-        map=_opt_str(d.get("map")),
+        map=opt_str(d.get("map")),
         mapping=_mapping(d.get("mapping"), p, error),
         format_version=opt_int(d.get("format_version"), f"{p}: format_version", _FIX, error),
-        bag_format=_opt_str(d.get("bag_format")),
-        gt_format=_opt_str(d.get("gt_format")),
-        gt_frame=_opt_str(d.get("gt_frame")),
+        bag_format=opt_str(d.get("bag_format")),
+        gt_format=opt_str(d.get("gt_format")),
+        gt_frame=opt_str(d.get("gt_frame")),
         start_time_ns=opt_int(d.get("start_time_ns"), f"{p}: start_time_ns", _FIX, error),
         topics=_obj(d.get("topics")),
         frames=_obj(d.get("frames")),
