@@ -207,8 +207,7 @@ class CameraModel:
             org = np.repeat(q[:, :2], w, axis=0)
             h = scene.structure.cast(org, np.stack([np.cos(ang), np.sin(ang)], axis=1), self.max_range)
             for i in range(q.shape[0]):
-                sl = slice(i * w, (i + 1) * w)
-                out.append(SurfaceHits(h.t[sl], h.tex[sl], h.u[sl], h.cos[sl], h.index[sl]))
+                out.append(h.take(slice(i * w, (i + 1) * w)))
         return out
 
     # ------------------------------------------------------------------ helpers
@@ -276,7 +275,7 @@ class CameraModel:
             cols = np.nonzero(np.isfinite(h.t))[0]
             if cols.size == 0:
                 continue
-            seen = SurfaceHits(h.t[cols], h.tex[cols], h.u[cols], h.cos[cols], h.index[cols])
+            seen = h.take(cols)
             zc = seen.t * self.cos_off[cols]
             hp = self.z + k * zc[None, :]
             mask = (hp >= 0.0) & (hp <= height) & (zc[None, :] < zbuf[:, cols])

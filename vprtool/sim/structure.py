@@ -54,6 +54,10 @@ class SurfaceHits:
             np.full(n, -1, dtype=np.int64),
         )
 
+    def take(self, rays: slice | I64) -> SurfaceHits:
+        """The hits of the rays ``rays`` (a slice or index array)."""
+        return SurfaceHits(self.t[rays], self.tex[rays], self.u[rays], self.cos[rays], self.index[rays])
+
 
 def dirs_xy(dirs: np.ndarray) -> F64:
     """Ray directions as an (N, 2) float array (x, y per ray)."""
