@@ -147,17 +147,21 @@ def _arrows(
     )
 
 
-def _pose_marker(
-    ax: Axes,
-    pose: ArrayLike,
-    color: str,
-    label: str,
-    length: float,
-    marker: str = "o",
-    hollow: bool = False,
-) -> None:
-    """A pose as a marker with a heading arrow. ``hollow``: a ring drawn above the rest, so a
-    seed or estimate centimetres from it stays visible inside it (the truth is drawn so)."""
+#: How each kind of pose is marked, the same in every figure: colour, marker and whether it
+#: is a hollow ring drawn above the rest (the truth, so that a seed or estimate centimetres
+#: from it stays visible inside it).
+_POSE_STYLES: dict[str, tuple[str, str, bool]] = {
+    "centre": ("#ffd700", "*", False),  # a DBSCAN cluster's centre
+    "seed": ("#ff7f0e", "D", False),  # the pose the filter was seeded at
+    "estimate": ("#9467bd", "o", False),  # the filter's estimate
+    "truth": ("#2ca02c", "o", True),  # the true pose
+}
+_PARTICLE_COLOR = "#1f5fbf"
+
+
+def _pose_marker(ax: Axes, pose: ArrayLike, kind: str, label: str, length: float) -> None:
+    """A pose of ``kind`` (a key of :data:`_POSE_STYLES`) as a marker with a heading arrow."""
+    color, marker, hollow = _POSE_STYLES[kind]
     p = np.asarray(pose, dtype=np.float64).reshape(-1)
     if hollow:
         ax.plot(
@@ -176,6 +180,17 @@ def _pose_marker(
             arrowprops={"arrowstyle": "-|>", "color": color, "lw": 2.0, "alpha": 0.8 if hollow else 1.0},
             zorder=7 if hollow else 6,
         )
+
+
+def _particle_cloud(
+    ax: Axes, p: NDArray[np.float64], length: float, label: str | None, width: float, alpha: float
+) -> None:
+    """Particles ``(N, 3)`` as arrows of ``length``, ``width`` and ``alpha``, or as dots when
+    none has a heading (yaw NaN)."""
+    if np.isfinite(p[:, 2]).any():
+        _arrows(ax, p, length, _PARTICLE_COLOR, label, width=width, alpha=alpha)
+    else:
+        ax.plot(p[:, 0], p[:, 1], ".", color=_PARTICLE_COLOR, markersize=2, label=label, zorder=3)
 
 
 def _arrow_len(grid: OccupancyGrid) -> float:
@@ -304,11 +319,11 @@ def matches_figure(
         centroids = np.array([m[lab == k, :2].mean(axis=0) for k in sorted(sizes, key=lambda k: -sizes[k])])
     if centroids is not None:
         for j, row in enumerate(_points(centroids)):
-            _pose_marker(ax, row, "#ffd700", "cluster centre" if j == 0 else "_", L * 1.5, marker="*")
+            _pose_marker(ax, row, "centre", "cluster centre" if j == 0 else "_", L * 1.5)
     if seed is not None:
-        _pose_marker(ax, seed, "#ff7f0e", seed_label, L * 1.5, marker="D")
+        _pose_marker(ax, seed, "seed", seed_label, L * 1.5)
     if true_pose is not None:
-        _pose_marker(ax, true_pose, "#2ca02c", "true pose", L * 1.5, hollow=True)
+        _pose_marker(ax, true_pose, "truth", "true pose", L * 1.5)
     _legend(ax)
     return fig
 
@@ -354,7 +369,6 @@ def particles_figure(
         extra.append(_points(true_pose))
     fig, ax = _map_axes(grid, extra, title or "Particle filter")
     L = _arrow_len(grid) * 0.6
-    has_yaw = np.isfinite(p[:, 2]).any()
     has_weights = weights is not None
     if weights is not None:
         w = np.asarray(weights, dtype=np.float64).reshape(-1)
@@ -363,19 +377,17 @@ def particles_figure(
             p[order, 0], p[order, 1], c=w[order], s=6, cmap="viridis", zorder=3, label=f"particles ({len(p)})"
         )
         fig.colorbar(sc, ax=ax, shrink=0.7, label="weight")
-    elif has_yaw:
-        _arrows(ax, p, L, "#1f5fbf", f"particles ({len(p)})", width=0.0022, alpha=0.6)
     else:
-        ax.plot(p[:, 0], p[:, 1], ".", color="#1f5fbf", markersize=2, label=f"particles ({len(p)})", zorder=3)
+        _particle_cloud(ax, p, L, f"particles ({len(p)})", width=0.0022, alpha=0.6)
     if scan_xy is not None:
         s = np.asarray(scan_xy, dtype=np.float64).reshape(-1, 2)
         ax.plot(s[:, 0], s[:, 1], ".", color="#d62728", markersize=3, label="laser scan", zorder=4)
     if seed is not None:
-        _pose_marker(ax, seed, "#ff7f0e", "VPR seed", L * 2.5, marker="D")
+        _pose_marker(ax, seed, "seed", "VPR seed", L * 2.5)
     if estimate is not None:
-        _pose_marker(ax, estimate, "#9467bd", estimate_label, L * 2.5)
+        _pose_marker(ax, estimate, "estimate", estimate_label, L * 2.5)
     if true_pose is not None:
-        _pose_marker(ax, true_pose, "#2ca02c", "true pose", L * 2.5, hollow=True)
+        _pose_marker(ax, true_pose, "truth", "true pose", L * 2.5)
     _legend(ax)
     if estimate is not None and not has_weights:
         _zoom_inset(ax, grid, p, estimate, true_pose)
@@ -407,13 +419,10 @@ def _zoom_inset(
     by = 0.01 if fy > 0.5 else 0.99 - size
     ins = ax.inset_axes((bx, by, size, size))
     _draw_map(ins, grid)
-    if np.isfinite(p[:, 2]).any():
-        _arrows(ins, p, 0.25 * ZOOM_HALF_M, "#1f5fbf", None, width=0.006, alpha=0.5)
-    else:
-        ins.plot(p[:, 0], p[:, 1], ".", color="#1f5fbf", markersize=2, zorder=3)
+    _particle_cloud(ins, p, 0.25 * ZOOM_HALF_M, None, width=0.006, alpha=0.5)
     if true_pose is not None:
-        _pose_marker(ins, true_pose, "#2ca02c", "_", 0.6 * ZOOM_HALF_M, hollow=True)
-    _pose_marker(ins, e, "#9467bd", "_", 0.6 * ZOOM_HALF_M)
+        _pose_marker(ins, true_pose, "truth", "_", 0.6 * ZOOM_HALF_M)
+    _pose_marker(ins, e, "estimate", "_", 0.6 * ZOOM_HALF_M)
     ins.set_xlim(e[0] - ZOOM_HALF_M, e[0] + ZOOM_HALF_M)
     ins.set_ylim(e[1] - ZOOM_HALF_M, e[1] + ZOOM_HALF_M)
     ins.set_aspect("equal")
