@@ -8,13 +8,13 @@ import math
 import numpy as np
 import pytest
 
-from vprtool.core.evidence import query_similarity, spin_evidence
+from vprtool.core.evidence import query_similarity, spin_evidence, view_scores
 from vprtool.core.geometry import wrap_angle
 
 
 def spin_agreement(*args, **kw):
     """The appearance score alone (the first half of spin_evidence)."""
-    return spin_evidence(*args, **kw)[0]
+    return spin_evidence(view_scores(*args, **kw))[0]
 
 
 def _db(rng):
@@ -66,19 +66,21 @@ def test_coverage_is_the_share_of_the_spin_the_database_saw_from_there():
     # room B's database lacks its views 0..5 (the mapping tour never looked that way)
     keep = ~((db_poses[:, 0] > 10) & (np.arange(len(db_poses)) % 12 < 6))
     s, cover = spin_evidence(
-        np.array([[2.0, 1.0, 0.0], [12.0, 1.0, 0.0], [30.0, 0.0, 0.0]]),
-        rel,
-        sim[:, keep],
-        db_poses[keep],
-        1.0,
-        math.radians(20),
+        view_scores(
+            np.array([[2.0, 1.0, 0.0], [12.0, 1.0, 0.0], [30.0, 0.0, 0.0]]),
+            rel,
+            sim[:, keep],
+            db_poses[keep],
+            1.0,
+            math.radians(20),
+        )
     )
     np.testing.assert_allclose(cover, [1.0, 0.5, 0.0])
     assert s[0] > 0.95 and s[2] == 0.0
 
 
 def test_view_scores_mark_unseen_views_and_paired_lead_compares_on_shared_ones():
-    from vprtool.core.evidence import paired_lead, view_scores
+    from vprtool.core.evidence import paired_lead
 
     rng = np.random.default_rng(2)
     db_poses, db_desc, base = _db(rng)
@@ -89,7 +91,7 @@ def test_view_scores_mark_unseen_views_and_paired_lead_compares_on_shared_ones()
     v = view_scores(cands, rel, sim[:, keep], db_poses[keep], 1.0, math.radians(20))
     assert v.shape == (2, 12)
     assert np.isfinite(v[0]).all() and np.isnan(v[1, :6]).all() and np.isfinite(v[1, 6:]).all()
-    s, cover = spin_evidence(cands, rel, sim[:, keep], db_poses[keep], 1.0, math.radians(20))
+    s, cover = spin_evidence(v)
     np.testing.assert_allclose(s, np.where(np.isfinite(v), v, 0.0).mean(axis=1))
     np.testing.assert_allclose(cover, [1.0, 0.5])
     a, b, share = paired_lead(v[0], v[1])
@@ -161,7 +163,7 @@ def test_see_through_counts_beams_that_pass_through_the_maps_walls():
 
 
 def test_in_sight_drops_database_images_behind_a_wall():
-    from vprtool.core.evidence import in_sight, view_scores
+    from vprtool.core.evidence import in_sight
     from vprtool.core.grid import OccupancyGrid
 
     res = 0.05

@@ -137,24 +137,20 @@ def _visibility(visible: ArrayLike | None, k: int, n: int) -> NDArray[np.bool_] 
     return v
 
 
-def spin_evidence(
-    candidates: ArrayLike,
-    query_rel: ArrayLike,
-    similarity: ArrayLike,
-    db_poses: ArrayLike,
-    radius: float = 1.5,
-    yaw_tol: float = math.radians(30.0),
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Whole-spin appearance score in [0, 1] of each candidate pose, and its coverage.
+def spin_evidence(views: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Whole-spin appearance score in [0, 1] of each candidate, and its coverage, from its
+    per-image :func:`view_scores` (k, q).
 
-    Arguments as in :func:`view_scores`. The score is the mean over the spin's queries of
-    :func:`view_scores` (0 where the candidate predicts a view the database never saw); the
-    *coverage* is the share of the queries for which such a database image exists: a low
-    score with a low coverage says the mapping tour never looked around there, not that the
-    place looks different, so the score of a poorly covered candidate is no evidence
-    against it (:func:`paired_lead` compares two candidates on the views both have).
+    The score is the mean over the spin's images (0 where the candidate predicts a view the
+    database never saw); the *coverage* is the share of the images for which such a
+    database view exists: a low score with a low coverage says the mapping tour never
+    looked around there, not that the place looks different, so the score of a poorly
+    covered candidate is no evidence against it (:func:`paired_lead` compares two
+    candidates on the views both have).
     """
-    v = view_scores(candidates, query_rel, similarity, db_poses, radius, yaw_tol)
+    v = np.asarray(views, dtype=np.float64)
+    if v.ndim != 2:
+        raise ValueError(f"view scores must be (candidates, images), got shape {v.shape}")
     if v.shape[1] == 0:
         return np.zeros(v.shape[0]), np.zeros(v.shape[0])
     seen = np.isfinite(v)

@@ -22,6 +22,7 @@ from vprtool.core.evidence import (
     in_sight,
     query_similarity,
     see_through,
+    spin_evidence,
     verified_views,
     view_scores,
 )
@@ -141,9 +142,8 @@ def judge(
         views = view_scores(
             at_ref, rel, sim, spin["db_poses"], o.view_radius, math.radians(o.view_yaw_deg), vis
         )
-        seen = np.isfinite(views)
-        scores = np.where(seen, views, 0.0).mean(axis=1) if views.shape[1] else np.zeros(len(poses))
-        coverage = [float(v) for v in (seen.mean(axis=1) if views.shape[1] else np.zeros(len(poses)))]
+        scores, cover = spin_evidence(views)
+        coverage = [float(v) for v in cover]
         verifier = spin.get("verifier")
         # Local features decide between the places the scan cannot tell apart (the only ones
         # whose appearance matters to the decision): per checked spin image, and in the
