@@ -51,9 +51,10 @@ outcome:
   enabled: true        # converged / ambiguous / failed from the candidates' evidence (README: "Honest outcomes")
   lookalikes: 10       # the global scan matcher hands over up to 10 look-alike places (office: 8 rooms in a row)
   verify: orb          # tied places' predicted views checked with ORB + RANSAC, blended with the global score
-  appearance_min: 0.5  # calibrated on office/lab seed 0 (README): 0 confident wrong, 65 % / 90 % success
-  appearance_lead: 0.15
-  coverage_min: 0.7    # ... and only if the database saw every tied place from 70 % of the spin (see README: chosen after the held-out run)
+  appearance_min: 0.5  # tied places are compared pair by pair on the spin images both have database views for:
+  appearance_lead: 0.15  # the answer scores >= 0.5 and leads every rival by 0.15 ...
+  fit_trade: 4.0       # ... plus 4 x the scan fit by which the rival fits better (README: calibrated on office 0, procedural 100-101)
+  coverage_min: 0.4    # ... sharing views with each for >= 40 % of the spin (fewer: those two cannot be compared)
 detect:
   detector: scan-fit   # the filter's convergence score: robust to people and moved furniture
 topics:            # null = auto-detect by message type (--scan-topic, --odom-topic, --image-topic)
