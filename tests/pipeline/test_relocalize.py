@@ -355,6 +355,17 @@ def test_lookalikes_and_verified_appearance_feed_the_outcome(lab: Path, lab_db: 
     assert [c["appearance_coverage"] for c in doc["candidates"]] == pytest.approx(
         [c.appearance_coverage for c in b.candidates]
     )
+    # per spin image, one view score per candidate (null: no database view in sight); the seen
+    # share is the coverage and, without verification, their mean over the spin the score
+    for run, verified in (("a", False), ("b", True)):
+        doc = json.loads((tmp_path / run / "trial_01_static" / "result.json").read_text())
+        for c in doc["candidates"]:
+            v = c["view_scores"]
+            assert isinstance(v, list) and len(v) == doc["queries"]
+            seen = [x for x in v if x is not None]
+            assert c["appearance_coverage"] == pytest.approx(len(seen) / len(v))
+            if not verified:
+                assert c["appearance_score"] == pytest.approx(sum(seen) / len(v))
 
 
 def test_a_clear_candidate_answers_even_when_the_filter_did_not_converge(
