@@ -274,9 +274,10 @@ def _by_paired_views(
     views for (at least ``coverage_min`` of the spin), scores at least ``appearance_min``
     and leads by ``appearance_lead`` — plus ``fit_trade`` times the scan fit by which the
     rival fits better, if it does: appearance and scan fit are weighed together, so a
-    place the scan prefers is overruled only by clearer images. Comparing on shared views only means a place the
-    mapping tour saw from fewer headings is neither ruled out nor favoured for it; a pair
-    with too few shared views cannot be told apart, so it stays ambiguous."""
+    place the scan prefers is overruled only by clearer images. Comparing on shared views
+    only means a place the mapping tour saw from fewer headings is neither ruled out nor
+    favoured for it; a pair with too few shared views cannot be told apart, so it stays
+    ambiguous."""
     by_look = sorted(tied, key=lambda m: -(m.appearance_score or 0.0))
     first_failure: tuple[Candidate, float, float, float] | None = None
     for w in by_look:
