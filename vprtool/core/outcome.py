@@ -19,7 +19,10 @@ scan fit — and the same rule turns them into a status:
 score units. With a camera, ``appearance_score`` (the whole spin's agreement with the
 database views a candidate predicts, :func:`vprtool.core.evidence.spin_evidence`) adds to the
 deciding vote between places that the scan cannot tell apart — only when it is clear (a high
-score that leads the rivals by a margin), because look-alike rooms also look alike.
+score that leads the rivals by a margin), because look-alike rooms also look alike. With
+per-image ``view_scores`` the lead is taken pair by pair, on the spin images both places have
+database views for, and a rival that fits the scan better needs a larger lead
+(``fit_trade``).
 """
 
 from __future__ import annotations
