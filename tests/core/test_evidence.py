@@ -58,19 +58,24 @@ def test_a_place_the_database_never_saw_scores_zero_and_cosine_works():
     assert s[0] == 0.0 and s[1] > 0.95
 
 
-def test_coverage_is_the_share_of_the_spin_the_database_saw_from_there():
-    rng = np.random.default_rng(2)
-    db_poses, db_desc, base = _db(rng)
+def _room_b_half_seen() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A 12-image spin in room A, and a database in which room B lacks its views 0..5 (the
+    mapping tour never looked that way there): ``(query_rel, similarity, db_poses)``."""
+    db_poses, db_desc, base = _db(np.random.default_rng(2))
     rel = np.array([(0.0, 0.0, j * math.pi / 6) for j in range(12)])
     sim = query_similarity(base, db_desc, "euclidean")
-    # room B's database lacks its views 0..5 (the mapping tour never looked that way)
     keep = ~((db_poses[:, 0] > 10) & (np.arange(len(db_poses)) % 12 < 6))
+    return rel, sim[:, keep], db_poses[keep]
+
+
+def test_coverage_is_the_share_of_the_spin_the_database_saw_from_there():
+    rel, sim, db_poses = _room_b_half_seen()
     s, cover = spin_evidence(
         view_scores(
             np.array([[2.0, 1.0, 0.0], [12.0, 1.0, 0.0], [30.0, 0.0, 0.0]]),
             rel,
-            sim[:, keep],
-            db_poses[keep],
+            sim,
+            db_poses,
             1.0,
             math.radians(20),
         )
@@ -82,13 +87,9 @@ def test_coverage_is_the_share_of_the_spin_the_database_saw_from_there():
 def test_view_scores_mark_unseen_views_and_paired_lead_compares_on_shared_ones():
     from vprtool.core.evidence import paired_lead
 
-    rng = np.random.default_rng(2)
-    db_poses, db_desc, base = _db(rng)
-    rel = np.array([(0.0, 0.0, j * math.pi / 6) for j in range(12)])
-    sim = query_similarity(base, db_desc, "euclidean")
-    keep = ~((db_poses[:, 0] > 10) & (np.arange(len(db_poses)) % 12 < 6))
+    rel, sim, db_poses = _room_b_half_seen()
     cands = np.array([[2.0, 1.0, 0.0], [12.0, 1.0, 0.0]])
-    v = view_scores(cands, rel, sim[:, keep], db_poses[keep], 1.0, math.radians(20))
+    v = view_scores(cands, rel, sim, db_poses, 1.0, math.radians(20))
     assert v.shape == (2, 12)
     assert np.isfinite(v[0]).all() and np.isnan(v[1, :6]).all() and np.isfinite(v[1, 6:]).all()
     s, cover = spin_evidence(v)

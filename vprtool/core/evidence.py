@@ -70,7 +70,7 @@ def in_sight(grid: OccupancyGrid, places: ArrayLike, db_poses: ArrayLike, radius
     between them. An image taken 1 m away on the other side of a wall shows the next room,
     not what a robot here sees; counting it as a predicted view would score the place by
     its neighbour's looks."""
-    pl = np.asarray(places, dtype=np.float64).reshape(-1, np.shape(places)[-1])[:, :2]
+    pl = np.atleast_2d(np.asarray(places, dtype=np.float64))[:, :2]
     db = np.asarray(db_poses, dtype=np.float64).reshape(-1, 3)
     out = np.zeros((pl.shape[0], db.shape[0]), dtype=np.bool_)
     slack = 1.5 * float(grid.resolution)  # the first occupied cell may hold the image's own pose

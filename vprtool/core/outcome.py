@@ -171,8 +171,9 @@ def decide(
     comparison is made pair by pair on the spin images both places have database views for
     instead: the answer must score ``appearance_min`` and lead by ``appearance_lead`` against
     each other tied mode on the views they share, and share at least ``coverage_min`` of
-    the spin with each (fewer shared views: those two cannot be compared, ambiguous). A mode whose ``see_through`` exceeds ``max_see_through`` is
-    contradicted by the scan (its beams pass through walls the map has there): it is listed
+    the spin with each (fewer shared views: those two cannot be compared, ambiguous), and
+    a rival that fits the scan better by d needs a lead ``fit_trade`` × d larger. A mode
+    whose ``see_through`` exceeds ``max_see_through`` is contradicted by the scan (its beams pass through walls the map has there): it is listed
     but can neither be the answer nor tie with it; when every mode is, the run fails (the
     wrong map, most often). Separations in metres and radians. The returned candidates are the distinct modes, best
     first, weights summing to 1; ``best`` is the first of them (also for ambiguous/failed:

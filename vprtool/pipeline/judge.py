@@ -175,7 +175,7 @@ def judge(
             )
             share = o.verify_weight
             picked = checked_queries(views.shape[1], o.verify_queries)
-            whole = np.where(np.isfinite(checked[:, picked]), checked[:, picked], 0.0).mean(axis=1)
+            whole = spin_evidence(checked[:, picked])[0]  # the verified whole-spin score
             for row, k in enumerate(near):
                 scores[k] = (1.0 - share) * scores[k] + share * whole[row]
                 ok = np.isfinite(checked[row])
