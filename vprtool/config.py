@@ -208,6 +208,13 @@ class OutcomeConfig:
         1.0, 0.0, 1.0
     )  # a place where more of the scan's beams pass through the map's walls cannot be the answer
     see_through_tol: float = num(0.3, 0.0)  # m (+5 % of the range) a beam may end beyond the map's wall
+    scan_lead: float = num(
+        0.0, 0.0
+    )  # a tied place whose scan log-likelihood per beam (ray-cast beam model) trails the best by more than this is ruled out (0: off)
+    beam_min: float = num(
+        0.5
+    )  # ... and only when the best tied place's log-likelihood per beam is at least this (explains its beams well)
+    beam_sigma: float = num(0.08, 0.0, open_lo=True)  # m: range noise of that beam model
     unconverged_min_fit: float = num(
         0.93, 0.0, 1.0
     )  # the filter did not converge: a clear candidate still answers when it fits this well

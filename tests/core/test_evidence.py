@@ -185,3 +185,48 @@ def test_in_sight_drops_database_images_behind_a_wall():
     assert v[0, 0] == pytest.approx(0.1)
     with pytest.raises(ValueError, match="visible must be"):
         view_scores(np.array([[3.9, 2.0, 0.0]]), rel, sim, db, 1.5, math.radians(30), vis[:, :2])
+
+
+def _two_rooms_with_a_cabinet(cabinet_x: float) -> np.ndarray:
+    """Two rooms side by side, each 3.95 m x 2.9 m inside and 4 m apart; each has a 0.5 m
+    cabinet on its back wall, the left one at x = 1.0 m, the right one at ``cabinet_x`` + 4 m."""
+    d = np.zeros((60, 161), np.int16)
+    d[0, :] = d[-1, :] = d[:, 0] = d[:, -1] = d[:, 80] = 100
+    res = 0.05
+    for x0 in (1.0, 4.0 + cabinet_x):
+        c0 = int(x0 / res)
+        d[50:59, c0 : c0 + 10] = 100
+    return d
+
+
+def test_beam_likelihood_tells_alike_rooms_apart_by_their_furniture_not_twins():
+    from vprtool.core.evidence import beam_likelihood
+    from vprtool.core.grid import OccupancyGrid
+    from vprtool.core.raycast import raycast
+
+    angles = np.linspace(-math.pi, math.pi, 360, endpoint=False)
+    here, there = np.array([2.0, 1.2, 0.3]), np.array([6.0, 1.2, 0.3])
+    # the cabinet of the right room stands 0.6 m further along its wall
+    grid = OccupancyGrid(_two_rooms_with_a_cabinet(1.6), 0.05, (0.0, 0.0, 0.0))
+    r = raycast(grid, here, angles, 20.0)
+    ll = beam_likelihood(grid, np.array([here, there]), (0, 0, 0), r, angles, 0.1, 20.0, max_beams=360)
+    assert ll[0] - ll[1] > 0.3  # per beam: the right room is ruled out
+    # twin rooms (cabinets at the same place): the scan cannot tell them apart
+    twins = OccupancyGrid(_two_rooms_with_a_cabinet(1.0), 0.05, (0.0, 0.0, 0.0))
+    r = raycast(twins, here, angles, 20.0)
+    ll = beam_likelihood(twins, np.array([here, there]), (0, 0, 0), r, angles, 0.1, 20.0, max_beams=360)
+    assert abs(ll[0] - ll[1]) < 0.03
+    # people in front of the robot shorten beams: forgiven at the true place, which still wins
+    crowd = np.where(np.abs(angles) < 0.5, 0.6, r)
+    ll_crowd = beam_likelihood(twins, here[None], (0, 0, 0), crowd, angles, 0.1, 20.0, max_beams=360)[0]
+    moved = beam_likelihood(
+        twins, np.array([[2.4, 1.2, 0.3]]), (0, 0, 0), crowd, angles, 0.1, 20.0, 0.08, 360
+    )[0]
+    assert ll[0] - ll_crowd < 0.4 * (ll[0] - moved)
+    # a beam that ends beyond a wall the map has costs more than one stopped short
+    one = angles[:1]
+    far = beam_likelihood(twins, here[None], (0, 0, 0), r[:1] + 1.0, one, 0.1, 20.0)[0]
+    near = beam_likelihood(twins, here[None], (0, 0, 0), r[:1] - 1.0, one, 0.1, 20.0)[0]
+    assert far < near < beam_likelihood(twins, here[None], (0, 0, 0), r[:1], one, 0.1, 20.0)[0]
+    # no usable beam: no evidence
+    assert beam_likelihood(twins, here[None], (0, 0, 0), np.full(360, 20.0), angles, 0.1, 20.0)[0] == 0.0

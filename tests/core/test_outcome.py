@@ -209,3 +209,43 @@ def test_vpr_a_place_the_scan_prefers_is_overruled_only_by_clearer_images():
     fits_looks = Candidate(5, 1, 0.0, 0.5, 0.9, 0.99, "scan", None, None, (0.9,) * 8)
     out = decide([looks, fits_looks], **kw, fit_trade=4.0)
     assert out.status == "converged" and out.best is not None and out.best.x == 5
+
+
+def _beamed(x: float, ll: float | None, views: float = 0.6, fit: float = 0.99) -> Candidate:
+    return Candidate(x, 1, 0.0, 0.5, views, fit, "scan", None, None, (views,) * 8, ll)
+
+
+def test_a_tied_place_the_beam_model_rules_out_leaves_the_others_to_decide():
+    kw = {"min_fit": 0.9, "margin": 0.04, "appearance_min": 0.5, "appearance_lead": 0.2, "coverage_min": 0.5}
+    # three rooms tie on the likelihood field and look alike; along the beams one fits clearly
+    # better than both others (and it is not the one with the best likelihood-field fit)
+    rooms = [_beamed(1, 0.40, fit=0.985), _beamed(6, 0.05), _beamed(11, -0.2, fit=0.98)]
+    assert decide(rooms, **kw).status == "ambiguous"  # off by default: the rule as before
+    out = decide(rooms, **kw, scan_lead=0.3)
+    assert out.status == "converged" and out.best is not None and out.best.x == 1
+    assert "rules out the others (log-likelihood 0.40 per beam against at most 0.05" in out.reason
+    assert out.candidates[0] is out.best and len(out.candidates) == 3
+    # within the lead of each other: both stay tied, and then the images decide between them
+    near = [_beamed(1, 0.40, 0.9), _beamed(6, 0.2, 0.4), _beamed(11, -0.5, 0.95)]
+    out = decide(near, **kw, scan_lead=0.3)
+    assert (
+        out.status == "converged" and out.best is not None and out.best.x == 1
+    )  # room 11 looked best, ruled out
+    assert "2 places fit alike" in out.reason and "the spin's images pick this one" in out.reason
+    near[1] = _beamed(6, 0.2, 0.85)
+    assert decide(near, **kw, scan_lead=0.3).status == "ambiguous"
+    # twins: equal along the beams too
+    assert decide([_beamed(1, 0.4), _beamed(6, 0.38)], **kw, scan_lead=0.3).status == "ambiguous"
+    # one place without the beam evidence: the scan cannot rule on them, the rule as before
+    assert decide([_beamed(1, 0.4), _beamed(6, None)], **kw, scan_lead=0.3).status == "ambiguous"
+    # a scan the map explains poorly everywhere rules on nothing
+    poor = [_beamed(1, -0.2), _beamed(6, -1.3)]
+    assert decide(poor, **kw, scan_lead=0.3).status == "converged"
+    assert decide(poor, **kw, scan_lead=0.3, beam_min=0.5).status == "ambiguous"
+    # a place that fits clearly better on the likelihood field is ruled out only by a larger
+    # beam lead: fit_trade x its better fit (here 4 x 0.02 = 0.08 more)
+    fits = [_beamed(1, 0.65, fit=0.97), _beamed(6, 0.40, fit=0.99)]
+    assert decide(fits, **kw, scan_lead=0.2).status == "converged"
+    assert decide(fits, **kw, scan_lead=0.2, fit_trade=4.0).status == "ambiguous"
+    # the candidate's beam score is written to result.json
+    assert rooms[0].to_dict()["scan_ll"] == 0.40

@@ -366,6 +366,10 @@ def test_lookalikes_and_verified_appearance_feed_the_outcome(lab: Path, lab_db: 
             assert c["appearance_coverage"] == pytest.approx(len(seen) / len(v))
             if not verified:
                 assert c["appearance_score"] == pytest.approx(sum(seen) / len(v))
+        # the beam model's score over the last scans: the answer explains its beams best
+        lls = [c["scan_ll"] for c in doc["candidates"]]
+        assert all(isinstance(x, float) and math.isfinite(x) for x in lls)
+        assert lls[0] == max(lls)
 
 
 def test_a_clear_candidate_answers_even_when_the_filter_did_not_converge(

@@ -228,6 +228,33 @@ def checked_queries(n_queries: int, queries: int) -> NDArray[np.int64]:
     return np.unique(np.linspace(0, n_queries - 1, k).round().astype(np.int64))
 
 
+def _cast_beams(
+    grid: OccupancyGrid,
+    base: NDArray[np.float64],
+    laser_pose: ArrayLike,
+    angles: NDArray[np.float64],
+    range_max: float,
+) -> NDArray[np.float64]:
+    """Range the map predicts along each beam from base pose ``base`` (inf: no wall within
+    ``range_max``)."""
+    laser = se2_compose(base, np.asarray(laser_pose, dtype=np.float64).reshape(3))
+    return raycast(grid, laser, angles, range_max)
+
+
+def _valid_beams(
+    ranges: ArrayLike, angles: ArrayLike, range_min: float, range_max: float, max_beams: int
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The beams with a return (not below ``range_min``, not at ``range_max``), at most
+    ``max_beams`` of them evenly spaced over the scan."""
+    r = np.asarray(ranges, dtype=np.float64).ravel()
+    a = np.asarray(angles, dtype=np.float64).ravel()
+    ok = np.isfinite(r) & (r >= max(range_min, 0.05)) & (r < range_max - 1e-3)
+    idx = np.nonzero(ok)[0]
+    if idx.size > max_beams:
+        idx = idx[np.linspace(0, idx.size - 1, max_beams).round().astype(np.int64)]
+    return r[idx], a[idx]
+
+
 def see_through(
     grid: OccupancyGrid,
     poses: ArrayLike,
@@ -250,20 +277,69 @@ def see_through(
     ``map``; ``laser_pose``: the laser in the base frame; ranges/angles in the laser frame;
     at most ``max_beams`` valid beams, evenly spaced, are cast.
     """
-    r = np.asarray(ranges, dtype=np.float64).ravel()
-    a = np.asarray(angles, dtype=np.float64).ravel()
-    ok = np.isfinite(r) & (r >= max(range_min, 0.05)) & (r < range_max - 1e-3)
-    idx = np.nonzero(ok)[0]
+    r, a = _valid_beams(ranges, angles, range_min, range_max, max_beams)
     p = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
     out = np.zeros(p.shape[0])
-    if idx.size == 0:
+    if r.size == 0:
         return out
-    idx = idx[np.linspace(0, idx.size - 1, min(max_beams, idx.size)).round().astype(np.int64)]
-    r, a = r[idx], a[idx]
+    for i, base in enumerate(p):
+        expected = _cast_beams(grid, base, laser_pose, a, range_max)
+        out[i] = float(np.mean(r > expected + tol + 0.05 * r))
+    return out
+
+
+#: Beam-model mixture of :func:`beam_likelihood`: a return where the map has an obstacle, one
+#: stopped short by something the map lacks (people, moved furniture), and noise.
+BEAM_HIT, BEAM_SHORT, BEAM_RANDOM = 0.75, 0.2, 0.05
+
+
+def beam_likelihood(
+    grid: OccupancyGrid,
+    poses: ArrayLike,
+    laser_pose: ArrayLike,
+    ranges: ArrayLike,
+    angles: ArrayLike,
+    range_min: float,
+    range_max: float,
+    sigma: float = 0.08,
+    max_beams: int = 180,
+    tol: float = 0.3,
+    max_dist: float = 1.0,
+) -> NDArray[np.float64]:
+    """Mean log-likelihood per beam of one scan at each base pose (k, 3), with the map
+    ray-cast along every beam as well as looked up at its end.
+
+    Each beam is a mixture of three explanations: it ended on an obstacle of the map
+    (Gaussian in the distance from its end point to the nearest occupied cell, ``sigma``
+    m), it was stopped short of the first wall the map has along it, at range ``e``
+    (uniform on [0, e): a person, a moved chair), or noise (uniform on [0, range_max)).
+    A beam that ends more than ``tol`` m (+5 % of its range) *beyond* that wall (as in
+    :func:`see_through`; the tolerance absorbs the speckle a mapping run leaves along
+    walls) is explained by noise alone, so it costs the most.
+
+    Two places with the same walls but furniture half a metre apart differ on every beam
+    that reaches the furniture: here a return short of the map's wall is *less* likely than
+    one on it, where the likelihood-field fit forgives both (and trimming drops them);
+    identical twin rooms score alike. The value compares between poses scored on the same
+    scan (the same beams): their difference is a log-likelihood ratio per beam.
+    ``max_beams`` valid beams, evenly spaced, are used; 0 with none.
+    """
+    r, a = _valid_beams(ranges, angles, range_min, range_max, max_beams)
+    p = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+    out = np.zeros(p.shape[0])
+    if r.size == 0:
+        return out
+    norm = 1.0 / (sigma * math.sqrt(2.0 * math.pi))
     lp = np.asarray(laser_pose, dtype=np.float64).reshape(3)
+    noise = BEAM_RANDOM / range_max
     for i, base in enumerate(p):
         laser = se2_compose(base, lp)
-        expected = raycast(grid, laser, a, range_max)
-        expected = np.where(np.isfinite(expected), expected, np.inf)
-        out[i] = float(np.mean(r > expected + tol + 0.05 * r))
+        e = np.minimum(raycast(grid, laser, a, range_max), range_max)
+        th = laser[2] + a
+        ends = np.stack([laser[0] + r * np.cos(th), laser[1] + r * np.sin(th)], axis=-1)
+        d = grid.distance_at(ends, max_dist).astype(np.float64)
+        hit = BEAM_HIT * norm * np.exp(-0.5 * (d / sigma) ** 2)
+        short = np.where(r < e, BEAM_SHORT / np.maximum(e, 1e-3), 0.0)
+        through = r > e + tol + 0.05 * r
+        out[i] = float(np.mean(np.log(np.where(through, noise, hit + short + noise))))
     return out

@@ -58,6 +58,9 @@ class Candidate:
     (:func:`vprtool.core.evidence.view_scores`, verified where checked; NaN: the database
     has no view from there that way; None: not known). Tied places are compared on the
     images both have views for.
+    ``scan_ll``: the scan's mean log-likelihood per beam under a ray-cast beam model
+    (:func:`vprtool.core.evidence.beam_likelihood`, over the same scans for every candidate
+    of one outcome; None: not known). Places the likelihood-field fit ties can differ here.
     """
 
     x: float
@@ -70,6 +73,7 @@ class Candidate:
     appearance_coverage: float | None = None
     see_through: float | None = None
     view_scores: tuple[float, ...] | None = None
+    scan_ll: float | None = None
 
     @property
     def pose(self) -> NDArray[np.float64]:
@@ -77,7 +81,7 @@ class Candidate:
 
     def to_dict(self) -> dict[str, float | str | list[float | None] | None]:
         """The result.json form (``x, y, yaw, weight, appearance_score, scan_score, source,
-        appearance_coverage, see_through, view_scores``; a NaN view score is null)."""
+        appearance_coverage, see_through, view_scores, scan_ll``; a NaN view score is null)."""
         return {
             "x": self.x,
             "y": self.y,
@@ -91,6 +95,7 @@ class Candidate:
             "view_scores": None
             if self.view_scores is None
             else [float(v) if math.isfinite(v) else None for v in self.view_scores],
+            "scan_ll": self.scan_ll,
         }
 
 
@@ -157,6 +162,8 @@ def decide(
     coverage_min: float = 0.0,
     max_see_through: float = 1.0,
     fit_trade: float = 0.0,
+    scan_lead: float = 0.0,
+    beam_min: float = -math.inf,
 ) -> Outcome:
     """Turn candidates into ``converged`` / ``ambiguous`` / ``failed`` (see the module docstring).
 
@@ -175,7 +182,12 @@ def decide(
     a rival that fits the scan better by d needs a lead ``fit_trade`` × d larger. A mode
     whose ``see_through`` exceeds ``max_see_through`` is contradicted by the scan (its beams pass through walls the map has there): it is listed
     but can neither be the answer nor tie with it; when every mode is, the run fails (the
-    wrong map, most often). Separations in metres and radians. The returned candidates are the distinct modes, best
+    wrong map, most often). With ``scan_lead`` > 0 and every tied mode's ``scan_ll`` known,
+    a tied mode whose scan log-likelihood per beam trails the best tied one by more than
+    ``scan_lead`` (plus ``fit_trade`` × the likelihood-field fit by which it fits better) is
+    ruled out by the scan before the images are asked (one left:
+    converged) — provided the best of them explains the beams well (``scan_ll`` at least
+    ``beam_min``; a scan the map explains poorly everywhere rules on nothing). Separations in metres and radians. The returned candidates are the distinct modes, best
     first, weights summing to 1; ``best`` is the first of them (also for ambiguous/failed:
     for plots, never an answer).
     """
@@ -205,6 +217,15 @@ def decide(
             f"best scan fit {top.scan_score:.3f} is below min_fit {min_fit:.3f}: the scan matches the map nowhere",
         )
     tied = [m for m in clear if m.scan_score >= top.scan_score - margin]
+    if (
+        scan_lead > 0.0
+        and len(tied) > 1
+        and all(m.scan_ll is not None for m in tied)
+        and max(float(m.scan_ll or 0.0) for m in tied) >= beam_min
+    ):
+        tied, by_beams = _by_beams(tied, modes, scan_lead, fit_trade)
+        if by_beams is not None:
+            return by_beams
     if len(tied) == 1:
         second = f"; next distinct place {modes[1].scan_score:.3f}" if len(modes) > 1 else ""
         return Outcome("converged", top, modes, f"best scan fit {top.scan_score:.3f}{second}")
@@ -242,6 +263,33 @@ def decide(
         modes,
         f"two places fit alike: {top.scan_score:.3f} and {r.scan_score:.3f} (margin {margin:.3f}), "
         f"{gap:.2f} m and {math.degrees(_yaw_gap(r.yaw, top.yaw)):.0f} deg apart",
+    )
+
+
+def _by_beams(
+    tied: list[Candidate], modes: tuple[Candidate, ...], scan_lead: float, fit_trade: float
+) -> tuple[list[Candidate], Outcome | None]:
+    """The tied places the beam model keeps, and the outcome when it keeps one. A place is
+    ruled out when its log-likelihood per beam trails the best one's by more than
+    ``scan_lead`` — plus ``fit_trade`` times the likelihood-field fit by which it fits
+    better, if it does: the two scan scores are weighed together, as with the images."""
+    w = max(tied, key=lambda m: float(m.scan_ll or 0.0))
+    best = float(w.scan_ll or 0.0)
+
+    def ruled_out(m: Candidate) -> bool:
+        need = scan_lead + fit_trade * max(0.0, m.scan_score - w.scan_score)
+        return m is not w and float(m.scan_ll or 0.0) < best - need
+
+    kept = [m for m in tied if not ruled_out(m)]
+    if len(kept) > 1:
+        return kept, None
+    nxt = max(float(m.scan_ll or 0.0) for m in tied if m is not w)
+    return kept, Outcome(
+        "converged",
+        w,
+        (w, *[m for m in modes if m is not w]),
+        f"{len(tied)} places fit alike (scan {w.scan_score:.3f}); ray-cast along every beam, the scan rules out "
+        f"the others (log-likelihood {best:.2f} per beam against at most {nxt:.2f}, lead needed {scan_lead:.2f})",
     )
 
 

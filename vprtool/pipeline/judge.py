@@ -10,7 +10,7 @@ spin (:func:`vprtool.core.evidence.spin_evidence`), particle mass near them.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 import numpy as np
@@ -18,6 +18,7 @@ import numpy as np
 from vprtool.config import Config
 from vprtool.core.clustering import Hypothesis
 from vprtool.core.evidence import (
+    beam_likelihood,
     checked_queries,
     in_sight,
     query_similarity,
@@ -44,6 +45,22 @@ def _mass_near(pf: ParticleFilter, poses: np.ndarray, sep_m: float, sep_rad: flo
     return out
 
 
+def _earlier(
+    poses: np.ndarray,
+    t_final: int,
+    recent: Sequence[tuple[int, tuple[Any, Any, float, float]]],
+    odom: OdomTrack,
+) -> Iterator[tuple[np.ndarray, tuple[Any, Any, float, float]]]:
+    """The poses (at ``t_final``) moved back by odometry to each earlier recent scan's time,
+    with that scan (scans whose time has no odometry are left out)."""
+    for t, beams in recent[:-1]:
+        try:
+            back = se2_between(*odom.at(np.array([t_final, t], dtype=np.int64)))
+        except ValueError:
+            continue
+        yield se2_compose(poses, back), beams
+
+
 def _mean_fit(
     pf: ParticleFilter,
     poses: np.ndarray,
@@ -55,18 +72,33 @@ def _mean_fit(
     """Mean fit of poses (at ``t_final``) over the recent scans, each pose moved back to each
     scan's time by odometry."""
     total, n = last_fit.astype(np.float64).copy(), 1
-    for t, beams in recent[:-1]:
-        try:
-            back = se2_between(*odom.at(np.array([t_final, t], dtype=np.int64)))
-        except ValueError:
-            continue
+    for moved, beams in _earlier(poses, t_final, recent, odom):
         sel = pf.sensor.select_beams(*beams)
         if len(sel) == 0:
             continue
-        moved = se2_compose(poses, back)
         total += np.array([pf.pose_score(q, sel) for q in moved])
         n += 1
     return np.asarray(total / n, dtype=np.float64)
+
+
+def _mean_ll(
+    pf: ParticleFilter,
+    poses: np.ndarray,
+    t_final: int,
+    recent: Sequence[tuple[int, tuple[Any, Any, float, float]]],
+    odom: OdomTrack,
+    sigma: float,
+    tol: float,
+) -> np.ndarray:
+    """Mean beam-model log-likelihood per beam of poses (at ``t_final``) over the recent
+    scans (:func:`vprtool.core.evidence.beam_likelihood`)."""
+    grid, laser = pf.sensor.grid, pf.sensor.laser_pose
+    scans = [(poses, recent[-1][1]), *_earlier(poses, t_final, recent, odom)]
+    lls = [
+        beam_likelihood(grid, p, laser, *beams, sigma=sigma, tol=tol, max_dist=pf.sensor.max_dist)
+        for p, beams in scans
+    ]
+    return np.asarray(np.mean(lls, axis=0), dtype=np.float64)
 
 
 def judge(
@@ -117,10 +149,14 @@ def judge(
         sources.append(src)
     at_final = np.array(poses)
     through: list[float | None] = [None] * len(poses)
+    beam_ll: list[float | None] = [None] * len(poses)
     if recent:
         r, a, rmin, rmax = recent[-1][1]
         refined, last_fit = fit_poses(pf, at_final, r, a, rmin, rmax)
         fits = _mean_fit(pf, refined, t_final, recent, odom, last_fit)
+        beam_ll = [
+            float(v) for v in _mean_ll(pf, refined, t_final, recent, odom, o.beam_sigma, o.see_through_tol)
+        ]
         through = [
             float(v)
             for v in see_through(
@@ -184,9 +220,9 @@ def judge(
         per_view = [tuple(float(v) for v in row) for row in views]
     mass = _mass_near(pf, refined, o.separation_m, sep_rad) + 1e-9
     cands = [
-        Candidate(float(p[0]), float(p[1]), float(p[2]), float(m), a, float(f), s, c, st, v)
-        for p, m, a, f, s, c, st, v in zip(
-            refined, mass, appearance, fits, sources, coverage, through, per_view, strict=True
+        Candidate(float(p[0]), float(p[1]), float(p[2]), float(m), a, float(f), s, c, st, v, ll)
+        for p, m, a, f, s, c, st, v, ll in zip(
+            refined, mass, appearance, fits, sources, coverage, through, per_view, beam_ll, strict=True
         )
     ]
     out = decide(
@@ -200,6 +236,8 @@ def judge(
         coverage_min=o.coverage_min,
         max_see_through=o.max_see_through,
         fit_trade=o.fit_trade,
+        scan_lead=o.scan_lead,
+        beam_min=o.beam_min,
     )
     if not filter_converged:
         # The filter's cloud went elsewhere or stayed wide, yet the candidates may still

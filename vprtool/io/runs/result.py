@@ -212,6 +212,7 @@ def _candidate(c: Mapping[str, Any], where: str) -> Candidate:
         appearance_coverage=opt_num(c.get("appearance_coverage"), f"{where}.appearance_coverage"),
         see_through=opt_num(c.get("see_through"), f"{where}.see_through"),
         view_scores=_view_scores(c.get("view_scores"), f"{where}.view_scores"),
+        scan_ll=opt_num(c.get("scan_ll"), f"{where}.scan_ll"),
     )
 
 
