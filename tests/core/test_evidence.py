@@ -141,7 +141,11 @@ def test_verified_views_count_inliers_of_the_predicted_views_only():
 
 
 def test_see_through_counts_beams_that_pass_through_the_maps_walls():
-    from vprtool.core.evidence import see_through
+    from vprtool.core.evidence import beam_evidence
+
+    def see_through(*args: object) -> np.ndarray:
+        return beam_evidence(*args).through  # type: ignore[arg-type]
+
     from vprtool.core.grid import OccupancyGrid
     from vprtool.core.raycast import raycast
 
@@ -199,34 +203,37 @@ def _two_rooms_with_a_cabinet(cabinet_x: float) -> np.ndarray:
     return d
 
 
-def test_beam_likelihood_tells_alike_rooms_apart_by_their_furniture_not_twins():
-    from vprtool.core.evidence import beam_likelihood
+def test_beam_evidence_tells_alike_rooms_apart_by_their_furniture_not_twins():
+    from vprtool.core.evidence import beam_evidence
     from vprtool.core.grid import OccupancyGrid
     from vprtool.core.raycast import raycast
 
-    angles = np.linspace(-math.pi, math.pi, 360, endpoint=False)
+    def ll(grid: OccupancyGrid, poses: np.ndarray, r: np.ndarray, a: np.ndarray = ANGLES) -> np.ndarray:
+        return beam_evidence(grid, poses, (0, 0, 0), r, a, 0.1, 20.0, max_beams=360).ll
+
     here, there = np.array([2.0, 1.2, 0.3]), np.array([6.0, 1.2, 0.3])
     # the cabinet of the right room stands 0.6 m further along its wall
     grid = OccupancyGrid(_two_rooms_with_a_cabinet(1.6), 0.05, (0.0, 0.0, 0.0))
-    r = raycast(grid, here, angles, 20.0)
-    ll = beam_likelihood(grid, np.array([here, there]), (0, 0, 0), r, angles, 0.1, 20.0, max_beams=360)
-    assert ll[0] - ll[1] > 0.3  # per beam: the right room is ruled out
+    r = raycast(grid, here, ANGLES, 20.0)
+    both = ll(grid, np.array([here, there]), r)
+    assert both[0] - both[1] > 0.3  # per beam: the right room is ruled out
     # twin rooms (cabinets at the same place): the scan cannot tell them apart
     twins = OccupancyGrid(_two_rooms_with_a_cabinet(1.0), 0.05, (0.0, 0.0, 0.0))
-    r = raycast(twins, here, angles, 20.0)
-    ll = beam_likelihood(twins, np.array([here, there]), (0, 0, 0), r, angles, 0.1, 20.0, max_beams=360)
-    assert abs(ll[0] - ll[1]) < 0.03
-    # people in front of the robot shorten beams: forgiven at the true place, which still wins
-    crowd = np.where(np.abs(angles) < 0.5, 0.6, r)
-    ll_crowd = beam_likelihood(twins, here[None], (0, 0, 0), crowd, angles, 0.1, 20.0, max_beams=360)[0]
-    moved = beam_likelihood(
-        twins, np.array([[2.4, 1.2, 0.3]]), (0, 0, 0), crowd, angles, 0.1, 20.0, 0.08, 360
-    )[0]
-    assert ll[0] - ll_crowd < 0.4 * (ll[0] - moved)
+    r = raycast(twins, here, ANGLES, 20.0)
+    both = ll(twins, np.array([here, there]), r)
+    assert abs(both[0] - both[1]) < 0.03
+    # people in front of the robot shorten beams: forgiven at the true place, which still
+    # loses far less than a pose 0.4 m off does
+    crowd = np.where(np.abs(ANGLES) < 0.5, 0.6, r)
+    in_crowd = ll(twins, here[None], crowd)[0]
+    off = ll(twins, np.array([[2.4, 1.2, 0.3]]), crowd)[0]
+    assert both[0] - in_crowd < 0.4 * (both[0] - off)
     # a beam that ends beyond a wall the map has costs more than one stopped short
-    one = angles[:1]
-    far = beam_likelihood(twins, here[None], (0, 0, 0), r[:1] + 1.0, one, 0.1, 20.0)[0]
-    near = beam_likelihood(twins, here[None], (0, 0, 0), r[:1] - 1.0, one, 0.1, 20.0)[0]
-    assert far < near < beam_likelihood(twins, here[None], (0, 0, 0), r[:1], one, 0.1, 20.0)[0]
+    one = ANGLES[:1]
+    far, near, on = (ll(twins, here[None], r[:1] + d, one)[0] for d in (1.0, -1.0, 0.0))
+    assert far < near < on
     # no usable beam: no evidence
-    assert beam_likelihood(twins, here[None], (0, 0, 0), np.full(360, 20.0), angles, 0.1, 20.0)[0] == 0.0
+    assert ll(twins, here[None], np.full(360, 20.0))[0] == 0.0
+
+
+ANGLES = np.linspace(-math.pi, math.pi, 360, endpoint=False)

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -228,19 +229,6 @@ def checked_queries(n_queries: int, queries: int) -> NDArray[np.int64]:
     return np.unique(np.linspace(0, n_queries - 1, k).round().astype(np.int64))
 
 
-def _cast_beams(
-    grid: OccupancyGrid,
-    base: NDArray[np.float64],
-    laser_pose: ArrayLike,
-    angles: NDArray[np.float64],
-    range_max: float,
-) -> NDArray[np.float64]:
-    """Range the map predicts along each beam from base pose ``base`` (inf: no wall within
-    ``range_max``)."""
-    laser = se2_compose(base, np.asarray(laser_pose, dtype=np.float64).reshape(3))
-    return raycast(grid, laser, angles, range_max)
-
-
 def _valid_beams(
     ranges: ArrayLike, angles: ArrayLike, range_min: float, range_max: float, max_beams: int
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -255,45 +243,20 @@ def _valid_beams(
     return r[idx], a[idx]
 
 
-def see_through(
-    grid: OccupancyGrid,
-    poses: ArrayLike,
-    laser_pose: ArrayLike,
-    ranges: ArrayLike,
-    angles: ArrayLike,
-    range_min: float,
-    range_max: float,
-    tol: float = 0.3,
-    max_beams: int = 90,
-) -> NDArray[np.float64]:
-    """Share of a scan's beams that pass *through* the map's walls, for each base pose.
-
-    A beam that ends more than ``tol`` m (plus 5 % of its range) beyond the first occupied
-    cell the map has along it saw through a wall the map says is there. People and moved
-    furniture only ever shorten beams, so at the true pose on the right map this share
-    stays near 0 even in a crowd; a pose on the wrong map, or in a wrong room whose walls
-    happen to catch the scan's endpoints, has many such beams — the likelihood-field fit,
-    which looks only at the endpoints, cannot see that. ``poses`` (k, 3): base poses in
-    ``map``; ``laser_pose``: the laser in the base frame; ranges/angles in the laser frame;
-    at most ``max_beams`` valid beams, evenly spaced, are cast.
-    """
-    r, a = _valid_beams(ranges, angles, range_min, range_max, max_beams)
-    p = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
-    out = np.zeros(p.shape[0])
-    if r.size == 0:
-        return out
-    for i, base in enumerate(p):
-        expected = _cast_beams(grid, base, laser_pose, a, range_max)
-        out[i] = float(np.mean(r > expected + tol + 0.05 * r))
-    return out
-
-
-#: Beam-model mixture of :func:`beam_likelihood`: a return where the map has an obstacle, one
+#: Beam-model mixture of :func:`beam_evidence`: a return where the map has an obstacle, one
 #: stopped short by something the map lacks (people, moved furniture), and noise.
 BEAM_HIT, BEAM_SHORT, BEAM_RANDOM = 0.75, 0.2, 0.05
 
 
-def beam_likelihood(
+class BeamEvidence(NamedTuple):
+    """Per base pose: ``through``, the share of the beams that pass through the map's walls;
+    ``ll``, the mean log-likelihood per beam (see :func:`beam_evidence`)."""
+
+    through: NDArray[np.float64]
+    ll: NDArray[np.float64]
+
+
+def beam_evidence(
     grid: OccupancyGrid,
     poses: ArrayLike,
     laser_pose: ArrayLike,
@@ -301,35 +264,40 @@ def beam_likelihood(
     angles: ArrayLike,
     range_min: float,
     range_max: float,
+    tol: float = 0.3,
     sigma: float = 0.08,
     max_beams: int = 180,
-    tol: float = 0.3,
     max_dist: float = 1.0,
-) -> NDArray[np.float64]:
-    """Mean log-likelihood per beam of one scan at each base pose (k, 3), with the map
-    ray-cast along every beam as well as looked up at its end.
+) -> BeamEvidence:
+    """What one scan says of each base pose (k, 3) in ``map``, with the map ray-cast along
+    every beam as well as looked up at its end (``laser_pose``: the laser in the base frame;
+    ranges/angles in the laser frame; ``max_beams`` valid beams, evenly spaced, are used).
 
-    Each beam is a mixture of three explanations: it ended on an obstacle of the map
-    (Gaussian in the distance from its end point to the nearest occupied cell, ``sigma``
-    m), it was stopped short of the first wall the map has along it, at range ``e``
-    (uniform on [0, e): a person, a moved chair), or noise (uniform on [0, range_max)).
-    A beam that ends more than ``tol`` m (+5 % of its range) *beyond* that wall (as in
-    :func:`see_through`; the tolerance absorbs the speckle a mapping run leaves along
-    walls) is explained by noise alone, so it costs the most.
+    *Through*: a beam that ends more than ``tol`` m (+5 % of its range) beyond the first
+    occupied cell the map has along it saw through a wall the map says is there. People and
+    moved furniture only ever shorten beams, so at the true pose on the right map this share
+    stays near 0 even in a crowd; a pose on the wrong map, or in a wrong room whose walls
+    happen to catch the scan's end points, has many such beams. (The tolerance absorbs the
+    speckle a mapping run leaves along walls.)
 
-    Two places with the same walls but furniture half a metre apart differ on every beam
-    that reaches the furniture: here a return short of the map's wall is *less* likely than
-    one on it, where the likelihood-field fit forgives both (and trimming drops them);
-    identical twin rooms score alike. The value compares between poses scored on the same
-    scan (the same beams): their difference is a log-likelihood ratio per beam.
-    ``max_beams`` valid beams, evenly spaced, are used; 0 with none.
+    *Log-likelihood*: each beam is a mixture of three explanations: it ended on an obstacle of
+    the map (Gaussian in the distance from its end point to the nearest occupied cell,
+    ``sigma`` m), it was stopped short of the first wall along it, at range ``e`` (uniform on
+    [0, e): a person, a moved chair), or noise (uniform on [0, range_max)); a beam seen through
+    a wall is explained by noise alone, so it costs the most. Two places with the same walls
+    but furniture half a metre apart differ on every beam that reaches the furniture, where
+    the likelihood-field fit, which looks only at end points, forgives both (and trimming
+    drops them); identical twin rooms score alike. The value compares between poses scored
+    on the same scan: their difference is a log-likelihood ratio per beam.
+
+    Both are 0 when the scan has no usable beam.
     """
     r, a = _valid_beams(ranges, angles, range_min, range_max, max_beams)
     p = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
-    out = np.zeros(p.shape[0])
+    through, ll = np.zeros(p.shape[0]), np.zeros(p.shape[0])
     if r.size == 0:
-        return out
-    norm = 1.0 / (sigma * math.sqrt(2.0 * math.pi))
+        return BeamEvidence(through, ll)
+    norm = BEAM_HIT / (sigma * math.sqrt(2.0 * math.pi))
     lp = np.asarray(laser_pose, dtype=np.float64).reshape(3)
     noise = BEAM_RANDOM / range_max
     for i, base in enumerate(p):
@@ -338,8 +306,9 @@ def beam_likelihood(
         th = laser[2] + a
         ends = np.stack([laser[0] + r * np.cos(th), laser[1] + r * np.sin(th)], axis=-1)
         d = grid.distance_at(ends, max_dist).astype(np.float64)
-        hit = BEAM_HIT * norm * np.exp(-0.5 * (d / sigma) ** 2)
+        seen_through = r > e + tol + 0.05 * r
+        hit = norm * np.exp(-0.5 * (d / sigma) ** 2)
         short = np.where(r < e, BEAM_SHORT / np.maximum(e, 1e-3), 0.0)
-        through = r > e + tol + 0.05 * r
-        out[i] = float(np.mean(np.log(np.where(through, noise, hit + short + noise))))
-    return out
+        through[i] = float(np.mean(seen_through))
+        ll[i] = float(np.mean(np.log(np.where(seen_through, noise, hit + short + noise))))
+    return BeamEvidence(through, ll)

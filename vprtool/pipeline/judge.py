@@ -15,14 +15,14 @@ from typing import Any
 
 import numpy as np
 
-from vprtool.config import Config
+from vprtool.config import Config, OutcomeConfig
 from vprtool.core.clustering import Hypothesis
 from vprtool.core.evidence import (
-    beam_likelihood,
+    BeamEvidence,
+    beam_evidence,
     checked_queries,
     in_sight,
     query_similarity,
-    see_through,
     spin_evidence,
     verified_views,
     view_scores,
@@ -81,24 +81,35 @@ def _mean_fit(
     return np.asarray(total / n, dtype=np.float64)
 
 
-def _mean_ll(
+def _beam_evidence(
     pf: ParticleFilter,
     poses: np.ndarray,
     t_final: int,
     recent: Sequence[tuple[int, tuple[Any, Any, float, float]]],
     odom: OdomTrack,
-    sigma: float,
-    tol: float,
-) -> np.ndarray:
-    """Mean beam-model log-likelihood per beam of poses (at ``t_final``) over the recent
-    scans (:func:`vprtool.core.evidence.beam_likelihood`)."""
+    tied: np.ndarray,
+    o: OutcomeConfig,
+) -> tuple[list[float | None], list[float | None]]:
+    """Per pose (at ``t_final``): the share of the last scan's beams seen through the map's
+    walls, and, for the ``tied`` ones (a boolean mask), the mean beam-model log-likelihood per
+    beam over the recent scans (:func:`vprtool.core.evidence.beam_evidence`; None otherwise)."""
     grid, laser = pf.sensor.grid, pf.sensor.laser_pose
-    scans = [(poses, recent[-1][1]), *_earlier(poses, t_final, recent, odom)]
+
+    def evidence(p: np.ndarray, beams: tuple[Any, Any, float, float]) -> BeamEvidence:
+        return beam_evidence(
+            grid, p, laser, *beams, tol=o.see_through_tol, sigma=o.beam_sigma, max_dist=pf.sensor.max_dist
+        )
+
+    last = evidence(poses, recent[-1][1])
     lls = [
-        beam_likelihood(grid, p, laser, *beams, sigma=sigma, tol=tol, max_dist=pf.sensor.max_dist)
-        for p, beams in scans
+        last.ll[tied],
+        *(evidence(p[tied], beams).ll for p, beams in _earlier(poses, t_final, recent, odom)),
     ]
-    return np.asarray(np.mean(lls, axis=0), dtype=np.float64)
+    mean = np.mean(lls, axis=0)
+    ll: list[float | None] = [None] * len(poses)
+    for k, v in zip(np.nonzero(tied)[0], mean, strict=True):
+        ll[int(k)] = float(v)
+    return [float(v) for v in last.through], ll
 
 
 def judge(
@@ -154,15 +165,9 @@ def judge(
         r, a, rmin, rmax = recent[-1][1]
         refined, last_fit = fit_poses(pf, at_final, r, a, rmin, rmax)
         fits = _mean_fit(pf, refined, t_final, recent, odom, last_fit)
-        beam_ll = [
-            float(v) for v in _mean_ll(pf, refined, t_final, recent, odom, o.beam_sigma, o.see_through_tol)
-        ]
-        through = [
-            float(v)
-            for v in see_through(
-                pf.sensor.grid, refined, pf.sensor.laser_pose, r, a, rmin, rmax, o.see_through_tol
-            )
-        ]
+        through, beam_ll = _beam_evidence(
+            pf, refined, t_final, recent, odom, fits >= np.max(fits) - o.margin, o
+        )
     else:
         refined, fits = at_final, np.zeros(len(poses))
     appearance: list[float | None] = [None] * len(poses)
