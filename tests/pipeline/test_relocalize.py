@@ -366,10 +366,11 @@ def test_lookalikes_and_verified_appearance_feed_the_outcome(lab: Path, lab_db: 
             assert c["appearance_coverage"] == pytest.approx(len(seen) / len(v))
             if not verified:
                 assert c["appearance_score"] == pytest.approx(sum(seen) / len(v))
-        # the beam model's score over the last scans: the answer explains its beams best
+        # the beam model's score over the last scans, for the places tied on the fit (null for
+        # the others): the answer explains its beams best
         lls = [c["scan_ll"] for c in doc["candidates"]]
-        assert all(isinstance(x, float) and math.isfinite(x) for x in lls)
-        assert lls[0] == max(lls)
+        assert isinstance(lls[0], float) and math.isfinite(lls[0])
+        assert all(x is None or (isinstance(x, float) and x <= lls[0]) for x in lls)
 
 
 def test_a_clear_candidate_answers_even_when_the_filter_did_not_converge(
