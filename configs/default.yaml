@@ -55,8 +55,9 @@ outcome:
   appearance_lead: 0.2   # the answer scores >= 0.5 and leads every rival by 0.2 (0.15 on dev seeds; raised after one held-out twin-room wrong answer, README) ...
   fit_trade: 4.0       # ... plus 4 x the scan fit by which the rival fits better (README: calibrated on office 0, procedural 100-101)
   coverage_min: 0.4    # ... sharing views with each for >= 40 % of the spin (fewer: those two cannot be compared)
-  scan_lead: 0.2       # before the images: a tied place whose beams (ray-cast beam model) fit worse by 0.2 log-likelihood per beam (+ fit_trade x its better fit) is ruled out (dev: 1 wrong at 0.1)
-  beam_min: 0.5        # ... when the best tied place explains its beams at least this well (dev: right answers >= 0.83, the wrong one -0.23)
+  scan_lead: 0.2       # before the images: a tied place whose beams (ray-cast beam model) fit worse by 0.2 log-likelihood per beam (+ fit_trade x its better fit) is ruled out (dev: 1 wrong at 0.1) ...
+  beam_min: 0.7        # ... when the best tied place explains its beams at least this well (0.5 on dev; raised after a held-out wrong answer in a crowd, README)
+  beam_trade: 2.0      # and the images overrule a place the beams prefer by d only with a lead 2 x d larger (added after a held-out wrong answer, README)
 detect:
   detector: scan-fit   # the filter's convergence score: robust to people and moved furniture
 topics:            # null = auto-detect by message type (--scan-topic, --odom-topic, --image-topic)

@@ -214,6 +214,9 @@ class OutcomeConfig:
     beam_min: float = num(
         0.5
     )  # ... and only when the best tied place's log-likelihood per beam is at least this (explains its beams well)
+    beam_trade: float = num(
+        0.0, 0.0
+    )  # the images overrule a tied place the beams prefer only by this times its better log-likelihood per beam more
     beam_sigma: float = num(0.08, 0.0, open_lo=True)  # m: range noise of that beam model
     unconverged_min_fit: float = num(
         0.93, 0.0, 1.0

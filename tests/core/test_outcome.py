@@ -247,5 +247,10 @@ def test_a_tied_place_the_beam_model_rules_out_leaves_the_others_to_decide():
     fits = [_beamed(1, 0.65, fit=0.97), _beamed(6, 0.40, fit=0.99)]
     assert decide(fits, **kw, scan_lead=0.2).status == "converged"
     assert decide(fits, **kw, scan_lead=0.2, fit_trade=4.0).status == "ambiguous"
+    # the images overrule a place the beams prefer only with a larger lead: beam_trade x d
+    beams = [_beamed(1, 0.9, 0.85), _beamed(6, 1.05, 0.6)]  # lead 0.25 on looks, 0.15 behind on beams
+    assert decide(beams, **kw, scan_lead=0.3).status == "converged"
+    out = decide(beams, **kw, scan_lead=0.3, beam_trade=2.0)  # needs 0.2 + 2 x 0.15 = 0.5
+    assert out.status == "ambiguous" and "do not tell them apart" in out.reason
     # the candidate's beam score is written to result.json
     assert rooms[0].to_dict()["scan_ll"] == 0.40

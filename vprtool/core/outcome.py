@@ -164,6 +164,7 @@ def decide(
     fit_trade: float = 0.0,
     scan_lead: float = 0.0,
     beam_min: float = -math.inf,
+    beam_trade: float = 0.0,
 ) -> Outcome:
     """Turn candidates into ``converged`` / ``ambiguous`` / ``failed`` (see the module docstring).
 
@@ -232,7 +233,9 @@ def decide(
     scored = appearance_min is not None and all(m.appearance_score is not None for m in tied)
     if scored and all(m.view_scores is not None for m in tied):
         assert appearance_min is not None
-        return _by_paired_views(tied, modes, margin, appearance_min, appearance_lead, coverage_min, fit_trade)
+        return _by_paired_views(
+            tied, modes, margin, appearance_min, appearance_lead, coverage_min, fit_trade, beam_trade
+        )
     if scored:
         by_look = sorted(tied, key=lambda m: -(m.appearance_score or 0.0))
         w, r = by_look[0], by_look[1]
@@ -293,6 +296,16 @@ def _by_beams(
     )
 
 
+def _scan_edge(w: Candidate, r: Candidate, fit_trade: float, beam_trade: float) -> float:
+    """The extra appearance lead ``w`` needs over ``r`` for the scan preferring ``r``:
+    ``fit_trade`` × its better likelihood-field fit plus ``beam_trade`` × its better beam
+    log-likelihood per beam (when both are known)."""
+    edge = fit_trade * max(0.0, r.scan_score - w.scan_score)
+    if w.scan_ll is not None and r.scan_ll is not None:
+        edge += beam_trade * max(0.0, r.scan_ll - w.scan_ll)
+    return edge
+
+
 def _ambiguous_by_look(
     tied: list[Candidate],
     ranked: tuple[Candidate, ...],
@@ -320,6 +333,7 @@ def _by_paired_views(
     appearance_lead: float,
     coverage_min: float,
     fit_trade: float,
+    beam_trade: float = 0.0,
 ) -> Outcome:
     """Places tied on geometry, told apart by their per-image view scores: the answer is the
     one that, against *every* other tied place and on the spin images both have database
@@ -339,7 +353,7 @@ def _by_paired_views(
             for r, sw, sr, share in rivals
             if share < coverage_min
             or sw < appearance_min
-            or sw - sr < appearance_lead + fit_trade * max(0.0, r.scan_score - w.scan_score)
+            or sw - sr < appearance_lead + _scan_edge(w, r, fit_trade, beam_trade)
         ]
         if not failing:
             best_rival = max(sr for _, _, sr, _ in rivals)

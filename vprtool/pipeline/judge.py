@@ -243,6 +243,7 @@ def judge(
         fit_trade=o.fit_trade,
         scan_lead=o.scan_lead,
         beam_min=o.beam_min,
+        beam_trade=o.beam_trade,
     )
     if not filter_converged:
         # The filter's cloud went elsewhere or stayed wide, yet the candidates may still
