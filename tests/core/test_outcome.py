@@ -254,3 +254,15 @@ def test_a_tied_place_the_beam_model_rules_out_leaves_the_others_to_decide():
     assert out.status == "ambiguous" and "do not tell them apart" in out.reason
     # the candidate's beam score is written to result.json
     assert rooms[0].to_dict()["scan_ll"] == 0.40
+
+
+def test_beam_keeps_is_the_rule_the_judge_and_decide_share():
+    from vprtool.core.outcome import beam_keeps
+
+    fits, lls = [0.99, 0.99, 0.97], [0.9, 0.6, 0.8]
+    assert beam_keeps(fits, lls, 0.2, 0.0, 0.5) == [True, False, True]
+    assert beam_keeps(fits, lls, 0.0, 0.0, 0.5) == [True, True, True]  # off
+    assert beam_keeps(fits, lls, 0.2, 0.0, 0.95) == [True, True, True]  # the best explains its beams poorly
+    # the second fits better than the best-on-beams by 0.02: it needs 4 x 0.02 more to be ruled out
+    assert beam_keeps([0.97, 0.99], [0.9, 0.65], 0.2, 4.0, 0.5) == [True, True]
+    assert beam_keeps([0.97, 0.99], [0.9, 0.6], 0.2, 4.0, 0.5) == [True, False]

@@ -28,7 +28,7 @@ database views for, and a rival that fits the scan better needs a larger lead
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
 from typing import Literal
 
@@ -39,7 +39,7 @@ from vprtool.core.evidence import paired_lead
 
 Status = Literal["converged", "ambiguous", "failed"]
 
-__all__ = ["Candidate", "Outcome", "Status", "decide", "merge_modes", "normalise_weights"]
+__all__ = ["Candidate", "Outcome", "Status", "beam_keeps", "decide", "merge_modes", "normalise_weights"]
 
 
 @dataclass(frozen=True)
@@ -218,13 +218,8 @@ def decide(
             f"best scan fit {top.scan_score:.3f} is below min_fit {min_fit:.3f}: the scan matches the map nowhere",
         )
     tied = [m for m in clear if m.scan_score >= top.scan_score - margin]
-    if (
-        scan_lead > 0.0
-        and len(tied) > 1
-        and all(m.scan_ll is not None for m in tied)
-        and max(float(m.scan_ll or 0.0) for m in tied) >= beam_min
-    ):
-        tied, by_beams = _by_beams(tied, modes, scan_lead, fit_trade)
+    if len(tied) > 1 and all(m.scan_ll is not None for m in tied):
+        tied, by_beams = _by_beams(tied, modes, scan_lead, fit_trade, beam_min)
         if by_beams is not None:
             return by_beams
     if len(tied) == 1:
@@ -269,23 +264,35 @@ def decide(
     )
 
 
+def beam_keeps(
+    fits: Sequence[float], lls: Sequence[float], scan_lead: float, fit_trade: float, beam_min: float
+) -> list[bool]:
+    """Which of the places tied on the fit the beam model keeps (scan fits and log-likelihoods
+    per beam, one each per place): all when ``scan_lead`` is 0 or the best explains its beams
+    worse than ``beam_min``; else those whose log-likelihood trails the best one's by at most
+    ``scan_lead`` — plus ``fit_trade`` times the likelihood-field fit by which they fit
+    better, if they do: the two scan scores are weighed together, as with the images."""
+    if scan_lead <= 0.0 or len(lls) < 2 or max(lls) < beam_min:
+        return [True] * len(lls)
+    w = max(range(len(lls)), key=lambda i: lls[i])
+    return [
+        i == w or lls[i] >= lls[w] - scan_lead - fit_trade * max(0.0, fits[i] - fits[w])
+        for i in range(len(lls))
+    ]
+
+
 def _by_beams(
-    tied: list[Candidate], modes: tuple[Candidate, ...], scan_lead: float, fit_trade: float
+    tied: list[Candidate], modes: tuple[Candidate, ...], scan_lead: float, fit_trade: float, beam_min: float
 ) -> tuple[list[Candidate], Outcome | None]:
-    """The tied places the beam model keeps, and the outcome when it keeps one. A place is
-    ruled out when its log-likelihood per beam trails the best one's by more than
-    ``scan_lead`` — plus ``fit_trade`` times the likelihood-field fit by which it fits
-    better, if it does: the two scan scores are weighed together, as with the images."""
-    w = max(tied, key=lambda m: float(m.scan_ll or 0.0))
-    best = float(w.scan_ll or 0.0)
-
-    def ruled_out(m: Candidate) -> bool:
-        need = scan_lead + fit_trade * max(0.0, m.scan_score - w.scan_score)
-        return m is not w and float(m.scan_ll or 0.0) < best - need
-
-    kept = [m for m in tied if not ruled_out(m)]
+    """The tied places the beam model keeps (:func:`beam_keeps`), and the outcome when it
+    keeps one."""
+    lls = [float(m.scan_ll or 0.0) for m in tied]
+    keeps = beam_keeps([m.scan_score for m in tied], lls, scan_lead, fit_trade, beam_min)
+    kept = [m for m, k in zip(tied, keeps, strict=True) if k]
     if len(kept) > 1:
         return kept, None
+    w = kept[0]
+    best = float(w.scan_ll or 0.0)
     nxt = max(float(m.scan_ll or 0.0) for m in tied if m is not w)
     return kept, Outcome(
         "converged",

@@ -28,7 +28,7 @@ from vprtool.core.evidence import (
     view_scores,
 )
 from vprtool.core.geometry import angle_diff, se2_between, se2_compose
-from vprtool.core.outcome import Candidate, Outcome, decide
+from vprtool.core.outcome import Candidate, Outcome, beam_keeps, decide
 from vprtool.core.particle_filter import ParticleFilter
 from vprtool.core.scanmatch import fit_poses
 from vprtool.io.odometry import OdomTrack
@@ -112,6 +112,21 @@ def _beam_evidence(
     return [float(v) for v in last.through], ll
 
 
+def _still_tied(fits: np.ndarray, beam_ll: list[float | None], o: OutcomeConfig) -> np.ndarray:
+    """Indices of the places the images may have to tell apart: tied on the fit and kept by
+    the beam model (:func:`vprtool.core.outcome.beam_keeps`)."""
+    if not len(fits):
+        return np.zeros(0, dtype=np.int64)
+    tied = np.nonzero(fits >= float(np.max(fits)) - o.margin)[0]
+    lls = [beam_ll[int(k)] for k in tied]
+    if any(v is None for v in lls):
+        return tied
+    keeps = beam_keeps(
+        [float(fits[k]) for k in tied], [float(v or 0.0) for v in lls], o.scan_lead, o.fit_trade, o.beam_min
+    )
+    return np.asarray(tied[np.asarray(keeps, dtype=bool)], dtype=np.int64)
+
+
 def judge(
     pf: ParticleFilter,
     final_pose: np.ndarray,
@@ -190,8 +205,8 @@ def judge(
         # whose appearance matters to the decision): per checked spin image, and in the
         # whole-spin score, they blend with the global-descriptor agreement
         # (outcome.verify_weight). One place fitting best is decided whatever the images
-        # say, so then the cost is skipped.
-        near = np.nonzero(fits >= float(np.max(fits)) - o.margin)[0] if len(fits) else fits[:0]
+        # say, so then the cost is skipped; so is it for the places the beams rule out.
+        near = _still_tied(fits, beam_ll, o)
         if verifier is not None and near.size >= 2:
             feats: dict[int, Any] = {}
             images = spin["query_images"]
