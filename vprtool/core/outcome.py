@@ -16,13 +16,16 @@ scan fit — and the same rule turns them into a status:
 
 ``scan_score`` is the comparison key (the likelihood-field convergence score in [0, 1] of
 :meth:`vprtool.core.sensor.LikelihoodField.score`), so ``min_fit`` and ``margin`` are in
-score units. With a camera, ``appearance_score`` (the whole spin's agreement with the
+score units. Between places tied on it, ``scan_ll`` (a ray-cast beam model,
+:func:`vprtool.core.evidence.beam_evidence`) rules out those whose beams the map explains
+clearly worse (``scan_lead``, :func:`beam_keeps`) — the likelihood field forgives furniture
+half a metre off, the beam model does not. With a camera, ``appearance_score`` (the whole spin's agreement with the
 database views a candidate predicts, :func:`vprtool.core.evidence.spin_evidence`) adds to the
 deciding vote between places that the scan cannot tell apart — only when it is clear (a high
 score that leads the rivals by a margin), because look-alike rooms also look alike. With
 per-image ``view_scores`` the lead is taken pair by pair, on the spin images both places have
 database views for, and a rival that fits the scan better needs a larger lead
-(``fit_trade``).
+(``fit_trade``, and ``beam_trade`` for better beams).
 """
 
 from __future__ import annotations
