@@ -191,7 +191,9 @@ def decide(
     ``scan_lead`` (plus ``fit_trade`` × the likelihood-field fit by which it fits better) is
     ruled out by the scan before the images are asked (one left:
     converged) — provided the best of them explains the beams well (``scan_ll`` at least
-    ``beam_min``; a scan the map explains poorly everywhere rules on nothing). Separations in metres and radians. The returned candidates are the distinct modes, best
+    ``beam_min``; a scan the map explains poorly everywhere rules on nothing); in the
+    pairwise image comparison a rival whose ``scan_ll`` is better by d then needs a lead
+    ``beam_trade`` × d larger. Separations in metres and radians. The returned candidates are the distinct modes, best
     first, weights summing to 1; ``best`` is the first of them (also for ambiguous/failed:
     for plots, never an answer).
     """
