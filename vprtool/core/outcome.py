@@ -62,7 +62,7 @@ class Candidate:
     has no view from there that way; None: not known). Tied places are compared on the
     images both have views for.
     ``scan_ll``: the scan's mean log-likelihood per beam under a ray-cast beam model
-    (:func:`vprtool.core.evidence.beam_likelihood`, over the same scans for every candidate
+    (:func:`vprtool.core.evidence.beam_evidence`, over the same scans for every candidate
     of one outcome; None: not known). Places the likelihood-field fit ties can differ here.
     """
 
