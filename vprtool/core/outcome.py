@@ -345,7 +345,7 @@ def _by_paired_views(
     appearance_lead: float,
     coverage_min: float,
     fit_trade: float,
-    beam_trade: float = 0.0,
+    beam_trade: float,
 ) -> Outcome:
     """Places tied on geometry, told apart by their per-image view scores: the answer is the
     one that, against *every* other tied place and on the spin images both have database

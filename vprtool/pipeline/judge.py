@@ -112,12 +112,12 @@ def _beam_evidence(
     return [float(v) for v in last.through], ll
 
 
-def _still_tied(fits: np.ndarray, beam_ll: list[float | None], o: OutcomeConfig) -> np.ndarray:
-    """Indices of the places the images may have to tell apart: tied on the fit and kept by
-    the beam model (:func:`vprtool.core.outcome.beam_keeps`)."""
-    if not len(fits):
-        return np.zeros(0, dtype=np.int64)
-    tied = np.nonzero(fits >= float(np.max(fits)) - o.margin)[0]
+def _still_tied(
+    tied_mask: np.ndarray, fits: np.ndarray, beam_ll: list[float | None], o: OutcomeConfig
+) -> np.ndarray:
+    """Indices of the places the images may have to tell apart: tied on the fit
+    (``tied_mask``) and kept by the beam model (:func:`vprtool.core.outcome.beam_keeps`)."""
+    tied = np.nonzero(tied_mask)[0]
     lls = [beam_ll[int(k)] for k in tied]
     if any(v is None for v in lls):
         return tied
@@ -180,11 +180,11 @@ def judge(
         r, a, rmin, rmax = recent[-1][1]
         refined, last_fit = fit_poses(pf, at_final, r, a, rmin, rmax)
         fits = _mean_fit(pf, refined, t_final, recent, odom, last_fit)
-        through, beam_ll = _beam_evidence(
-            pf, refined, t_final, recent, odom, fits >= np.max(fits) - o.margin, o
-        )
+        tied = fits >= np.max(fits) - o.margin
+        through, beam_ll = _beam_evidence(pf, refined, t_final, recent, odom, tied, o)
     else:
         refined, fits = at_final, np.zeros(len(poses))
+        tied = np.ones(len(poses), dtype=bool)
     appearance: list[float | None] = [None] * len(poses)
     coverage: list[float | None] = [None] * len(poses)
     per_view: list[tuple[float, ...] | None] = [None] * len(poses)
@@ -206,7 +206,7 @@ def judge(
         # whole-spin score, they blend with the global-descriptor agreement
         # (outcome.verify_weight). One place fitting best is decided whatever the images
         # say, so then the cost is skipped; so is it for the places the beams rule out.
-        near = _still_tied(fits, beam_ll, o)
+        near = _still_tied(tied, fits, beam_ll, o)
         if verifier is not None and near.size >= 2:
             feats: dict[int, Any] = {}
             images = spin["query_images"]
