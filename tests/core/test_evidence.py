@@ -111,11 +111,13 @@ def test_verified_views_count_inliers_of_the_predicted_views_only():
     rel = np.array([(0.0, 0.0, j * math.pi / 6) for j in range(12)])
     sim = query_similarity(base, db_desc, "euclidean")
     asked: list[tuple[int, int]] = []
+    calls: list[int] = []
 
-    def inliers(j: int, b: int) -> int:
-        asked.append((j, b))
+    def inliers(pairs: np.ndarray) -> np.ndarray:
+        calls.append(len(pairs))
+        asked.extend((int(j), int(b)) for j, b in pairs)
         # room A's images (index < 12) verify with 60 inliers when they show the same view
-        return 60 if b < 12 and b == j else 6
+        return np.array([60 if b < 12 and b == j else 6 for j, b in pairs])
 
     v = verified_views(
         np.array([[2.0, 1.0, 0.0], [12.0, 1.0, 0.0], [40.0, 0.0, 0.0]]),
@@ -138,6 +140,11 @@ def test_verified_views_count_inliers_of_the_predicted_views_only():
     assert np.isnan(v[2]).all()
     assert np.isnan(np.delete(v[:2], qs, axis=1)).all()
     assert all(len([a for a in asked if a[0] == j]) == 2 for j in qs)  # one view per candidate with views
+    assert calls == [len(asked)] and len(set(asked)) == len(asked)  # all pairs at once, each once
+    with pytest.raises(ValueError, match="counts for"):
+        verified_views(
+            np.array([[2.0, 1.0, 0.0]]), rel, sim, db_poses, lambda pairs: [1], radius=1.0, queries=4
+        )
 
 
 def test_see_through_counts_beams_that_pass_through_the_maps_walls():

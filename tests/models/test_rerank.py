@@ -109,3 +109,25 @@ def test_bad_choices_and_degenerate_input() -> None:
     assert count_inliers(np.zeros((3, 2), np.float32), np.zeros((3, 2), np.float32)) == 0
     rr = Reranker(lambda i: flat, "sift")
     assert rr.inliers(_scene(1), np.array([0])).tolist() == [0]
+
+
+@pytest.mark.parametrize("threads", [1, 3])
+def test_pair_inliers_in_parallel_give_the_counts_one_at_a_time_gives(threads: int) -> None:
+    db = [_scene(s) for s in range(5)]
+    queries = [_warp(db[k])[0] for k in (1, 3, 4)]
+    read: list[int] = []
+
+    def image(i: int) -> np.ndarray:
+        read.append(i)
+        return db[i]
+
+    pairs = np.array([[0, 1], [0, 2], [1, 3], [1, 0], [2, 4], [2, 1], [0, 4]])
+    serial = Reranker(lambda i: db[i], "orb")
+    want = [int(serial.inliers(queries[j], np.array([b]))[0]) for j, b in pairs]
+    rr = Reranker(image, "orb")
+    got = rr.pair_inliers(queries, pairs, threads=threads)
+    assert got.tolist() == want
+    assert got[0] >= 25 and got[2] >= 25 and got[4] >= 25 and got[1] < 12  # true views verify
+    assert sorted(read) == [0, 1, 2, 3, 4]  # each database image described once
+    assert rr.pair_inliers(queries, pairs[:2]).tolist() == want[:2] and len(read) == 5  # from the cache
+    assert rr.pair_inliers(queries, np.zeros((0, 2), np.int64)).shape == (0,)

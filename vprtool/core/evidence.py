@@ -177,7 +177,7 @@ def verified_views(
     query_rel: ArrayLike,
     similarity: ArrayLike,
     db_poses: ArrayLike,
-    inliers: Callable[[int, int], int],
+    inliers: Callable[[NDArray[np.int64]], ArrayLike],
     radius: float = 1.5,
     yaw_tol: float = math.radians(30.0),
     queries: int = 8,
@@ -192,10 +192,12 @@ def verified_views(
     poster hangs on *this* wall, seen from *here*, is not. For ``queries`` spin images
     spread evenly over the turn, each candidate predicts its views as in
     :func:`view_scores`; the ``views`` predicted database images most alike in the global
-    descriptor are checked with ``inliers(query_index, db_index)`` (RANSAC inliers of local
-    features, :class:`vprtool.models.rerank.Reranker`), the best count is taken, and
-    ``min(count / full, 1)`` is the entry. NaN for the images not checked and where the
-    candidate predicts no view. Arguments otherwise as in :func:`view_scores`.
+    descriptor are checked, the best count is taken, and ``min(count / full, 1)`` is the
+    entry. NaN for the images not checked and where the candidate predicts no view.
+    ``inliers(pairs)``: the counts (RANSAC inliers of local features,
+    :class:`vprtool.models.rerank.Reranker`) for an (n, 2) array of distinct
+    ``(query index, db index)`` pairs, asked once for all of them, so the caller may check
+    them in parallel. Arguments otherwise as in :func:`view_scores`.
     """
     cand = np.asarray(candidates, dtype=np.float64).reshape(-1, 3)
     rel = np.asarray(query_rel, dtype=np.float64).reshape(-1, 3)
@@ -207,17 +209,25 @@ def verified_views(
         return out
     picked = checked_queries(nq, queries)
     vis = _visibility(visible, cand.shape[0], db.shape[0])
+    wanted: list[tuple[int, int, NDArray[np.int64]]] = []  # (candidate, query, views to check)
     for i, c in enumerate(cand):
         seen = _predicted_views(
             se2_compose(c, rel[picked]), db, radius, yaw_tol, None if vis is None else vis[i]
         )
         for row, j in enumerate(picked):
             ok = np.nonzero(seen[row])[0]
-            if ok.size == 0:
-                continue
-            best = ok[np.argsort(-sim[j, ok], kind="stable")[: max(views, 1)]]
-            count = max(int(inliers(int(j), int(b))) for b in best)
-            out[i, j] = min(count / float(max(full, 1)), 1.0)
+            if ok.size:
+                wanted.append((i, int(j), ok[np.argsort(-sim[j, ok], kind="stable")[: max(views, 1)]]))
+    if not wanted:
+        return out
+    pairs = np.unique(np.array([(j, b) for _, j, best in wanted for b in best], dtype=np.int64), axis=0)
+    counts = np.asarray(inliers(pairs), dtype=np.int64).ravel()
+    if counts.shape != (pairs.shape[0],):
+        raise ValueError(f"inliers gave {counts.size} counts for {pairs.shape[0]} pairs")
+    got = {(int(j), int(b)): int(n) for (j, b), n in zip(pairs, counts, strict=True)}
+    for i, j, best in wanted:
+        count = max(got[(j, int(b))] for b in best)
+        out[i, j] = min(count / float(max(full, 1)), 1.0)
     return out
 
 

@@ -19,7 +19,8 @@ features cached, so each database image is described at most once per process.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -189,6 +190,42 @@ class Reranker:
         for j, c in enumerate(np.asarray(candidates, dtype=np.int64)):
             pa, pb = match_features(qf, self.db_features(int(c)), self.extract.norm, self.ratio)
             out[j] = count_inliers(pa, pb, self.geometry, self.threshold_px)
+        return out
+
+    def pair_inliers(
+        self,
+        queries: Sequence[NDArray[np.uint8]],
+        pairs: NDArray[np.int64],
+        threads: int | None = None,
+    ) -> NDArray[np.int64]:
+        """RANSAC inlier count for each ``(query index, db index)`` row of ``pairs`` (n, 2),
+        the query index into ``queries`` (RGB images).
+
+        The images are described and the pairs checked on ``threads`` threads (default
+        ``cv2.getNumThreads()``, OpenCV's own setting): OpenCV lets go of the GIL while it
+        works, and every count is the same as one at a time (each RANSAC draws from a
+        generator seeded for it), only sooner.
+        """
+        pr = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+        out = np.zeros(pr.shape[0], dtype=np.int64)
+        if pr.shape[0] == 0:
+            return out
+        n = max(1, int(cv2.getNumThreads() if threads is None else threads))
+        qs = [int(j) for j in np.unique(pr[:, 0])]
+        todo = [int(b) for b in np.unique(pr[:, 1]) if int(b) not in self._cache]
+
+        def check(row: NDArray[np.int64]) -> int:
+            pa, pb = match_features(
+                feats[int(row[0])], self._cache[int(row[1])], self.extract.norm, self.ratio
+            )
+            return count_inliers(pa, pb, self.geometry, self.threshold_px)
+
+        with ThreadPoolExecutor(max_workers=n) as pool:
+            feats = dict(zip(qs, pool.map(lambda j: self.extract(queries[j]), qs), strict=True))
+            # database features go into the cache from this thread only
+            for b, f in zip(todo, pool.map(lambda b: self.extract(self.db_image(b)), todo), strict=True):
+                self._cache[b] = f
+            out[:] = list(pool.map(check, pr))
         return out
 
     def rerank(

@@ -208,20 +208,13 @@ def judge(
         # say, so then the cost is skipped; so is it for the places the beams rule out.
         near = _still_tied(tied, fits, beam_ll, o)
         if verifier is not None and near.size >= 2:
-            feats: dict[int, Any] = {}
             images = spin["query_images"]
-
-            def inliers(j: int, b: int) -> int:
-                if j not in feats:
-                    feats[j] = verifier.extract(images[j])
-                return int(verifier.inliers(feats[j], np.array([b], dtype=np.int64))[0])
-
             checked = verified_views(
                 at_ref[near],
                 rel,
                 sim,
                 spin["db_poses"],
-                inliers,
+                lambda pairs: verifier.pair_inliers(images, pairs),
                 o.view_radius,
                 math.radians(o.view_yaw_deg),
                 o.verify_queries,
