@@ -66,3 +66,42 @@ def test_the_two_paths_give_the_same_numbers(monkeypatch: pytest.MonkeyPatch) ->
     b = sample_motion_odometry(p, (0, 0, 0), (0.3, 0.1, 0.4), (0.2, 0.2, 0.2, 0.2), np.random.default_rng(1))
     np.testing.assert_allclose(a, b, rtol=0, atol=1e-9)
     assert np.all(np.abs(b[:, 2]) <= math.pi)
+
+
+@pytest.mark.parametrize("n", [1, 999, 5003])
+def test_a_large_search_spread_over_threads_gives_the_same_bits(
+    monkeypatch: pytest.MonkeyPatch, n: int
+) -> None:
+    if not _accel.ENABLED:
+        pytest.skip("numba is not installed (pip extra 'fast')")
+    d = np.zeros((90, 140), dtype=np.int16)
+    d[0, :] = d[-1, :] = d[:, 0] = d[:, -1] = 100
+    d[30:50, 60:70] = 100
+    grid = OccupancyGrid(d, 0.05, (-2.0, 1.0, 0.4))
+    lf = LikelihoodField(grid, beams=45, laser_pose=(0.1, 0.0, 0.05))
+    rng = np.random.default_rng(9)
+    angles = np.linspace(-math.pi, math.pi, 360, endpoint=False)
+    beams = lf.select_beams(rng.uniform(0.2, 14.0, 360), angles)
+    poses = np.column_stack([rng.uniform(-4, 6, n), rng.uniform(-1, 7, n), rng.uniform(-4, 4, n)])
+    one = lf.log_likelihood(poses, beams)
+    calls: list[tuple[int, int]] = []
+    real = _accel.lookup_sum
+
+    def spy(p: np.ndarray, *rest: object) -> None:
+        calls.append((p.shape[0], id(p)))
+        real(p, *rest)
+
+    monkeypatch.setattr(_accel, "PART_MIN", 100)
+    monkeypatch.setattr(_accel, "threads", lambda: 4)
+    monkeypatch.setattr(_accel, "lookup_sum", spy)
+    parts = lf.log_likelihood(poses, beams)
+    assert len(calls) == min(4, n // 100) or (n < 200 and len(calls) == 1)
+    assert sum(c[0] for c in calls) == n
+    np.testing.assert_array_equal(parts, one)  # bit for bit, whichever part a pose lands in
+
+
+def test_in_parts_covers_the_range_once() -> None:
+    seen: list[tuple[int, int]] = []
+    _accel.in_parts(lambda a, b: seen.append((a, b)), 10)
+    assert seen == [(0, 10)]  # small: on this thread, in one call
+    assert _accel.threads() >= 1

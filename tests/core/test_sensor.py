@@ -198,3 +198,18 @@ def test_few_pose_path_and_far_endpoints_agree_with_the_batch_path():
     )
     np.testing.assert_allclose(batch[clear], ref[clear], rtol=1e-5)
     np.testing.assert_allclose(few[clear], ref[clear], rtol=1e-5)
+
+
+def test_sensor_models_on_one_map_build_its_tables_once() -> None:
+    d = np.zeros((40, 60), dtype=np.int16)
+    d[0, :] = d[-1, :] = d[:, 0] = d[:, -1] = 100
+    grid = OccupancyGrid(d, 0.05)
+    a = LikelihoodField(grid, sigma_hit=0.2)
+    b = LikelihoodField(grid, sigma_hit=0.2, laser_pose=(0.0, 0.0, 1.0))  # same padding: shared
+    c = LikelihoodField(grid, sigma_hit=0.1)
+    assert a._logp is b._logp and a._hit is b._hit
+    assert c._logp is not a._logp and not np.array_equal(c._hit, a._hit)
+    fresh = LikelihoodField(OccupancyGrid(d.copy(), 0.05), sigma_hit=0.2)  # another map: its own
+    assert fresh._logp is not a._logp
+    np.testing.assert_array_equal(fresh._logp, a._logp)
+    assert grid.memo(("x",), lambda: [1]) is grid.memo(("x",), lambda: [2])

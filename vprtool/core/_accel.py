@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
@@ -32,6 +34,41 @@ if os.environ.get("VPRTOOL_NUMBA", "1").strip().lower() not in ("0", "false", "n
         ENABLED = True
     except ImportError:  # the numpy path serves
         _numba = None
+
+
+#: Poses per thread below which :func:`in_parts` runs the loop on the caller's thread: a
+#: tracking cloud (2000 particles) is not worth a hand-over; a position search (10^4-10^5
+#: poses) is.
+PART_MIN = 8192
+_POOL: tuple[ThreadPoolExecutor, int] | None = None  # the pool and its size
+
+
+def threads() -> int:
+    """Threads a compiled loop may spread over: numba's own setting (``NUMBA_NUM_THREADS``),
+    else the cores this process may run on."""
+    if ENABLED:
+        return max(1, int(_numba.get_num_threads()))
+    return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
+
+
+def in_parts(run: Callable[[int, int], None], n: int) -> None:
+    """Call ``run(a, b)`` over ``[0, n)`` in contiguous parts, on :func:`threads` threads when
+    ``n`` is large and the loop is compiled (it lets go of the GIL), else once on this thread.
+
+    Each part writes only its own slice, and every item is computed by the same code in the
+    same order whichever part holds it, so the result is the same bit for bit.
+    """
+    k = min(threads(), n // PART_MIN) if ENABLED else 1
+    if k <= 1:
+        run(0, n)
+        return
+    global _POOL
+    if _POOL is None or _POOL[1] < k:
+        _POOL = (ThreadPoolExecutor(max_workers=k, thread_name_prefix="vprtool-accel"), k)
+    edges = np.linspace(0, n, k + 1).round().astype(np.int64)
+    parts = [_POOL[0].submit(run, int(a), int(b)) for a, b in zip(edges[:-1], edges[1:], strict=True)]
+    for f in parts:
+        f.result()
 
 
 def _jit(fn: Any) -> Any:

@@ -7,7 +7,9 @@ mode). The origin ``(x, y, yaw)`` is the pose of cell (0, 0)'s lower-left corner
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -16,6 +18,7 @@ from scipy import ndimage
 UNKNOWN = -1
 FREE = 0
 OCCUPIED = 100
+T = TypeVar("T")
 
 
 @dataclass
@@ -33,6 +36,7 @@ class OccupancyGrid:
         if not self.resolution > 0:
             raise ValueError("resolution must be positive")
         self._field_cache: dict[float, NDArray[np.float32]] = {}
+        self._memo: dict[tuple[object, ...], object] = {}
 
     # --- size ---------------------------------------------------------------------------
     @property
@@ -128,6 +132,15 @@ class OccupancyGrid:
         return self.cell_to_world(np.stack([cols, rows], axis=-1))
 
     # --- likelihood field ---------------------------------------------------------------
+    def memo(self, key: tuple[object, ...], make: Callable[[], T]) -> T:
+        """``make()``, computed once per map and ``key`` and kept with the map: the tables
+        derived from it (a sensor model's padded likelihood field) that every bag relocalized
+        on the same map would otherwise build again. The map's cells must not change after."""
+        hit = self._memo.get(key)
+        if hit is None:
+            hit = self._memo[key] = make()
+        return hit  # type: ignore[return-value]
+
     def distance_field(self, max_dist: float) -> NDArray[np.float32]:
         """Metric distance (m) from each cell centre to the nearest occupied cell, capped at max_dist.
 

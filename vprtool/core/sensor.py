@@ -104,15 +104,19 @@ class LikelihoodField:
         self._res = res
         reach = self.max_range + float(np.hypot(self.laser_pose[0], self.laser_pose[1]))
         self._pad = int(math.ceil(reach / res)) + 2
-        dist = grid.distance_field(self.max_dist).astype(np.float64)
-        padded = np.full(
-            (grid.height + 2 * self._pad, grid.width + 2 * self._pad), self.max_dist, dtype=np.float64
+        self._stride = grid.width + 2 * self._pad
+        # The padded tables depend only on the map and these numbers: built once per map
+        # (each bag of a batch, and each stage of one bag, makes its own sensor model).
+        key = (
+            "likelihood",
+            self._pad,
+            self.max_dist,
+            self.sigma_hit,
+            self.z_hit,
+            self.z_rand,
+            self.max_range,
         )
-        padded[self._pad : self._pad + grid.height, self._pad : self._pad + grid.width] = dist
-        hit = np.exp(-(padded**2) / (2.0 * self.sigma_hit**2))
-        self._stride = int(padded.shape[1])
-        self._logp = np.log(self.z_hit * hit + self.z_rand / self.max_range).astype(np.float32).ravel()
-        self._hit = hit.astype(np.float32).ravel()
+        self._logp, self._hit = grid.memo(key, self._tables)
         self._occupied = grid.occupied_mask()
         ox, oy, oyaw = (float(v) for v in grid.origin)
         self._origin = (ox, oy, oyaw)
@@ -121,6 +125,19 @@ class LikelihoodField:
         self.p_min = self.z_hit * math.exp(-(self.max_dist**2) / (2.0 * self.sigma_hit**2)) + (
             self.z_rand / self.max_range
         )
+
+    def _tables(self) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+        """The log-likelihood and hit-probability tables over the map padded by ``_pad``
+        cells (off the map: ``max_dist`` from any obstacle), flattened row by row."""
+        grid = self.grid
+        dist = grid.distance_field(self.max_dist).astype(np.float64)
+        padded = np.full(
+            (grid.height + 2 * self._pad, grid.width + 2 * self._pad), self.max_dist, dtype=np.float64
+        )
+        padded[self._pad : self._pad + grid.height, self._pad : self._pad + grid.width] = dist
+        hit = np.exp(-(padded**2) / (2.0 * self.sigma_hit**2))
+        logp = np.log(self.z_hit * hit + self.z_rand / self.max_range).astype(np.float32).ravel()
+        return logp, hit.astype(np.float32).ravel()
 
     # --- beams --------------------------------------------------------------------------
     def select_beams(
@@ -251,26 +268,20 @@ class LikelihoodField:
         ox, oy, oyaw = self._origin
         inv = 1.0 / self._res
         h, w = self.grid.height, self.grid.width
+        poses = np.ascontiguousarray(poses, dtype=np.float64)
         out = np.empty(poses.shape[0], dtype=np.float64)
-        _accel.lookup_sum(
-            np.ascontiguousarray(poses, dtype=np.float64),
-            np.ascontiguousarray(pts[:, 0] * inv),
-            np.ascontiguousarray(pts[:, 1] * inv),
-            table,
-            self._stride,
-            float(self._pad),
-            ox,
-            oy,
-            math.cos(oyaw),
-            math.sin(oyaw),
-            oyaw,
-            inv,
-            w,
-            h,
-            float(w + 2 * self._pad - 1),
-            float(h + 2 * self._pad - 1),
-            out,
-        )
+        bx = np.ascontiguousarray(pts[:, 0] * inv)
+        by = np.ascontiguousarray(pts[:, 1] * inv)
+        hi_u, hi_v = float(w + 2 * self._pad - 1), float(h + 2 * self._pad - 1)
+        co, so = math.cos(oyaw), math.sin(oyaw)
+
+        def run(a: int, b: int) -> None:
+            _accel.lookup_sum(
+                poses[a:b], bx, by, table, self._stride, float(self._pad), ox, oy, co, so, oyaw, inv,
+                w, h, hi_u, hi_v, out[a:b],
+            )  # fmt: skip
+
+        _accel.in_parts(run, poses.shape[0])
         return out
 
     def _lookup_few(
