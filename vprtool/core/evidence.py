@@ -16,7 +16,7 @@ contrast weigh alike and the two metrics compare.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from typing import NamedTuple
 
 import numpy as np
@@ -322,3 +322,27 @@ def beam_evidence(
         through[i] = float(np.mean(seen_through))
         ll[i] = float(np.mean(np.log(np.where(seen_through, noise, hit + short + noise))))
     return BeamEvidence(through, ll)
+
+
+def mean_beam_evidence(
+    grid: OccupancyGrid,
+    laser_pose: ArrayLike,
+    views: Iterable[tuple[ArrayLike, tuple[ArrayLike, ArrayLike, float, float]]],
+    tol: float = 0.3,
+    sigma: float = 0.08,
+    max_dist: float = 1.0,
+) -> BeamEvidence:
+    """:func:`beam_evidence` of the same places over several scans: ``views`` gives, per scan,
+    the places' base poses (k, 3) at that scan's time and the scan ``(ranges, angles,
+    range_min, range_max)``. ``through`` is the first scan's (the latest, by convention);
+    ``ll`` the mean over the scans — one scan's is noisy where people pass the robot. Zeros
+    when there is no scan."""
+    through: NDArray[np.float64] | None = None
+    lls: list[NDArray[np.float64]] = []
+    for poses, (ranges, angles, rmin, rmax) in views:
+        ev = beam_evidence(grid, poses, laser_pose, ranges, angles, rmin, rmax, tol, sigma, max_dist=max_dist)
+        through = ev.through if through is None else through
+        lls.append(ev.ll)
+    if through is None:
+        return BeamEvidence(np.zeros(0), np.zeros(0))
+    return BeamEvidence(through, np.asarray(np.mean(lls, axis=0), dtype=np.float64))

@@ -18,10 +18,10 @@ import numpy as np
 from vprtool.config import Config, OutcomeConfig
 from vprtool.core.clustering import Hypothesis
 from vprtool.core.evidence import (
-    BeamEvidence,
     beam_evidence,
     checked_queries,
     in_sight,
+    mean_beam_evidence,
     query_similarity,
     spin_evidence,
     verified_views,
@@ -94,22 +94,18 @@ def _beam_evidence(
     walls, and, for the ``tied`` ones (a boolean mask), the mean beam-model log-likelihood per
     beam over the recent scans (:func:`vprtool.core.evidence.beam_evidence`; None otherwise)."""
     grid, laser = pf.sensor.grid, pf.sensor.laser_pose
-
-    def evidence(p: np.ndarray, beams: tuple[Any, Any, float, float]) -> BeamEvidence:
-        return beam_evidence(
-            grid, p, laser, *beams, tol=o.see_through_tol, sigma=o.beam_sigma, max_dist=pf.sensor.max_dist
-        )
-
-    last = evidence(poses, recent[-1][1])
-    lls = [
-        last.ll[tied],
-        *(evidence(p[tied], beams).ll for p, beams in _earlier(poses, t_final, recent, odom)),
-    ]
-    mean = np.mean(lls, axis=0)
+    tol, sigma, dmax = o.see_through_tol, o.beam_sigma, pf.sensor.max_dist
+    last = recent[-1][1]
+    views = [(poses[tied], last), *((p[tied], beams) for p, beams in _earlier(poses, t_final, recent, odom))]
+    ev = mean_beam_evidence(grid, laser, views, tol, sigma, dmax)
+    through = np.zeros(len(poses))
+    through[tied] = ev.through
+    if not tied.all():
+        through[~tied] = beam_evidence(grid, poses[~tied], laser, *last, tol, sigma, max_dist=dmax).through
     ll: list[float | None] = [None] * len(poses)
-    for k, v in zip(np.nonzero(tied)[0], mean, strict=True):
+    for k, v in zip(np.nonzero(tied)[0], ev.ll, strict=True):
         ll[int(k)] = float(v)
-    return [float(v) for v in last.through], ll
+    return [float(v) for v in through], ll
 
 
 def _still_tied(
