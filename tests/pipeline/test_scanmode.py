@@ -131,7 +131,9 @@ def test_the_beam_model_rules_out_a_tied_room_whose_furniture_stands_elsewhere()
     cfg = load_config("default")
     here, there = np.array([2.0, 1.2, 0.3]), np.array([6.0, 1.2, 0.3])
 
-    def decided(grid: OccupancyGrid, lead: float | None = None) -> tuple[str, list[Candidate]]:
+    def decided(
+        grid: OccupancyGrid, lead: float | None = None, complete: bool = True
+    ) -> tuple[str, list[Candidate]]:
         c = cfg if lead is None else load_config("default", values={"outcome.scan_lead": lead})
         # two scans: the reference one, and one 0.4 rad further into the turn
         od = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.4]])
@@ -139,7 +141,7 @@ def test_the_beam_model_rules_out_a_tied_room_whose_furniture_stands_elsewhere()
         cands = [Candidate(*p, 0.5, None, 0.95, "scan") for p in (here, there)]
         first = _decide(cands, c.scanmatch)
         assert first.status == "ambiguous"  # tied on the fit
-        out = _with_beams(first, (0, 1), 0, scans, [ANGLES, ANGLES], od, grid, np.zeros(3), 0.1, c)
+        out = _with_beams(first, (0, 1), 0, scans, [ANGLES, ANGLES], od, grid, np.zeros(3), 0.1, c, complete)
         return out.status, list(out.candidates)
 
     status, cands = decided(OccupancyGrid(_two_rooms_with_a_cabinet(1.6), 0.05))
@@ -150,3 +152,7 @@ def test_the_beam_model_rules_out_a_tied_room_whose_furniture_stands_elsewhere()
     assert status == "ambiguous" and all(c.scan_ll is not None for c in cands)  # twins
     status, cands = decided(OccupancyGrid(_two_rooms_with_a_cabinet(1.6), 0.05), lead=0.0)
     assert status == "ambiguous" and all(c.scan_ll is None for c in cands)  # off: unchanged
+    # the matcher kept as many places as it may and the last still ties: an unlisted look-alike
+    # (the true room, maybe) fits as well, so the beams do not pick among the listed ones
+    status, cands = decided(OccupancyGrid(_two_rooms_with_a_cabinet(1.6), 0.05), complete=False)
+    assert status == "ambiguous" and all(c.scan_ll is None for c in cands)

@@ -71,9 +71,12 @@ class ScanDetails(TypedDict, total=False):
     """What :func:`scan_relocalize` did besides the outcome (all times in seconds from the
     bag's first message): the window, the reference scan's time ``ref_t_s`` the poses refer
     to, the scans read and ``used`` for the submap, the fused path's travel/rotation, the
-    submap's points, the search's ``lattice`` and ``search`` statistics, the tracking, timings."""
+    submap's points, the search's ``lattice`` and ``search`` statistics, the tracking, timings;
+    ``complete``: whether every place tied with the best is among the candidates (the matcher
+    kept fewer than ``scanmatch.keep``, or its last is not tied)."""
 
     match_s: float
+    complete: bool
     points: int
     lattice: list[dict[str, float]]
     search: SearchStats
@@ -141,14 +144,17 @@ def _with_beams(
     laser: np.ndarray,
     rmin: float,
     cfg: Config,
+    complete: bool = True,
 ) -> Outcome:
     """Decide again with the ray-cast beam model (:func:`vprtool.core.evidence.mean_beam_evidence`)
     on the places tied on the fit: over the ``outcome.fit_scans`` submap scans nearest the
     reference scan, each candidate moved there by odometry. Off (the outcome unchanged) when
-    ``outcome.scan_lead`` is 0 or nothing is tied."""
+    ``outcome.scan_lead`` is 0, nothing is tied, or not ``complete``: when the matcher kept
+    ``scanmatch.keep`` places and the last of them is still tied, more look-alikes may fit as
+    well unlisted — the true one among them — and the beams must not pick among the rest."""
     s, o = cfg.scanmatch, cfg.outcome
     cands = list(out.candidates)
-    if o.scan_lead <= 0.0 or len(cands) < 2:
+    if o.scan_lead <= 0.0 or len(cands) < 2 or not complete:
         return out
     top = max(c.scan_score for c in cands)
     tied = [i for i, c in enumerate(cands) if c.scan_score >= top - s.margin]
@@ -211,8 +217,10 @@ def locate(sub: Submap, grid: OccupancyGrid, pyr: MatchPyramid, cfg: Config) -> 
         for p, sc in zip(res.poses, res.scores, strict=True)
     ]
     out = _decide(cands, s)
+    scores = sorted((c.scan_score for c in cands), reverse=True)
     details: ScanDetails = {
         "match_s": dt,
+        "complete": len(scores) < s.keep or scores[-1] < scores[0] - s.margin,
         "points": int(pts.shape[0]),
         "lattice": [
             {"x": float(p[0]), "y": float(p[1]), "yaw": float(p[2]), "score": float(sc)}
@@ -413,7 +421,9 @@ def scan_relocalize_in(
         details["track"]["scans_t_s"] = [(stamps[i] - bag_start) * 1e-9 for i in track]
     if beams:
         tic = time.perf_counter()
-        out = _with_beams(out, sub.used, sub.ref, ranges, angles, od, grid, laser, rmin, cfg)
+        out = _with_beams(
+            out, sub.used, sub.ref, ranges, angles, od, grid, laser, rmin, cfg, details["complete"]
+        )
         timings["beams_s"] = time.perf_counter() - tic
     timings["total_s"] = time.perf_counter() - t_all
     details["window"] = {
