@@ -95,9 +95,6 @@ def test_a_spin_in_a_symmetric_corridor_is_ambiguous(tmp_path: Path) -> None:
     assert out.status == "ambiguous", out.reason
     xs = sorted(round(c.x) for c in out.candidates[:2])
     assert xs == [5, 13]  # the true place and its mirror image about the centre, x = 9
-    # the beams were asked, and a mirror image explains them as well as the truth
-    a, b = (c.scan_ll for c in out.candidates[:2])
-    assert a is not None and b is not None and abs(a - b) < 0.2
 
 
 def test_given_window_and_errors(tmp_path: Path) -> None:
@@ -118,41 +115,3 @@ def test_given_window_and_errors(tmp_path: Path) -> None:
         )
     with pytest.raises(RunError, match="--start 100 s is past the end"):
         scan_relocalize(tmp_path / "bag", tmp_path / "map.yaml", cfg, 100.0, 101.0)
-
-
-def test_the_beam_model_rules_out_a_tied_room_whose_furniture_stands_elsewhere() -> None:
-    """Scan mode decides as the other modes do: places tied on the fit are ray-cast along the
-    scan's beams; a room whose cabinet stands 0.6 m further along the wall is ruled out,
-    exact twins stay ambiguous, and with ``outcome.scan_lead`` 0 nothing changes."""
-    from tests.core.test_evidence import ANGLES, _two_rooms_with_a_cabinet
-    from vprtool.core.outcome import Candidate
-    from vprtool.pipeline.scanmode import _decide, _with_beams
-
-    cfg = load_config("default")
-    here, there = np.array([2.0, 1.2, 0.3]), np.array([6.0, 1.2, 0.3])
-
-    def decided(
-        grid: OccupancyGrid, lead: float | None = None, complete: bool = True
-    ) -> tuple[str, list[Candidate]]:
-        c = cfg if lead is None else load_config("default", values={"outcome.scan_lead": lead})
-        # two scans: the reference one, and one 0.4 rad further into the turn
-        od = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.4]])
-        scans = [raycast(grid, here + np.array([0.0, 0.0, d]), ANGLES, 20.0) for d in (0.0, 0.4)]
-        cands = [Candidate(*p, 0.5, None, 0.95, "scan") for p in (here, there)]
-        first = _decide(cands, c.scanmatch)
-        assert first.status == "ambiguous"  # tied on the fit
-        out = _with_beams(first, (0, 1), 0, scans, [ANGLES, ANGLES], od, grid, np.zeros(3), 0.1, c, complete)
-        return out.status, list(out.candidates)
-
-    status, cands = decided(OccupancyGrid(_two_rooms_with_a_cabinet(1.6), 0.05))
-    assert status == "converged" and cands[0].x == pytest.approx(2.0)
-    assert cands[0].scan_ll is not None and cands[1].scan_ll is not None
-    assert cands[0].scan_ll - cands[1].scan_ll > 0.3 and cands[0].see_through == pytest.approx(0.0)
-    status, cands = decided(OccupancyGrid(_two_rooms_with_a_cabinet(1.0), 0.05))
-    assert status == "ambiguous" and all(c.scan_ll is not None for c in cands)  # twins
-    status, cands = decided(OccupancyGrid(_two_rooms_with_a_cabinet(1.6), 0.05), lead=0.0)
-    assert status == "ambiguous" and all(c.scan_ll is None for c in cands)  # off: unchanged
-    # the matcher kept as many places as it may and the last still ties: an unlisted look-alike
-    # (the true room, maybe) fits as well, so the beams do not pick among the listed ones
-    status, cands = decided(OccupancyGrid(_two_rooms_with_a_cabinet(1.6), 0.05), complete=False)
-    assert status == "ambiguous" and all(c.scan_ll is None for c in cands)

@@ -61,7 +61,7 @@ def lookalikes(
     look = dataclasses.replace(cfg, scanmatch=dataclasses.replace(cfg.scanmatch, keep=keep))
     try:
         out, det = scan_relocalize_in(
-            bag, robot, grid, look, cfg.query.start_s, cfg.query.end_s, pyramid=pyramid, beams=False
+            bag, robot, grid, look, cfg.query.start_s, cfg.query.end_s, pyramid=pyramid
         )
     except VprError:
         return [], time.perf_counter() - t  # no window to match: the other evidence decides

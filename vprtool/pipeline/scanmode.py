@@ -18,19 +18,16 @@ The answer is the pose of ``base_link`` in ``map`` at the submap's reference sca
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
-from collections.abc import Sequence
 from functools import partial
 from pathlib import Path
 from typing import Any, TypedDict
 
 import numpy as np
 
-from vprtool.config import Config, OutcomeConfig, ScanMatchConfig
-from vprtool.core.evidence import mean_beam_evidence
-from vprtool.core.geometry import se2_between, se2_compose
+from vprtool.config import Config, ScanMatchConfig
+from vprtool.core.geometry import se2_between
 from vprtool.core.globalmatch import MatchPyramid, SearchStats, build_pyramid, match, track_candidates
 from vprtool.core.grid import OccupancyGrid
 from vprtool.core.outcome import Candidate, Outcome, decide
@@ -71,12 +68,9 @@ class ScanDetails(TypedDict, total=False):
     """What :func:`scan_relocalize` did besides the outcome (all times in seconds from the
     bag's first message): the window, the reference scan's time ``ref_t_s`` the poses refer
     to, the scans read and ``used`` for the submap, the fused path's travel/rotation, the
-    submap's points, the search's ``lattice`` and ``search`` statistics, the tracking, timings;
-    ``complete``: whether every place tied with the best is among the candidates (the matcher
-    kept fewer than ``scanmatch.keep``, or its last is not tied)."""
+    submap's points, the search's ``lattice`` and ``search`` statistics, the tracking, timings."""
 
     match_s: float
-    complete: bool
     points: int
     lattice: list[dict[str, float]]
     search: SearchStats
@@ -111,67 +105,11 @@ def check_config(s: ScanMatchConfig) -> None:
         )
 
 
-def _decide(cands: list[Candidate], s: ScanMatchConfig, o: OutcomeConfig | None = None) -> Outcome:
-    """The decision on the matcher's candidates; with ``o``, by their beams too (the
-    candidates carry ``scan_ll`` / ``see_through``, :func:`_with_beams`), as in the other modes."""
+def _decide(cands: list[Candidate], s: ScanMatchConfig) -> Outcome:
     sep = math.radians(s.min_separation_deg)
-    beams = {}
-    if o is not None:
-        beams = {
-            "max_see_through": o.max_see_through,
-            "fit_trade": o.fit_trade,
-            "scan_lead": o.scan_lead,
-            "beam_min": o.beam_min,
-        }
     return decide(
-        cands,
-        min_fit=s.min_fit,
-        margin=s.margin,
-        min_separation_m=s.min_separation_m,
-        min_separation_rad=sep,
-        **beams,
+        cands, min_fit=s.min_fit, margin=s.margin, min_separation_m=s.min_separation_m, min_separation_rad=sep
     )
-
-
-def _with_beams(
-    out: Outcome,
-    used: Sequence[int],
-    ref: int,
-    ranges: list[np.ndarray],
-    angles: list[np.ndarray],
-    od: np.ndarray,
-    grid: OccupancyGrid,
-    laser: np.ndarray,
-    rmin: float,
-    cfg: Config,
-    complete: bool = True,
-) -> Outcome:
-    """Decide again with the ray-cast beam model (:func:`vprtool.core.evidence.mean_beam_evidence`)
-    on the places tied on the fit: over the ``outcome.fit_scans`` submap scans nearest the
-    reference scan, each candidate moved there by odometry. Off (the outcome unchanged) when
-    ``outcome.scan_lead`` is 0, nothing is tied, or not ``complete``: when the matcher kept
-    ``scanmatch.keep`` places and the last of them is still tied, more look-alikes may fit as
-    well unlisted — the true one among them — and the beams must not pick among the rest."""
-    s, o = cfg.scanmatch, cfg.outcome
-    cands = list(out.candidates)
-    if o.scan_lead <= 0.0 or len(cands) < 2 or not complete:
-        return out
-    top = max(c.scan_score for c in cands)
-    tied = [i for i, c in enumerate(cands) if c.scan_score >= top - s.margin]
-    if len(tied) < 2:
-        return out
-    at_ref = np.array([[cands[i].x, cands[i].y, cands[i].yaw] for i in tied])
-    near = sorted(used, key=lambda i: (abs(i - ref), i))[: max(1, o.fit_scans)]
-    views = [
-        (se2_compose(at_ref, se2_between(od[ref], od[i])), (ranges[i], angles[i], rmin, s.max_range))
-        for i in near
-    ]
-    ev = mean_beam_evidence(
-        grid, laser, views, o.see_through_tol, o.beam_sigma, cfg.filter.likelihood_max_dist
-    )
-    for k, i in enumerate(tied):
-        cands[i] = dataclasses.replace(cands[i], see_through=float(ev.through[k]), scan_ll=float(ev.ll[k]))
-    return _decide(cands, s, o)
 
 
 def make_pyramid(grid: OccupancyGrid, cfg: Config) -> MatchPyramid:
@@ -217,10 +155,8 @@ def locate(sub: Submap, grid: OccupancyGrid, pyr: MatchPyramid, cfg: Config) -> 
         for p, sc in zip(res.poses, res.scores, strict=True)
     ]
     out = _decide(cands, s)
-    scores = sorted((c.scan_score for c in cands), reverse=True)
     details: ScanDetails = {
         "match_s": dt,
-        "complete": len(scores) < s.keep or scores[-1] < scores[0] - s.margin,
         "points": int(pts.shape[0]),
         "lattice": [
             {"x": float(p[0]), "y": float(p[1]), "yaw": float(p[2]), "score": float(sc)}
@@ -351,14 +287,11 @@ def scan_relocalize_in(
     *,
     pyramid: MatchPyramid | None = None,
     t_all: float | None = None,
-    beams: bool = True,
 ) -> tuple[Outcome, ScanDetails]:
     """:func:`scan_relocalize` on an already opened bag (``bag``: a BagReader; ``robot``: its
     roles from :func:`vprtool.io.roles.open_robot`), so that a caller which reads the same bag
     for other stages opens it, and reads its odometry, once. ``t_all``: the
-    ``time.perf_counter()`` the caller's timing of this call started at. ``beams``: decide
-    with the beam model too (:func:`_with_beams`); the look-alike search inside the other
-    modes, which only wants the candidates (its judge weighs them), turns it off."""
+    ``time.perf_counter()`` the caller's timing of this call started at."""
     check_config(cfg.scanmatch)
     timings: dict[str, float] = {}
     t_all = time.perf_counter() if t_all is None else t_all
@@ -419,12 +352,6 @@ def scan_relocalize_in(
         out, details["track"] = _track(out, sub.ref, track, ranges, angles, od, grid, laser, rmin, cfg)
         timings["track_s"] = time.perf_counter() - tic
         details["track"]["scans_t_s"] = [(stamps[i] - bag_start) * 1e-9 for i in track]
-    if beams:
-        tic = time.perf_counter()
-        out = _with_beams(
-            out, sub.used, sub.ref, ranges, angles, od, grid, laser, rmin, cfg, details["complete"]
-        )
-        timings["beams_s"] = time.perf_counter() - tic
     timings["total_s"] = time.perf_counter() - t_all
     details["window"] = {
         "start_s": (lo - bag_start) * 1e-9,
