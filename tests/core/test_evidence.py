@@ -244,3 +244,23 @@ def test_beam_evidence_tells_alike_rooms_apart_by_their_furniture_not_twins():
 
 
 ANGLES = np.linspace(-math.pi, math.pi, 360, endpoint=False)
+
+
+def test_mean_beam_evidence_averages_the_scans_and_keeps_the_first_ones_see_through():
+    from vprtool.core.evidence import beam_evidence, mean_beam_evidence
+    from vprtool.core.grid import OccupancyGrid
+    from vprtool.core.raycast import raycast
+
+    grid = OccupancyGrid(_two_rooms_with_a_cabinet(1.6), 0.05, (0.0, 0.0, 0.0))
+    here = np.array([2.0, 1.2, 0.3])
+    poses = np.array([here, [6.0, 1.2, 0.3]])
+    turned = poses + np.array([0.0, 0.0, 0.5])  # the same places a little later in the turn
+    s1 = (raycast(grid, here, ANGLES, 20.0), ANGLES, 0.1, 20.0)
+    s2 = (raycast(grid, turned[0], ANGLES, 20.0) + 0.8, ANGLES, 0.1, 20.0)  # every beam too long
+    one, two = (beam_evidence(grid, p, (0, 0, 0), *s, max_dist=1.0) for p, s in ((poses, s1), (turned, s2)))
+    both = mean_beam_evidence(grid, (0, 0, 0), [(poses, s1), (turned, s2)], max_dist=1.0)
+    np.testing.assert_allclose(both.ll, (one.ll + two.ll) / 2)
+    np.testing.assert_array_equal(both.through, one.through)  # the first (latest) scan's
+    assert two.through[0] > 0.5 and both.through[0] == one.through[0] < 0.05
+    none = mean_beam_evidence(grid, (0, 0, 0), [])
+    assert none.ll.shape == (0,) and none.through.shape == (0,)
