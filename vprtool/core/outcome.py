@@ -56,7 +56,7 @@ class Candidate:
     ``appearance_coverage``: the share of the spin's images for which the database holds a
     view from this pose (:func:`vprtool.core.evidence.spin_evidence`; None: not known).
     ``see_through``: the share of the scan's beams that pass through the map's walls from
-    this pose (:func:`vprtool.core.evidence.see_through`; None: not known).
+    this pose (:func:`vprtool.core.evidence.beam_evidence`; None: not known).
     ``view_scores``: per spin image, how well it agrees with the view this pose predicts
     (:func:`vprtool.core.evidence.view_scores`, verified where checked; NaN: the database
     has no view from there that way; None: not known). Tied places are compared on the
