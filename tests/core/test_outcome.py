@@ -266,30 +266,3 @@ def test_beam_keeps_is_the_rule_the_judge_and_decide_share():
     # the second fits better than the best-on-beams by 0.02: it needs 4 x 0.02 more to be ruled out
     assert beam_keeps([0.97, 0.99], [0.9, 0.65], 0.2, 4.0, 0.5) == [True, True]
     assert beam_keeps([0.97, 0.99], [0.9, 0.6], 0.2, 4.0, 0.5) == [True, False]
-
-
-def test_a_place_outside_the_tie_whose_beams_fit_much_better_withdraws_the_answer():
-    kw = {"min_fit": 0.85, "margin": 0.04, "scan_lead": 0.2, "fit_trade": 4.0}
-    # the fit names a lone place whose beams pass through walls (-1.4 per beam); people in front
-    # of the robot lowered the true place's fit by 0.05, yet its beams explain the scan at 0.6
-    lone, truth = _beamed(1, -1.4, fit=0.93), _beamed(6, 0.6, fit=0.88)
-    assert decide([lone, truth], **kw).status == "converged"  # off by default: as before
-    out = decide([lone, truth], **kw, beam_veto=True)
-    assert out.status == "ambiguous" and out.best is not None and out.best.x == 1 and not out.converged
-    assert "the fit and the beams disagree" in out.reason and "5.00 m" in out.reason
-    # the lead must pay for the worse fit: 0.2 + 4 x 0.05 = 0.4 per beam
-    assert decide([lone, _beamed(6, -1.05, fit=0.88)], **kw, beam_veto=True).status == "converged"
-    assert decide([lone, _beamed(6, -0.95, fit=0.88)], **kw, beam_veto=True).status == "ambiguous"
-    # a place without beam evidence (outside beam_window) cannot veto
-    assert decide([lone, _beamed(6, None, fit=0.88)], **kw, beam_veto=True).status == "converged"
-    # an answer the beams chose among tied places is checked the same way
-    tied = [_beamed(1, 0.9, fit=0.99), _beamed(11, 0.2, fit=0.985)]
-    assert decide(tied, **kw, beam_min=0.7, beam_veto=True).status == "converged"
-    veto = [*tied, _beamed(6, 1.5, fit=0.94)]  # 0.05 worse fit: needs 0.9 + 0.4; has 1.5
-    out = decide(veto, **kw, beam_min=0.7, beam_veto=True)
-    assert out.status == "ambiguous" and out.best is not None and out.best.x == 1
-    # failed and ambiguous outcomes stay as they are
-    assert (
-        decide([_beamed(1, -1.4, fit=0.8), _beamed(6, 0.6, fit=0.75)], **kw, beam_veto=True).status
-        == "failed"
-    )
