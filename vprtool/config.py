@@ -218,10 +218,6 @@ class OutcomeConfig:
         0.0, 0.0
     )  # the images overrule a tied place the beams prefer only by this times its better log-likelihood per beam more
     beam_sigma: float = num(0.08, 0.0, open_lo=True)  # m: range noise of that beam model
-    beam_window: float = num(
-        0.0, 0.0, 1.0
-    )  # places whose fit trails the best by up to this also get the beam model (beyond the tie: they can only veto)
-    beam_veto: bool = False  # an answer is withdrawn (ambiguous) when such a place explains the beams better by more than its worse fit costs
     unconverged_min_fit: float = num(
         0.93, 0.0, 1.0
     )  # the filter did not converge: a clear candidate still answers when it fits this well

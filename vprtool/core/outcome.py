@@ -168,7 +168,6 @@ def decide(
     scan_lead: float = 0.0,
     beam_min: float = -math.inf,
     beam_trade: float = 0.0,
-    beam_veto: bool = False,
 ) -> Outcome:
     """Turn candidates into ``converged`` / ``ambiguous`` / ``failed`` (see the module docstring).
 
@@ -194,48 +193,10 @@ def decide(
     converged) — provided the best of them explains the beams well (``scan_ll`` at least
     ``beam_min``; a scan the map explains poorly everywhere rules on nothing); in the
     pairwise image comparison a rival whose ``scan_ll`` is better by d then needs a lead
-    ``beam_trade`` × d larger. With ``beam_veto``, a converged answer is withdrawn
-    (ambiguous) when a place *outside* the tie explains the scan's beams better than the
-    answer by more than ``scan_lead`` + ``fit_trade`` × the fit by which it trails: the
-    likelihood-field fit and the beams disagree about where the robot is (people in front of
-    it lower the true place's fit; a wrong place can fit the end points and still have its
-    beams pass through walls). Separations in metres and radians. The returned candidates are the distinct modes, best
+    ``beam_trade`` × d larger. Separations in metres and radians. The returned candidates are the distinct modes, best
     first, weights summing to 1; ``best`` is the first of them (also for ambiguous/failed:
     for plots, never an answer).
     """
-    out = _decide(
-        candidates,
-        min_fit,
-        margin,
-        appearance_min,
-        appearance_lead,
-        min_separation_m,
-        min_separation_rad,
-        coverage_min,
-        max_see_through,
-        fit_trade,
-        scan_lead,
-        beam_min,
-        beam_trade,
-    )
-    return _vetoed(out, margin, scan_lead, fit_trade) if beam_veto else out
-
-
-def _decide(
-    candidates: Iterable[Candidate],
-    min_fit: float,
-    margin: float,
-    appearance_min: float | None,
-    appearance_lead: float,
-    min_separation_m: float,
-    min_separation_rad: float,
-    coverage_min: float,
-    max_see_through: float,
-    fit_trade: float,
-    scan_lead: float,
-    beam_min: float,
-    beam_trade: float,
-) -> Outcome:
     if not math.isfinite(min_fit) or not math.isfinite(margin) or margin < 0:
         raise ValueError("min_fit must be finite and margin finite and >= 0")
     modes = normalise_weights(merge_modes(candidates, min_separation_m, min_separation_rad))
@@ -306,30 +267,6 @@ def _decide(
         f"two places fit alike: {top.scan_score:.3f} and {r.scan_score:.3f} (margin {margin:.3f}), "
         f"{gap:.2f} m and {math.degrees(_yaw_gap(r.yaw, top.yaw)):.0f} deg apart",
     )
-
-
-def _vetoed(out: Outcome, margin: float, scan_lead: float, fit_trade: float) -> Outcome:
-    """``out``, or ambiguous when a converged answer is contradicted by the beams of a place
-    outside the fit's tie (see :func:`decide`, ``beam_veto``)."""
-    w = out.best
-    if out.status != "converged" or w is None or w.scan_ll is None:
-        return out
-    top = max(m.scan_score for m in out.candidates)
-    for r in out.candidates:
-        if r is w or r.scan_ll is None or r.scan_score >= top - margin:
-            continue
-        need = scan_lead + fit_trade * max(0.0, w.scan_score - r.scan_score)
-        if r.scan_ll - w.scan_ll > need:
-            gap = math.hypot(r.x - w.x, r.y - w.y)
-            return Outcome(
-                "ambiguous",
-                w,
-                out.candidates,
-                f"{out.reason}; but a place {gap:.2f} m and {math.degrees(_yaw_gap(r.yaw, w.yaw)):.0f} deg away "
-                f"explains the scan's beams better ({r.scan_ll:.2f} against {w.scan_ll:.2f} per beam, more than "
-                f"the {need:.2f} its worse fit {r.scan_score:.3f} costs): the fit and the beams disagree",
-            )
-    return out
 
 
 def beam_keeps(

@@ -91,9 +91,8 @@ def _beam_evidence(
     o: OutcomeConfig,
 ) -> tuple[list[float | None], list[float | None]]:
     """Per pose (at ``t_final``): the share of the last scan's beams seen through the map's
-    walls, and, for the ``tied`` ones (a boolean mask: those tied on the fit or near it), the
-    mean beam-model log-likelihood per beam over the recent scans
-    (:func:`vprtool.core.evidence.beam_evidence`; None otherwise)."""
+    walls, and, for the ``tied`` ones (a boolean mask), the mean beam-model log-likelihood per
+    beam over the recent scans (:func:`vprtool.core.evidence.beam_evidence`; None otherwise)."""
     grid, laser = pf.sensor.grid, pf.sensor.laser_pose
     tol, sigma, dmax = o.see_through_tol, o.beam_sigma, pf.sensor.max_dist
     last = recent[-1][1]
@@ -178,9 +177,7 @@ def judge(
         refined, last_fit = fit_poses(pf, at_final, r, a, rmin, rmax)
         fits = _mean_fit(pf, refined, t_final, recent, odom, last_fit)
         tied = fits >= np.max(fits) - o.margin
-        # the beams also hear the places just outside the tie, which may contradict the answer
-        near = fits >= np.max(fits) - max(o.margin, o.beam_window)
-        through, beam_ll = _beam_evidence(pf, refined, t_final, recent, odom, near, o)
+        through, beam_ll = _beam_evidence(pf, refined, t_final, recent, odom, tied, o)
     else:
         refined, fits = at_final, np.zeros(len(poses))
         tied = np.ones(len(poses), dtype=bool)
@@ -251,7 +248,6 @@ def judge(
         scan_lead=o.scan_lead,
         beam_min=o.beam_min,
         beam_trade=o.beam_trade,
-        beam_veto=o.beam_veto,
     )
     if not filter_converged:
         # The filter's cloud went elsewhere or stayed wide, yet the candidates may still
