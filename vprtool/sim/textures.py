@@ -259,7 +259,9 @@ def wall_texture(rng: np.random.Generator, kind: str) -> NDArray[np.float32]:
             x0 = rng.uniform(0.05, WALL_W_M - pw - 0.05)
             y0 = rng.uniform(1.0, 1.55)
             px0, py1 = _xpx(x0), _ypx(y0)
-            px1, py0 = _xpx(x0 + pw), _ypx(y0 + ph)
+            # a tall poster hung high is cut at the top of the wall (a negative row would
+            # slice from the bottom: the willow world of seed 911 crashed on it)
+            px1, py0 = _xpx(x0 + pw), max(0, _ypx(y0 + ph))
             art = _poster_art(rng, px1 - px0, py1 - py0)
             img[py0:py1, px0:px1] = art
             cv2.rectangle(img, (px0, py0), (px1 - 1, py1 - 1), (0.1, 0.1, 0.1), 1)
