@@ -412,6 +412,7 @@ def _assets() -> list[Asset]:
             ("bench_pf", "README.md, Speed + Notes (numba); benchmarks/README.md, Speed", "bench_pf.py", "bench_pf.py --quick", 1.5),
             ("bench_appearance", "README.md, Speed (Corridor recall); benchmarks/README.md, Speed", "bench_appearance.py --no-sim", "bench_appearance.py --quick --no-sim", 6.0),
             ("bench_bag", "README.md, Speed; benchmarks/README.md, Speed", "bench_bag.py --size-mb 400", "bench_bag.py --quick", 1.0),
+            ("bench_verify", "README.md, Honest outcomes (speed); benchmarks/README.md, Speed", "bench_verify.py", "bench_verify.py --quick", 0.5),
             ("bench_sim", "benchmarks/README.md, Speed (simulator)", "bench_sim.py", "bench_sim.py --quick", 1.5),
             ("scan_calibrate", "benchmarks/README.md, Scan mode (calibration of min_fit / margin)", "scan_calibrate.py", "scan_calibrate.py --quick", 5.0),
         )
