@@ -204,7 +204,9 @@ class Reranker:
         The images are described and the pairs checked on ``threads`` threads (default
         ``cv2.getNumThreads()``, OpenCV's own setting): OpenCV lets go of the GIL while it
         works, and every count is the same as one at a time (each RANSAC draws from a
-        generator seeded for it), only sooner.
+        generator seeded for it), only sooner. ``db_image`` is then called from those threads:
+        it must be safe to call concurrently (``Database.read_rgb`` is: its decoding runs
+        under the one lock that guards the captured stderr).
         """
         pr = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
         out = np.zeros(pr.shape[0], dtype=np.int64)
