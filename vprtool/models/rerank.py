@@ -216,11 +216,8 @@ class Reranker:
         qs = [int(j) for j in np.unique(pr[:, 0])]
         todo = [int(b) for b in np.unique(pr[:, 1]) if int(b) not in self._cache]
 
-        def check(row: NDArray[np.int64]) -> int:
-            pa, pb = match_features(
-                feats[int(row[0])], self._cache[int(row[1])], self.extract.norm, self.ratio
-            )
-            return count_inliers(pa, pb, self.geometry, self.threshold_px)
+        def check(row: NDArray[np.int64]) -> int:  # every database image is in the cache by now
+            return int(self.inliers(feats[int(row[0])], row[1:2])[0])
 
         with ThreadPoolExecutor(max_workers=n) as pool:
             feats = dict(zip(qs, pool.map(lambda j: self.extract(queries[j]), qs), strict=True))
