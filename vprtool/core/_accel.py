@@ -44,11 +44,9 @@ _POOL: tuple[ThreadPoolExecutor, int] | None = None  # the pool and its size
 
 
 def threads() -> int:
-    """Threads a compiled loop may spread over: numba's own setting (``NUMBA_NUM_THREADS``),
-    else the cores this process may run on."""
-    if ENABLED:
-        return max(1, int(_numba.get_num_threads()))
-    return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
+    """Threads a compiled loop may spread over: numba's own setting (``NUMBA_NUM_THREADS``);
+    1 without numba (the numpy path holds the GIL)."""
+    return max(1, int(_numba.get_num_threads())) if ENABLED else 1
 
 
 def in_parts(run: Callable[[int, int], None], n: int) -> None:
@@ -58,7 +56,7 @@ def in_parts(run: Callable[[int, int], None], n: int) -> None:
     Each part writes only its own slice, and every item is computed by the same code in the
     same order whichever part holds it, so the result is the same bit for bit.
     """
-    k = min(threads(), n // PART_MIN) if ENABLED else 1
+    k = min(threads(), n // PART_MIN)
     if k <= 1:
         run(0, n)
         return
