@@ -35,7 +35,6 @@ class OccupancyGrid:
             raise ValueError("occupancy data must be 2-D")
         if not self.resolution > 0:
             raise ValueError("resolution must be positive")
-        self._field_cache: dict[float, NDArray[np.float32]] = {}
         self._memo: dict[tuple[object, ...], object] = {}
 
     # --- size ---------------------------------------------------------------------------
@@ -144,21 +143,19 @@ class OccupancyGrid:
     def distance_field(self, max_dist: float) -> NDArray[np.float32]:
         """Metric distance (m) from each cell centre to the nearest occupied cell, capped at max_dist.
 
-        Computed with scipy's exact Euclidean distance transform; cached per ``max_dist``.
-        A map with no occupied cell gives ``max_dist`` everywhere.
+        Computed with scipy's exact Euclidean distance transform; cached per ``max_dist``
+        (:meth:`memo`). A map with no occupied cell gives ``max_dist`` everywhere.
         """
         key = float(max_dist)
-        cached = self._field_cache.get(key)
-        if cached is not None:
-            return cached
-        occ = self.occupied_mask()
-        if not occ.any():
-            field = np.full(self.data.shape, key, dtype=np.float32)
-        else:
+
+        def make() -> NDArray[np.float32]:
+            occ = self.occupied_mask()
+            if not occ.any():
+                return np.full(self.data.shape, key, dtype=np.float32)
             d = ndimage.distance_transform_edt(~occ, sampling=self.resolution)
-            field = np.minimum(np.asarray(d, dtype=np.float32), np.float32(key))
-        self._field_cache[key] = field
-        return field
+            return np.minimum(np.asarray(d, dtype=np.float32), np.float32(key))
+
+        return self.memo(("distance", key), make)
 
     def distance_at(self, xy: ArrayLike, max_dist: float) -> NDArray[np.float32]:
         """Distance (m) to the nearest obstacle at map-frame points; ``max_dist`` off the grid."""
