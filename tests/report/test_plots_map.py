@@ -90,3 +90,39 @@ def test_spread_cloud_has_no_inset(grid: OccupancyGrid) -> None:
     # no estimate: nothing to zoom on either
     tight = np.column_stack([rng.normal([3.0, 2.0], 0.05, (50, 2)), np.zeros(50)])
     assert plots_map.particles_figure(grid, tight).axes[0].child_axes == []
+
+
+def _render(
+    grid: OccupancyGrid, window: tuple[float, float, float, float], shown: tuple[float, ...]
+) -> np.ndarray:
+    """The map drawn with the cells of ``window`` handed over, seen through axes limited to ``shown``."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(3, 3))
+    ax = fig.add_axes((0, 0, 1, 1))
+    ax.set_axis_off()
+    plots_map._draw_map(ax, grid, window)
+    ax.set_xlim(shown[0], shown[1])
+    ax.set_ylim(shown[2], shown[3])
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    return np.asarray(canvas.buffer_rgba()).copy()
+
+
+@pytest.mark.parametrize("yaw", [0.0, 0.4, -2.0])
+def test_map_cropped_to_the_window_draws_the_same_pixels(yaw: float) -> None:
+    # a map with structure everywhere (so a misplaced crop shows), origin rotated or not
+    rng = np.random.default_rng(3)
+    d = np.where(rng.random((90, 130)) < 0.3, 100, 0).astype(np.int16)
+    d[rng.random(d.shape) < 0.1] = -1
+    g = OccupancyGrid(d, 0.05, (1.0, -2.0, yaw))
+    x0, x1, y0, y1 = plots_map._known_bounds(g)
+    everything = (x0 - 1, x1 + 1, y0 - 1, y1 + 1)
+    for shown in [(x0 + 0.9, x0 + 2.4, y0 + 1.1, y0 + 2.6), (x0 - 0.5, x1 - 1.0, y0 + 0.3, y1)]:
+        full = _render(g, everything, shown)
+        cropped = _render(g, shown, shown)
+        assert np.array_equal(full, cropped)
+        assert len(np.unique(cropped.reshape(-1, 4), axis=0)) >= 3  # free, occupied, unknown all shown
+    # a window beside the map draws nothing, and says nothing
+    blank = _render(g, (x1 + 5, x1 + 6, y1 + 5, y1 + 6), (x1 + 5, x1 + 6, y1 + 5, y1 + 6))
+    assert len(np.unique(blank.reshape(-1, 4), axis=0)) == 1

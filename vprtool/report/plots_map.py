@@ -23,11 +23,19 @@ from vprtool.report.plot_common import CLUSTER_COLORS
 from vprtool.report.plot_common import save_png as _save
 
 
-def _map_rgb(grid: OccupancyGrid) -> NDArray[np.float64]:
-    """map_server look: free white, occupied black, unknown grey, partial in between."""
-    d = grid.data.astype(np.float64)
-    img = np.where(d < 0, 0.80, 1.0 - np.clip(d, 0, 100) / 100.0)
-    return img
+def _map_rgb(grid: OccupancyGrid) -> NDArray[np.uint8]:
+    """map_server look: free white, occupied black, unknown grey, partial in between; as
+    8-bit RGBA (the levels matplotlib's ``gray`` colormap gives the same values; colours, not
+    values, so that drawing it maps nothing through a colormap), made
+    once per map: a run writes four figures of the same map, and each bag of a batch again."""
+
+    def make() -> NDArray[np.uint8]:
+        d = grid.data.astype(np.float64)
+        v = np.where(d < 0, 0.80, 1.0 - np.clip(d, 0, 100) / 100.0)
+        grey = np.minimum(v * 256.0, 255.0).astype(np.uint8)
+        return np.dstack([grey, grey, grey, np.full_like(grey, 255)])
+
+    return grid.memo(("plot-grey",), make)
 
 
 def _points(a: ArrayLike) -> NDArray[np.float64]:
@@ -37,26 +45,25 @@ def _points(a: ArrayLike) -> NDArray[np.float64]:
 
 
 def _known_bounds(grid: OccupancyGrid) -> tuple[float, float, float, float]:
-    known = ~grid.unknown_mask()
-    if not known.any():
-        known = np.ones_like(known)
-    rows, cols = np.nonzero(known)
-    corners = grid.cell_to_world(
-        np.array(
-            [
-                [cols.min(), rows.min()],
-                [cols.max(), rows.max()],
-                [cols.min(), rows.max()],
-                [cols.max(), rows.min()],
-            ]
+    """The ``map``-frame box (x0, x1, y0, y1) around the known cells (all cells when none
+    is known), once per map like :func:`_map_rgb`."""
+
+    def make() -> tuple[float, float, float, float]:
+        known = ~grid.unknown_mask()
+        rows = np.flatnonzero(known.any(axis=1))
+        cols = np.flatnonzero(known.any(axis=0))
+        if rows.size == 0:
+            rows, cols = np.array([0, grid.height - 1]), np.array([0, grid.width - 1])
+        r0, r1, c0, c1 = rows[0], rows[-1], cols[0], cols[-1]
+        corners = grid.cell_to_world(np.array([[c0, r0], [c1, r1], [c0, r1], [c1, r0]]))
+        return (
+            float(corners[:, 0].min()),
+            float(corners[:, 0].max()),
+            float(corners[:, 1].min()),
+            float(corners[:, 1].max()),
         )
-    )
-    return (
-        float(corners[:, 0].min()),
-        float(corners[:, 0].max()),
-        float(corners[:, 1].min()),
-        float(corners[:, 1].max()),
-    )
+
+    return grid.memo(("plot-known-bounds",), make)
 
 
 def _map_axes(
@@ -79,7 +86,7 @@ def _map_axes(
     fh = float(np.clip(fw * aspect * 0.92 + 1.0, 3.0, 11.0))
     fig = Figure(figsize=(fw, fh), layout="constrained")
     ax = fig.add_subplot(1, 1, 1)
-    _draw_map(ax, grid)
+    _draw_map(ax, grid, (x0, x1, y0, y1))
     ax.set_xlim(x0, x1)
     ax.set_ylim(y0, y1)
     ax.set_aspect("equal")
@@ -90,18 +97,29 @@ def _map_axes(
     return fig, ax
 
 
-def _draw_map(ax: Axes, grid: OccupancyGrid) -> None:
-    """The occupancy grid as an image under everything else, placed by its origin (x, y, yaw)."""
+def _draw_map(ax: Axes, grid: OccupancyGrid, window: tuple[float, float, float, float]) -> None:
+    """The occupancy grid as an image under everything else, placed by its origin (x, y, yaw).
+
+    Only the cells under ``window`` (x0, x1, y0, y1 in ``map``, the axes' limits) are handed to
+    matplotlib, a cell beyond each side included: it resamples the whole image it is given on
+    every draw, and a zoom inset shows a few dozen of a large map's million cells."""
     ox, oy, oyaw = grid.origin
-    w, h = grid.size_m
+    x0, x1, y0, y1 = window
+    corners = np.array([[x0, y0], [x0, y1], [x1, y0], [x1, y1]]) - (ox, oy)
+    c, s = math.cos(oyaw), math.sin(oyaw)
+    local = corners @ np.array([[c, -s], [s, c]])  # rows: R(-yaw) applied to each corner
+    res = grid.resolution
+    c0 = max(0, math.floor(float(local[:, 0].min()) / res) - 1)
+    c1 = min(grid.width, math.ceil(float(local[:, 0].max()) / res) + 1)
+    r0 = max(0, math.floor(float(local[:, 1].min()) / res) - 1)
+    r1 = min(grid.height, math.ceil(float(local[:, 1].max()) / res) + 1)
+    if c0 >= c1 or r0 >= r1:
+        return  # the window shows none of the map
     tr = Affine2D().rotate(oyaw).translate(ox, oy) + ax.transData
     ax.imshow(
-        _map_rgb(grid),
-        cmap="gray",
-        vmin=0.0,
-        vmax=1.0,
+        _map_rgb(grid)[r0:r1, c0:c1],
         origin="lower",
-        extent=(0.0, w, 0.0, h),
+        extent=(c0 * res, c1 * res, r0 * res, r1 * res),
         interpolation="nearest",
         transform=tr,
         zorder=0,
@@ -418,7 +436,7 @@ def _zoom_inset(
     bx = 0.01 if fx > 0.5 else 0.99 - size
     by = 0.01 if fy > 0.5 else 0.99 - size
     ins = ax.inset_axes((bx, by, size, size))
-    _draw_map(ins, grid)
+    _draw_map(ins, grid, (e[0] - ZOOM_HALF_M, e[0] + ZOOM_HALF_M, e[1] - ZOOM_HALF_M, e[1] + ZOOM_HALF_M))
     _particle_cloud(ins, p, 0.25 * ZOOM_HALF_M, None, width=0.006, alpha=0.5)
     if true_pose is not None:
         _pose_marker(ins, true_pose, "truth", "_", 0.6 * ZOOM_HALF_M)
