@@ -415,8 +415,9 @@ def sim_dataset(
 def sim_database(manifest: Path, cfg: Any, fresh: bool = False) -> tuple[Path, bool, Any]:
     """The image database of a simulated set's mapping run, in ``cache_dir("db")``.
 
-    Keyed by the data set, the config's ``database`` and ``model`` sections (device and batch
-    size aside) and the model/build-db source code: configs that agree on those share it.
+    Keyed by the data set (its folder's name, not its path), the config's ``database`` and
+    ``model`` sections (device and batch size aside) and the model/build-db source code:
+    configs that agree on those share it, whichever checkout asks.
     Returns (folder, reused?, BuildDbResult or None when reused). ``fresh`` rebuilds it (once
     per process) from nothing.
     """
@@ -426,13 +427,16 @@ def sim_database(manifest: Path, cfg: Any, fresh: bool = False) -> tuple[Path, b
     from vprtool.pipeline.build_db import build_db
 
     m = json.loads(Path(manifest).read_text())
+    folder = Path(manifest).resolve().parent
     bag = Path(manifest).parent / m["mapping"]["bag"]
     model = dataclasses.asdict(cfg.model)
     model.pop("device", None)
     model.pop("batch_size", None)
     key = content_key(
         {
-            "manifest": str(manifest),
+            # A set of sim_dataset's carries its content key in its folder's name, so every
+            # checkout and worktree finds the same database; any other set is keyed by its path.
+            "data": folder.name if folder.parent == cache_dir("sim").resolve() else str(folder),
             "database": dataclasses.asdict(cfg.database),
             "model": model,
             "code": source_hash(DB_SOURCES),
