@@ -217,6 +217,12 @@ class OutcomeConfig:
     beam_trade: float = num(
         0.0, 0.0
     )  # the images overrule a tied place the beams prefer only by this times its better log-likelihood per beam more
+    weak_beams: float = num(
+        -0.2
+    )  # the best place's log-likelihood per beam below this: the scan holds much the map lacks ...
+    weak_margin: float = num(
+        0.0, 0.0, 1.0
+    )  # ... and places within this fit of it are tied (0: never wider than margin)
     beam_sigma: float = num(0.08, 0.0, open_lo=True)  # m: range noise of that beam model
     unconverged_min_fit: float = num(
         0.93, 0.0, 1.0

@@ -266,3 +266,32 @@ def test_beam_keeps_is_the_rule_the_judge_and_decide_share():
     # the second fits better than the best-on-beams by 0.02: it needs 4 x 0.02 more to be ruled out
     assert beam_keeps([0.97, 0.99], [0.9, 0.65], 0.2, 4.0, 0.5) == [True, True]
     assert beam_keeps([0.97, 0.99], [0.9, 0.6], 0.2, 4.0, 0.5) == [True, False]
+
+
+def test_a_scan_the_map_explains_poorly_widens_the_tie() -> None:
+    from vprtool.core.outcome import tie_margin
+
+    kw = {"min_fit": 0.85, "margin": 0.04, "appearance_min": 0.5, "appearance_lead": 0.2, "coverage_min": 0.4}
+    weak = {"weak_beams": -0.2, "weak_margin": 0.1}
+    # a crowd: the best place leads the next distinct one by 0.06 on the fit, but explains its
+    # beams poorly (-1.4 per beam); the images cannot tell the two apart
+    best = _beamed(1, -1.4, 0.46, fit=0.927)
+    other = _beamed(6, None, 0.27, fit=0.863)
+    assert decide([best, other], **kw).status == "converged"  # off by default: the rule as before
+    out = decide([best, other], **kw, **weak)
+    assert out.status == "ambiguous" and out.best is not None and out.best.x == 1
+    assert "the tie widened to 0.100" in out.reason and "-1.40 per beam, below -0.20" in out.reason
+    # beams the map explains well: the same 0.06 lead names the place
+    assert decide([_beamed(1, 0.9, 0.46, fit=0.927), other], **kw, **weak).status == "converged"
+    # beyond the wider margin the best place is still the answer
+    assert decide([best, _beamed(6, None, 0.27, fit=0.82)], **kw, **weak).status == "converged"
+    # widened, the images can still name it when they are clear (and say nothing of widening)
+    clear = [_beamed(1, -1.4, 0.8, fit=0.927), _beamed(6, -1.9, 0.3, fit=0.863)]
+    out = decide(clear, **kw, **weak)
+    assert out.status == "converged" and out.best is not None and out.best.x == 1
+    assert "widened" not in out.reason and "images pick this one" in out.reason
+    # the margin itself
+    assert tie_margin(0.04, -1.4, -0.2, 0.1) == 0.1
+    assert tie_margin(0.04, 0.3, -0.2, 0.1) == 0.04
+    assert tie_margin(0.04, None, -0.2, 0.1) == 0.04  # unknown beams: as before
+    assert tie_margin(0.04, -1.4, -0.2, 0.0) == 0.04  # never narrower than margin

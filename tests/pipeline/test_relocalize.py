@@ -373,6 +373,29 @@ def test_lookalikes_and_verified_appearance_feed_the_outcome(lab: Path, lab_db: 
         assert all(x is None or (isinstance(x, float) and x <= lls[0]) for x in lls)
 
 
+def test_weak_beams_widen_the_tie_in_the_judge(lab: Path, lab_db: Path, tmp_path: Path) -> None:
+    """outcome.weak_beams / weak_margin: when the best place explains its beams worse than
+    weak_beams, every place within weak_margin of its fit is tied, and the judge weighs the
+    beams of all of them (not only of those within margin)."""
+    job = [lab / "bags" / "trial_01_static"]
+    base = {
+        "outcome.verify": "none",
+        "outcome.lookalikes": 10,
+        "outcome.margin": 0.0,
+        "scanmatch.window": 0.5,
+    }
+    (a,) = relocalize(job, lab / "map.yaml", tmp_path / "a", lab_db, "vpr", small_cfg(**base), plots=False)
+    # +10 per beam is more than any scan reaches: this scan counts as poorly explained
+    wide = small_cfg(**base, **{"outcome.weak_beams": 10.0, "outcome.weak_margin": 1.0})
+    (b,) = relocalize(job, lab / "map.yaml", tmp_path / "b", lab_db, "vpr", wide, plots=False)
+    assert len(a.candidates) >= 2 and len(b.candidates) == len(a.candidates)
+    assert sum(c.scan_ll is not None for c in a.candidates) < len(a.candidates)
+    assert all(c.scan_ll is not None for c in b.candidates)
+    # all of them tied: the beams (or the images) have to pick one, the fit alone does not
+    assert f"{len(b.candidates)} places fit alike" in b.reason, b.reason
+    assert "places fit alike" not in a.reason, a.reason
+
+
 def test_a_clear_candidate_answers_even_when_the_filter_did_not_converge(
     lab: Path, lab_db: Path, tmp_path: Path
 ) -> None:

@@ -42,7 +42,16 @@ from vprtool.core.evidence import paired_lead
 
 Status = Literal["converged", "ambiguous", "failed"]
 
-__all__ = ["Candidate", "Outcome", "Status", "beam_keeps", "decide", "merge_modes", "normalise_weights"]
+__all__ = [
+    "Candidate",
+    "Outcome",
+    "Status",
+    "beam_keeps",
+    "decide",
+    "merge_modes",
+    "normalise_weights",
+    "tie_margin",
+]
 
 
 @dataclass(frozen=True)
@@ -168,6 +177,8 @@ def decide(
     scan_lead: float = 0.0,
     beam_min: float = -math.inf,
     beam_trade: float = 0.0,
+    weak_beams: float = -math.inf,
+    weak_margin: float = 0.0,
 ) -> Outcome:
     """Turn candidates into ``converged`` / ``ambiguous`` / ``failed`` (see the module docstring).
 
@@ -193,7 +204,10 @@ def decide(
     converged) — provided the best of them explains the beams well (``scan_ll`` at least
     ``beam_min``; a scan the map explains poorly everywhere rules on nothing); in the
     pairwise image comparison a rival whose ``scan_ll`` is better by d then needs a lead
-    ``beam_trade`` × d larger. Separations in metres and radians. The returned candidates are the distinct modes, best
+    ``beam_trade`` × d larger. When the best place explains its beams poorly (``scan_ll``
+    below ``weak_beams``: people or moved furniture the map lacks fill the scan), fit
+    differences are less sure and the tie widens to ``weak_margin`` (:func:`tie_margin`).
+    Separations in metres and radians. The returned candidates are the distinct modes, best
     first, weights summing to 1; ``best`` is the first of them (also for ambiguous/failed:
     for plots, never an answer).
     """
@@ -222,51 +236,76 @@ def decide(
             modes,
             f"best scan fit {top.scan_score:.3f} is below min_fit {min_fit:.3f}: the scan matches the map nowhere",
         )
-    tied = [m for m in clear if m.scan_score >= top.scan_score - margin]
-    if len(tied) > 1 and all(m.scan_ll is not None for m in tied):
-        tied, by_beams = _by_beams(tied, modes, scan_lead, fit_trade, beam_min)
-        if by_beams is not None:
-            return by_beams
-    if len(tied) == 1:
-        second = f"; next distinct place {modes[1].scan_score:.3f}" if len(modes) > 1 else ""
-        return Outcome("converged", top, modes, f"best scan fit {top.scan_score:.3f}{second}")
-    scored = appearance_min is not None and all(m.appearance_score is not None for m in tied)
-    if scored and all(m.view_scores is not None for m in tied):
-        assert appearance_min is not None
-        return _by_paired_views(
-            tied, modes, margin, appearance_min, appearance_lead, coverage_min, fit_trade, beam_trade
-        )
-    if scored:
-        by_look = sorted(tied, key=lambda m: -(m.appearance_score or 0.0))
-        w, r = by_look[0], by_look[1]
-        wa, ra = float(w.appearance_score or 0.0), float(r.appearance_score or 0.0)
-        ranked = (w, *[m for m in modes if m is not w])
-        assert appearance_min is not None
-        thin = [m for m in tied if m.appearance_coverage is not None and m.appearance_coverage < coverage_min]
-        if wa >= appearance_min and wa - ra >= appearance_lead and not thin:
-            return Outcome(
-                "converged",
-                w,
-                ranked,
-                f"{len(tied)} places fit alike (scan {w.scan_score:.3f}); the spin's images pick this one "
-                f"({wa:.2f} against {ra:.2f})",
-            )
-        why = (
-            f"the database holds few views from {len(thin)} of them (coverage below {coverage_min:.2f}; "
-            "a mapping run that turns around in those rooms lets the images decide)"
-            if thin and wa >= appearance_min and wa - ra >= appearance_lead
-            else f"the images do not tell them apart ({wa:.2f} against {ra:.2f})"
-        )
-        return _ambiguous_by_look(tied, ranked, w, r, margin, why)
-    r = tied[1]
-    gap = math.hypot(r.x - top.x, r.y - top.y)
-    return Outcome(
-        "ambiguous",
-        top,
-        modes,
-        f"two places fit alike: {top.scan_score:.3f} and {r.scan_score:.3f} (margin {margin:.3f}), "
-        f"{gap:.2f} m and {math.degrees(_yaw_gap(r.yaw, top.yaw)):.0f} deg apart",
+    wide = tie_margin(margin, top.scan_ll, weak_beams, weak_margin)
+    note = (
+        ""
+        if wide == margin
+        else f"; the tie widened to {wide:.3f}, for the best place explains the scan's beams poorly "
+        f"({float(top.scan_ll or 0.0):.2f} per beam, below {weak_beams:.2f}: people or furniture the map lacks)"
     )
+    margin = wide
+
+    def settle() -> Outcome:
+        tied = [m for m in clear if m.scan_score >= top.scan_score - margin]
+        if len(tied) > 1 and all(m.scan_ll is not None for m in tied):
+            tied, by_beams = _by_beams(tied, modes, scan_lead, fit_trade, beam_min)
+            if by_beams is not None:
+                return by_beams
+        if len(tied) == 1:
+            second = f"; next distinct place {modes[1].scan_score:.3f}" if len(modes) > 1 else ""
+            return Outcome("converged", top, modes, f"best scan fit {top.scan_score:.3f}{second}")
+        scored = appearance_min is not None and all(m.appearance_score is not None for m in tied)
+        if scored and all(m.view_scores is not None for m in tied):
+            assert appearance_min is not None
+            return _by_paired_views(
+                tied, modes, margin, appearance_min, appearance_lead, coverage_min, fit_trade, beam_trade
+            )
+        if scored:
+            by_look = sorted(tied, key=lambda m: -(m.appearance_score or 0.0))
+            w, r = by_look[0], by_look[1]
+            wa, ra = float(w.appearance_score or 0.0), float(r.appearance_score or 0.0)
+            ranked = (w, *[m for m in modes if m is not w])
+            assert appearance_min is not None
+            thin = [
+                m for m in tied if m.appearance_coverage is not None and m.appearance_coverage < coverage_min
+            ]
+            if wa >= appearance_min and wa - ra >= appearance_lead and not thin:
+                return Outcome(
+                    "converged",
+                    w,
+                    ranked,
+                    f"{len(tied)} places fit alike (scan {w.scan_score:.3f}); the spin's images pick this one "
+                    f"({wa:.2f} against {ra:.2f})",
+                )
+            why = (
+                f"the database holds few views from {len(thin)} of them (coverage below {coverage_min:.2f}; "
+                "a mapping run that turns around in those rooms lets the images decide)"
+                if thin and wa >= appearance_min and wa - ra >= appearance_lead
+                else f"the images do not tell them apart ({wa:.2f} against {ra:.2f})"
+            )
+            return _ambiguous_by_look(tied, ranked, w, r, margin, why)
+        r = tied[1]
+        gap = math.hypot(r.x - top.x, r.y - top.y)
+        return Outcome(
+            "ambiguous",
+            top,
+            modes,
+            f"two places fit alike: {top.scan_score:.3f} and {r.scan_score:.3f} (margin {margin:.3f}), "
+            f"{gap:.2f} m and {math.degrees(_yaw_gap(r.yaw, top.yaw)):.0f} deg apart",
+        )
+
+    out = settle()
+    return replace(out, reason=out.reason + note) if note and out.status == "ambiguous" else out
+
+
+def tie_margin(margin: float, best_ll: float | None, weak_beams: float, weak_margin: float) -> float:
+    """The scan-fit margin within which places are tied: ``margin``, or ``weak_margin`` if
+    larger when the best place's beam log-likelihood per beam ``best_ll`` (None: not known)
+    is below ``weak_beams`` — a scan the map explains poorly there (a crowd, moved
+    furniture) makes a small fit lead a weak reason to name one place over another."""
+    if best_ll is not None and best_ll < weak_beams:
+        return max(margin, weak_margin)
+    return margin
 
 
 def beam_keeps(

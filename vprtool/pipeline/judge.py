@@ -28,7 +28,7 @@ from vprtool.core.evidence import (
     view_scores,
 )
 from vprtool.core.geometry import angle_diff, se2_between, se2_compose
-from vprtool.core.outcome import Candidate, Outcome, beam_keeps, decide
+from vprtool.core.outcome import Candidate, Outcome, beam_keeps, decide, tie_margin
 from vprtool.core.particle_filter import ParticleFilter
 from vprtool.core.scanmatch import fit_poses
 from vprtool.io.odometry import OdomTrack
@@ -178,6 +178,12 @@ def judge(
         fits = _mean_fit(pf, refined, t_final, recent, odom, last_fit)
         tied = fits >= np.max(fits) - o.margin
         through, beam_ll = _beam_evidence(pf, refined, t_final, recent, odom, tied, o)
+        wide = tie_margin(o.margin, beam_ll[int(np.argmax(fits))], o.weak_beams, o.weak_margin)
+        if wide > o.margin:
+            # The best place explains its beams poorly: more places are tied, and need the
+            # beam model (and the images) too.
+            tied = fits >= np.max(fits) - wide
+            through, beam_ll = _beam_evidence(pf, refined, t_final, recent, odom, tied, o)
     else:
         refined, fits = at_final, np.zeros(len(poses))
         tied = np.ones(len(poses), dtype=bool)
@@ -248,6 +254,8 @@ def judge(
         scan_lead=o.scan_lead,
         beam_min=o.beam_min,
         beam_trade=o.beam_trade,
+        weak_beams=o.weak_beams,
+        weak_margin=o.weak_margin,
     )
     if not filter_converged:
         # The filter's cloud went elsewhere or stayed wide, yet the candidates may still
