@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import re
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
@@ -153,3 +154,37 @@ def test_a_number_in_e_notation_without_a_dot_is_a_number():
     assert cfg.filter.mode_min_mass == 1e-6 and cfg.filter.pf_err == 0.05
     with pytest.raises(ConfigError, match="expected a number"):
         load_config("default", ["filter.pf_err=fast"])
+
+
+def test_section_kwargs_maps_a_section_onto_the_arguments_it_configures() -> None:
+    import inspect
+
+    from vprtool.config import Config, section_kwargs
+    from vprtool.core.outcome import decide
+
+    def f(a: int, *, margin: float = 0.0, laser: float = 0.0, pose: tuple[float, ...] = ()) -> None: ...
+
+    @dataclass
+    class S:
+        margin: float = 0.5
+        laser_max_range: float = 12.0
+        pose: list[float] = field(default_factory=lambda: [1.0, 2.0])
+        unrelated: int = 3
+
+    assert section_kwargs(f, S(), {"laser_max_range": "laser"}) == {
+        "margin": 0.5,
+        "laser": 12.0,
+        "pose": (1.0, 2.0),
+    }
+    assert section_kwargs(f, S()) == {"margin": 0.5, "pose": (1.0, 2.0)}
+    # the judge hands decide every outcome setting it takes: all of decide's thresholds but the
+    # two separations (the config keeps degrees) are outcome keys of the same name
+    o = Config().outcome
+    got = section_kwargs(decide, o)
+    params = set(inspect.signature(decide).parameters) - {
+        "candidates",
+        "min_separation_m",
+        "min_separation_rad",
+    }
+    assert set(got) == params
+    assert got["weak_margin"] == o.weak_margin and got["beam_min"] == o.beam_min

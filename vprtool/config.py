@@ -10,6 +10,7 @@ effective config (``config.yaml``) into its output folder.
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import math
 import types
 import typing
@@ -540,6 +541,23 @@ def check_ranges(cfg: Config) -> None:
         )
     if cfg.detect.threshold is not None and not math.isfinite(cfg.detect.threshold):
         raise ConfigError(f"detect.threshold = {cfg.detect.threshold!r} must be a finite number")
+
+
+def section_kwargs(
+    func: typing.Callable[..., Any], section: Any, renames: dict[str, str] | None = None
+) -> dict[str, Any]:
+    """The keyword arguments of ``func`` that a config section holds, by name (``renames``:
+    section key -> argument name where they differ); lists become tuples. Sections map onto
+    the constructors and functions they configure this way, so a key added to both reaches
+    the code without a hand-written copy that could forget it."""
+    params = inspect.signature(func).parameters
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(section):
+        name = (renames or {}).get(f.name, f.name)
+        if name in params:
+            value = getattr(section, f.name)
+            out[name] = tuple(value) if isinstance(value, list) else value
+    return out
 
 
 def config_to_yaml(cfg: Config) -> str:

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from vprtool.config import Config, OutcomeConfig
+from vprtool.config import Config, OutcomeConfig, section_kwargs
 from vprtool.core.clustering import Hypothesis
 from vprtool.core.evidence import (
     beam_evidence,
@@ -241,21 +241,7 @@ def judge(
         )
     ]
     out = decide(
-        cands,
-        min_fit=o.min_fit,
-        margin=o.margin,
-        appearance_min=o.appearance_min,
-        appearance_lead=o.appearance_lead,
-        min_separation_m=o.separation_m,
-        min_separation_rad=sep_rad,
-        coverage_min=o.coverage_min,
-        max_see_through=o.max_see_through,
-        fit_trade=o.fit_trade,
-        scan_lead=o.scan_lead,
-        beam_min=o.beam_min,
-        beam_trade=o.beam_trade,
-        weak_beams=o.weak_beams,
-        weak_margin=o.weak_margin,
+        cands, **section_kwargs(decide, o), min_separation_m=o.separation_m, min_separation_rad=sep_rad
     )
     if not filter_converged:
         # The filter's cloud went elsewhere or stayed wide, yet the candidates may still

@@ -26,7 +26,7 @@ from typing import Any, TypedDict
 
 import numpy as np
 
-from vprtool.config import Config, ScanMatchConfig
+from vprtool.config import Config, ScanMatchConfig, section_kwargs
 from vprtool.core.geometry import se2_between
 from vprtool.core.globalmatch import MatchPyramid, SearchStats, build_pyramid, match, track_candidates
 from vprtool.core.grid import OccupancyGrid
@@ -107,9 +107,7 @@ def check_config(s: ScanMatchConfig) -> None:
 
 def _decide(cands: list[Candidate], s: ScanMatchConfig) -> Outcome:
     sep = math.radians(s.min_separation_deg)
-    return decide(
-        cands, min_fit=s.min_fit, margin=s.margin, min_separation_m=s.min_separation_m, min_separation_rad=sep
-    )
+    return decide(cands, **section_kwargs(decide, s), min_separation_rad=sep)
 
 
 def make_pyramid(grid: OccupancyGrid, cfg: Config) -> MatchPyramid:
