@@ -72,6 +72,27 @@ def test_dbscan_is_sklearn_and_matches_textbook_algorithm():
         assert (ours >= 0).sum() == (ref >= 0).sum()
 
 
+def test_dbscan_gives_sklearns_labels_on_many_random_sets():
+    """Our DBSCAN (scipy's k-d tree, no scikit-learn import on the product path) against the
+    reference, label for label: touching clusters with shared border points, duplicates,
+    lattices at exactly eps, noise only, one point."""
+    from sklearn.cluster import DBSCAN
+
+    rng = np.random.default_rng(7)
+    sets = [np.zeros((1, 2)), np.zeros((6, 2)), np.c_[np.arange(10.0), np.zeros(10)] * 0.5]
+    for _ in range(150):
+        k = int(rng.integers(1, 6))
+        centres = rng.uniform(0, 6, (k, 2))
+        counts = rng.integers(1, 40, k)
+        pts = blobs(rng, centres, counts, float(rng.uniform(0.1, 0.8)))
+        noise = rng.uniform(-1, 7, (int(rng.integers(0, 30)), 2))
+        pts = np.concatenate([pts, noise, pts[: int(rng.integers(0, 5))]])  # some duplicates
+        sets.append(pts[rng.permutation(len(pts))])
+    for p in sets:
+        for eps, ms in [(0.5, 3), (0.9, 15), (0.9, 5), (0.5, 1), (1.5, 10)]:
+            assert np.array_equal(dbscan_labels(p, eps, ms), DBSCAN(eps=eps, min_samples=ms).fit(p).labels_)
+
+
 def test_clusters_carry_votes_queries_and_distance():
     rng = np.random.default_rng(1)
     p = np.concatenate(

@@ -148,13 +148,37 @@ class Hypothesis:
 
 
 def dbscan_labels(xy: ArrayLike, eps: float, min_samples: int) -> NDArray[np.int64]:
-    """scikit-learn DBSCAN labels (-1 = noise) of 2-D points (n, 2), metres."""
-    from sklearn.cluster import DBSCAN
+    """DBSCAN labels (-1 = noise) of 2-D points (n, 2), metres: scikit-learn's labels exactly.
 
+    A point with at least ``min_samples`` points within ``eps`` (itself included) is a core
+    point; clusters grow from core points in index order, and a border point reachable from
+    two clusters joins the one found first — scikit-learn's order, so the numbering is its
+    numbering too (a test compares them). Written here on scipy's k-d tree because importing
+    ``sklearn.cluster`` took 0.8-2 s of a process's first relocalization, for a few hundred
+    points that take a millisecond.
+    """
     p = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-    if p.shape[0] == 0:
+    n = p.shape[0]
+    if n == 0:
         return np.zeros(0, dtype=np.int64)
-    labels = DBSCAN(eps=float(eps), min_samples=int(min_samples)).fit(p).labels_
+    from scipy.spatial import cKDTree
+
+    neighbours = cKDTree(p).query_ball_point(p, r=float(eps))
+    core = [len(nb) >= int(min_samples) for nb in neighbours]
+    labels = [-1] * n
+    label = 0
+    for start in range(n):
+        if labels[start] != -1 or not core[start]:
+            continue
+        stack = [start]
+        while stack:
+            i = stack.pop()
+            if labels[i] != -1:
+                continue
+            labels[i] = label
+            if core[i]:
+                stack.extend(j for j in neighbours[i] if labels[j] == -1)
+        label += 1
     return np.asarray(labels, dtype=np.int64)
 
 
