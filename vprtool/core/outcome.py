@@ -11,7 +11,8 @@ scan fit — and the same rule turns them into a status:
    does not match the map anywhere well enough to name a pose.
 3. ``ambiguous`` when the best *other* distinct mode fits within ``margin`` of the best: the
    data cannot tell the places apart (a symmetric corridor, two identical rooms). No answer is
-   named; a guess there is a confident wrong answer half the time.
+   named; a guess there is a confident wrong answer half the time. The margin widens to
+   ``weak_margin`` when the best place explains the scan's beams poorly (:func:`tie_margin`).
 4. ``converged`` otherwise: one place fits clearly best.
 
 ``scan_score`` is the comparison key (the likelihood-field convergence score in [0, 1] of
