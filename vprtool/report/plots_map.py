@@ -105,14 +105,12 @@ def _draw_map(ax: Axes, grid: OccupancyGrid, window: tuple[float, float, float, 
     every draw, and a zoom inset shows a few dozen of a large map's million cells."""
     ox, oy, oyaw = grid.origin
     x0, x1, y0, y1 = window
-    corners = np.array([[x0, y0], [x0, y1], [x1, y0], [x1, y1]]) - (ox, oy)
-    c, s = math.cos(oyaw), math.sin(oyaw)
-    local = corners @ np.array([[c, -s], [s, c]])  # rows: R(-yaw) applied to each corner
+    cells = grid.world_to_cell_float([[x0, y0], [x0, y1], [x1, y0], [x1, y1]])
+    c0 = max(0, math.floor(float(cells[:, 0].min())) - 1)
+    c1 = min(grid.width, math.ceil(float(cells[:, 0].max())) + 1)
+    r0 = max(0, math.floor(float(cells[:, 1].min())) - 1)
+    r1 = min(grid.height, math.ceil(float(cells[:, 1].max())) + 1)
     res = grid.resolution
-    c0 = max(0, math.floor(float(local[:, 0].min()) / res) - 1)
-    c1 = min(grid.width, math.ceil(float(local[:, 0].max()) / res) + 1)
-    r0 = max(0, math.floor(float(local[:, 1].min()) / res) - 1)
-    r1 = min(grid.height, math.ceil(float(local[:, 1].max()) / res) + 1)
     if c0 >= c1 or r0 >= r1:
         return  # the window shows none of the map
     tr = Affine2D().rotate(oyaw).translate(ox, oy) + ax.transData
