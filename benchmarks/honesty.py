@@ -71,6 +71,10 @@ from _common import (
 WORLDS = ("lab", "office", "willow", "procedural")
 ENVS = ("static", "dynamic")
 OUTCOMES = ("success", "confident_wrong", "ambiguous", "failed")
+#: The subsets a group may have besides all/static/dynamic: kidnap room with or without a twin
+#: (procedural), and kidnap place where a spin finds database views for at least
+#: outcome.coverage_min of its turn or not (every world with a database).
+SUBSETS = ("twin_room", "distinct_room", "spin_covered", "spin_thin")
 POS_TOL_M = 0.5
 YAW_TOL_DEG = 15.0
 SIM_POSITIONS = 10  # every data set holds at least this many positions (shared cache)
@@ -241,8 +245,11 @@ def score_records(
     records: list[dict[str, Any]],
     manifests: dict[tuple[str, int], Path],
     world_places: dict[tuple[str, int], Any],
+    coverages: dict[tuple[str, int], Any] | None = None,
 ) -> list[dict[str, Any]]:
-    """One row per run: outcome, errors, status, time, the kidnap room (procedural)."""
+    """One row per run: outcome, errors, status, time, the kidnap room (procedural), and
+    (``coverages``: the data set's database spin coverage, vprtool.core.coverage) the share
+    of a turn with database views where the robot truly stands."""
     from vprtool.io.groundtruth import read_trajectory
 
     truths: dict[tuple[str, int, str], Any] = {}
@@ -281,6 +288,12 @@ def score_records(
             with open_bag(manifests[(rec["world"], rec["seed"])].parent / info["bag"]) as b:
                 start = int(b.start_ns)
         row.update(score_run(res, truths[key], int(start)))
+        cov = (coverages or {}).get((rec["world"], rec["seed"]))
+        if cov is not None:
+            # Where the robot stands after the kidnap: the truth at the end of the bag's spin.
+            at = truths[key].interpolate([truths[key].end_ns])[0]
+            row["spin_coverage"] = float(cov.at(at[None, :2])[0])
+            row["spin_covered"] = row["spin_coverage"] >= cov.need
         row["timings"] = {
             k: float(v) for k, v in (res.get("timings") or {}).items() if isinstance(v, (int, float))
         }
@@ -322,9 +335,12 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
-def tables(rows: list[dict[str, Any]], plan: dict[str, Any]) -> dict[str, Any]:
+def tables(
+    rows: list[dict[str, Any]], plan: dict[str, Any], coverages: dict[tuple[str, int], Any] | None = None
+) -> dict[str, Any]:
     """Per (world, mode): all runs, per env, and (procedural) split by kidnap room with / without twin."""
     groups: dict[str, Any] = {}
+    coverages = coverages or {}
     for world in plan["worlds"]:
         for mode in plan["modes"]:
             sel = [r for r in rows if r["world"] == world and r["mode"] == mode]
@@ -333,6 +349,12 @@ def tables(rows: list[dict[str, Any]], plan: dict[str, Any]) -> dict[str, Any]:
             g = {"world": world, "mode": mode, "all": summarize(sel)}
             for env in ENVS:
                 g[env] = summarize([r for r in sel if r["env"] == env])
+            ready = [f"{100 * c.ready:.0f} %" for (w, _), c in sorted(coverages.items()) if w == world]
+            if ready:
+                g["spin_coverage_ready"] = " / ".join(ready)
+            if any("spin_covered" in r for r in sel):
+                g["spin_covered"] = summarize([r for r in sel if r.get("spin_covered") is True])
+                g["spin_thin"] = summarize([r for r in sel if r.get("spin_covered") is False])
             if any(r.get("place") for r in sel):
                 tw = [r for r in sel if r.get("place") and r["place"]["twin_of"]]
                 nt = [r for r in sel if r.get("place") and not r["place"]["twin_of"]]
@@ -356,7 +378,7 @@ def table_lines(groups: dict[str, Any]) -> list[str]:
     head = "| world | mode | subset | runs | success % | confident wrong % | ambiguous % | failed % | median s | max s |"
     lines = [head, "|" + "---|" * 10]
     for g in groups.values():
-        subsets = ["all", *ENVS] + [k for k in ("twin_room", "distinct_room") if k in g]
+        subsets = ["all", *ENVS] + [k for k in SUBSETS if k in g]
         for sub in subsets:
             s = g[sub]
             if not s["runs"]:
@@ -431,9 +453,18 @@ def summary_markdown(
         *table_lines(groups),
         "",
         "Procedural: `twin_room` = kidnapped into a room that has an identical twin (only `ambiguous` is right "
-        "there), `distinct_room` = every other place.",
+        "there), `distinct_room` = every other place. `spin_covered` / `spin_thin`: where the robot truly "
+        "stands, a spin finds database views for at least / less than `outcome.coverage_min` of its turn "
+        "(`vprtool db info DB --map MAP`): where it does not, look-alike places cannot be told apart by the images.",
         "",
     ]
+    cov = [
+        f"{g['world']} {g['spin_coverage_ready']}"
+        for g in groups.values()
+        if "spin_coverage_ready" in g and g["mode"] == "vpr"
+    ]
+    if cov:
+        md += [f"Spin coverage of the databases (share of the free space): {', '.join(cov)}.", ""]
     for g in groups.values():
         if "confident_wrong_in_twin" in g:
             md.append(
@@ -505,6 +536,7 @@ def main() -> int:
         cfg_over += ["filter.time_limit_s=4.0", "database.rate_hz=1.0"]
     manifests: dict[tuple[str, int], Path] = {}
     places: dict[tuple[str, int], Any] = {}
+    coverages: dict[tuple[str, int], Any] = {}
     tasks: list[dict[str, Any]] = []
     for world in plan["worlds"]:
         for seed in plan["seeds"][world]:
@@ -532,6 +564,12 @@ def main() -> int:
                 db, hit, _ = sim_database(manifest, cfg, args.fresh)
                 print(
                     f"  build-db {world} seed {seed}: {'cached' if hit else 'done'} in {time.perf_counter() - t:.0f} s"
+                )
+                from vprtool.pipeline.check import database_on_map
+
+                coverages[(world, seed)] = database_on_map(db, manifest.parent / m["map"], cfg)[2]
+                print(
+                    f"  spin coverage {world} seed {seed}: {100 * coverages[(world, seed)].ready:.0f} % of the free space"
                 )
             keep = {tr["name"] for tr in m["trials"] if int(tr.get("position", 0)) <= plan["positions"]}
             for mode in plan["modes"]:
@@ -564,8 +602,8 @@ def main() -> int:
         )
         return 0
     records = run_tasks(tasks, args.jobs)
-    rows = score_records(records, manifests, places)
-    groups = tables(rows, plan)
+    rows = score_records(records, manifests, places, coverages)
+    groups = tables(rows, plan, coverages)
     wall = time.perf_counter() - t_all
     print()
     for line in table_lines(groups):

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -79,6 +80,10 @@ def test_benchmark_smoke(name: str, tmp_path: Path, bench_cache: Path) -> None:
         assert results[0].name == "lab_default_vpr_success"
         assert 0.0 <= results[0].value("value") <= 100.0
         assert (tmp_path / "out" / "results.json").is_file()
+    if name == "honesty.py":
+        # Each run's kidnap place is split by the database's spin coverage there.
+        assert re.search(r"spin coverage procedural seed \d+: \d+ % of the free space", p.stdout), tail
+        assert re.search(r"\| procedural \| vpr \| spin_(covered|thin) \| [1-9]", p.stdout), tail
     if name == "bench_reloc.py":
         first = results[0]
         assert first.name == "reloc_one"  # default configuration vs model.runtime=torch

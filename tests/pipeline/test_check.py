@@ -54,6 +54,17 @@ def test_nav2_trial_reports_topics_frames_mounts_and_spin(nav2: tuple[Path, Path
     assert res.serves == {"build-db": False, "relocalize": True, "detect": True}
     assert any("build-db poses" in p and "map" in p for p in res.problems)  # trials have no map→odom
     assert res.usable and "database" in info and "100 %" in info["database"]
+    # where a spin finds database views: the share the judge's settings give
+    assert "% of the free space" in info["spin coverage"] and "any view" in info
+    strict = dict(
+        check(
+            out / "bags" / "trial_01_static",
+            _cfg("topics.odom=/odom", "outcome.view_yaw_deg=1"),
+            out / "map.yaml",
+            db,
+        ).info
+    )
+    assert int(strict["spin coverage"].split(" %")[0]) < int(info["spin coverage"].split(" %")[0])
 
 
 def test_two_odometry_topics_need_a_choice(nav2: tuple[Path, Path]) -> None:

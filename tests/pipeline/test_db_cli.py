@@ -55,3 +55,46 @@ def test_db_info_sparsify_plot(
     )
     assert code == 0, err
     assert png.stat().st_size > 10_000 and png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_db_info_and_plot_say_where_a_spin_finds_views(
+    lab: Path, lab_db: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """With --map, db info reports the spin coverage the judge's settings give, and a
+    stricter --set changes it; db plot --coverage draws it; a map of elsewhere is one line."""
+    import re
+
+    from tests.test_cli import assert_one_line_error
+    from vprtool.core.grid import OccupancyGrid
+    from vprtool.io.maps import save_map
+
+    def ready(args: list[str]) -> tuple[int, bool]:
+        code, out, err = run(["db", "info", str(lab_db), "--map", str(lab / "map.yaml"), *args], capsys)
+        assert code == 0, err
+        assert "any view" in out
+        m = re.search(r"spin coverage\s*│\s*(\d+) % of the free space", out)
+        assert m, out
+        return int(m.group(1)), "coverage hint" in out
+
+    base, hint = ready([])
+    assert 90 <= base <= 100 and not hint  # the lab's mapping run turns around often
+    assert ready(["--set", "outcome.coverage_min=1.0"])[0] < base  # a whole turn asked: fewer places
+    near, hint = ready(["--set", "outcome.view_radius=0.5"])
+    assert near < 50 and hint  # views from within 0.5 m only: thin, and the hint says where to map again
+    png = tmp_path / "cov.png"
+    code, out, err = run(
+        ["db", "plot", str(lab_db), "--map", str(lab / "map.yaml"), "--coverage", "--out", str(png)], capsys
+    )
+    assert code == 0, err
+    assert f"spin coverage: {base} %" in out
+    assert png.stat().st_size > 10_000 and png.read_bytes()[:4] == b"\x89PNG"
+    d = np.zeros((60, 60), dtype=np.int16)
+    d[0, :] = d[-1, :] = d[:, 0] = d[:, -1] = 100
+    other = save_map(OccupancyGrid(d, 0.05, (100.0, 100.0, 0.0)), tmp_path / "other.yaml")
+    for cmd in (
+        ["db", "info", str(lab_db)],
+        ["db", "plot", str(lab_db), "--coverage", "--out", str(tmp_path / "x.png")],
+    ):
+        code, _, err = run([*cmd, "--map", str(other)], capsys)
+        assert_one_line_error(code, err, "does not belong to map")
+    assert not (tmp_path / "x.png").exists()

@@ -14,7 +14,6 @@ from vprtool.commands.common import (
     MapOpt,
     Shared,
     fmt_time,
-    load_cfg,
     out,
     shared_options,
 )
@@ -93,12 +92,27 @@ def map_info_cmd(map_yaml: Annotated[Path, typer.Argument(help="map_server YAML 
 
 
 # --- db -------------------------------------------------------------------------------------
-def db_info_cmd(db: Annotated[Path, typer.Argument(help="Database folder written by build-db.")]) -> None:
+@shared_options("config", "sets")
+def db_info_cmd(
+    db: Annotated[Path, typer.Argument(help="Database folder written by build-db.")],
+    map_yaml: Annotated[
+        Path | None,
+        typer.Option("--map", help="Its map: also say where a spin finds database views (spin coverage)."),
+    ] = None,
+    *,
+    shared: Shared,
+) -> None:
     from vprtool.io.database import database_info
 
     info = database_info(db)
+    rows = list(info.summary_rows())
+    if map_yaml is not None:
+        from vprtool.pipeline.check import coverage_rows, database_on_map
+
+        cfg = shared.cfg()
+        rows += coverage_rows(database_on_map(db, map_yaml, cfg)[2], cfg)
     table = Table("property", "value", show_header=False, title=f"database {db}")
-    for k, v in info.summary_rows():
+    for k, v in rows:
         table.add_row(k, v)
     out.print(table)
 
@@ -118,6 +132,7 @@ def db_sparsify_cmd(
     out.print(f"kept {r.n_out} of {r.n_in} images (≥ {r.min_dist:g} m or ≥ {r.min_yaw_deg:g} deg) → {r.dst}")
 
 
+@shared_options("config", "sets")
 def db_plot_cmd(
     db: Annotated[Path, typer.Argument(help="Database folder.")],
     map_yaml: MapOpt,
@@ -126,17 +141,35 @@ def db_plot_cmd(
         Path | None,
         typer.Option(help="The mapping bag, to draw the dense path (all images) under the database."),
     ] = None,
+    coverage: Annotated[
+        bool,
+        typer.Option(
+            "--coverage", help="Shade the free space by the share of a spin's turn with database views."
+        ),
+    ] = False,
+    *,
+    shared: Shared,
 ) -> None:
     from vprtool.io.database import load_database
     from vprtool.io.maps import load_map
-    from vprtool.report.plots import plot_database
+    from vprtool.report.plots import plot_coverage, plot_database
 
+    if coverage:
+        from vprtool.pipeline.check import database_on_map
+
+        grid, poses, cov = database_on_map(db, map_yaml, shared.cfg())
+        plot_coverage(grid, cov, out_png, db_poses=poses)
+        out.print(
+            f"wrote {out_png} (spin coverage: {100 * cov.ready:.0f} % of the free space has views for "
+            f"at least {100 * cov.need:.0f} % of a turn)"
+        )
+        return
     grid = load_map(map_yaml)
     database = load_database(db, check_images=False)
     dense = database.poses
     if bag is not None:
         from vprtool.pipeline.build_db import dense_poses
 
-        dense = dense_poses(bag, load_cfg(None, None))
+        dense = dense_poses(bag, shared.cfg())
     plot_database(grid, dense, out_png, sparse_poses=database.poses)
     out.print(f"wrote {out_png} ({len(database.poses)} database poses)")

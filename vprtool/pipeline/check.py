@@ -19,6 +19,8 @@ from typing import Any
 import numpy as np
 
 from vprtool.config import Config
+from vprtool.core.coverage import Coverage, database_coverage
+from vprtool.core.grid import OccupancyGrid
 from vprtool.core.spin import find_spins
 from vprtool.errors import BagError, ConfigError, DatabaseError, MapError, TfError
 from vprtool.io.bags import open_bag
@@ -30,6 +32,9 @@ COMMANDS = ("build-db", "relocalize", "detect")
 #: Share of database poses that must fall on free map cells (SLAM maps leave some poses on
 #: unknown or inflated cells near walls; a database of another building has almost none).
 DB_FREE_SHARE = 0.8
+#: Below this share of the free space with spin coverage, ``check``/``db info`` add a hint
+#: (the simulated lab and procedural floors: 92–96 %; the office, where it costs answers: 80 %).
+READY_SHARE = 0.9
 
 
 @dataclass
@@ -185,13 +190,13 @@ def check(
         if res.serves["relocalize"] and not (topics.image is not None and spin_ok):
             res.info.append(("relocalize", "--mode global only (no images or no spin for --mode vpr)"))
     if map_yaml is not None:
-        _check_map_db(res, Path(map_yaml), Path(db_dir) if db_dir is not None else None)
+        _check_map_db(res, Path(map_yaml), Path(db_dir) if db_dir is not None else None, cfg)
     elif db_dir is not None:
         res.problems.append("database: --db needs --map to check where its poses lie; add --map MAP")
     return res
 
 
-def _check_map_db(res: CheckResult, map_yaml: Path, db_dir: Path | None) -> None:
+def _check_map_db(res: CheckResult, map_yaml: Path, db_dir: Path | None, cfg: Config) -> None:
     from vprtool.io.database import load_database
     from vprtool.io.maps import load_map
 
@@ -218,3 +223,58 @@ def _check_map_db(res: CheckResult, map_yaml: Path, db_dir: Path | None) -> None
             f"{map_yaml} (need {100 * DB_FREE_SHARE:.0f} %): the database was built in another building or "
             "another map frame; rebuild it with build-db from a mapping bag of this map"
         )
+        return
+    res.info.extend(coverage_rows(spin_coverage(grid, np.asarray(db.poses, dtype=np.float64), cfg), cfg))
+
+
+def spin_coverage(grid: OccupancyGrid, db_poses: np.ndarray, cfg: Config) -> Coverage:
+    """Where on ``grid`` a spin finds the database views the judge would compare (its own
+    ``outcome.view_radius``, ``view_yaw_deg``, ``view_sight`` and ``coverage_min``):
+    :func:`vprtool.core.coverage.database_coverage`."""
+    o = cfg.outcome
+    return database_coverage(
+        grid,
+        db_poses,
+        radius=o.view_radius,
+        yaw_tol=math.radians(o.view_yaw_deg),
+        sight=o.view_sight,
+        need=o.coverage_min,
+    )
+
+
+def coverage_rows(cov: Coverage, cfg: Config) -> list[tuple[str, str]]:
+    """``(label, value)`` rows that say where a spin's images can decide between look-alike
+    places (``check --map --db``, ``db info --map``)."""
+    o = cfg.outcome
+    rows = [
+        (
+            "spin coverage",
+            f"{100 * cov.ready:.0f} % of the free space: a spin there finds database views for at least "
+            f"{100 * cov.need:.0f} % of its turn (outcome.coverage_min); mean {100 * cov.mean:.0f} % of a turn",
+        ),
+        ("any view", f"{100 * cov.any_view:.0f} % of the free space has a database image within {o.view_radius:g} m"
+         + (" and in sight" if o.view_sight else "")),
+    ]  # fmt: skip
+    if cov.ready < READY_SHARE:
+        rows.append(
+            (
+                "coverage hint",
+                f"on {100 * (1 - cov.ready):.0f} % of the free space a spin finds fewer views: places there "
+                "that the scan cannot tell apart end ambiguous; map those rooms again, turning around in "
+                "them (vprtool db plot DB --map MAP --coverage shows where)",
+            )
+        )
+    return rows
+
+
+def database_on_map(db_dir: Path, map_yaml: Path, cfg: Config) -> tuple[OccupancyGrid, np.ndarray, Coverage]:
+    """The map, the database's image poses and their :func:`spin_coverage` (``db info --map``,
+    ``db plot --coverage``); ConfigError when the database was not built on this map."""
+    from vprtool.io.database import load_database
+    from vprtool.io.maps import load_map
+    from vprtool.pipeline.reloc_jobs import check_db_on_map
+
+    grid = load_map(map_yaml)
+    poses = np.asarray(load_database(db_dir, mmap=True).poses, dtype=np.float64)
+    check_db_on_map(poses, grid, db_dir, map_yaml)
+    return grid, poses, spin_coverage(grid, poses, cfg)

@@ -32,6 +32,7 @@ from vprtool.report.plot_common import save_png as _save
 from vprtool.report.plots_map import (
     matches_figure,
     particles_figure,
+    plot_coverage,
     plot_database,
     plot_matches_on_map,
     plot_particles,
@@ -49,6 +50,7 @@ __all__ = [
     "matches_figure",
     "particles_figure",
     "plot_comparison",
+    "plot_coverage",
     "plot_database",
     "plot_matches_on_map",
     "plot_particles",

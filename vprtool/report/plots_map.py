@@ -17,6 +17,7 @@ from matplotlib.figure import Figure
 from matplotlib.transforms import Affine2D
 from numpy.typing import ArrayLike, NDArray
 
+from vprtool.core.coverage import Coverage
 from vprtool.core.grid import OccupancyGrid
 from vprtool.core.metrics import mode_label
 from vprtool.report.plot_common import CLUSTER_COLORS
@@ -248,6 +249,65 @@ def plot_database(
             label=f"dense path ({len(dense)} images)",
             zorder=4,
         )
+    _legend(ax)
+    return _save(fig, out_png)
+
+
+def plot_coverage(
+    grid: OccupancyGrid,
+    cov: Coverage,
+    out_png: Path | str,
+    db_poses: ArrayLike | None = None,
+    title: str | None = None,
+) -> Path:
+    """Where a spin finds database views (:class:`vprtool.core.coverage.Coverage`): each lattice
+    square of the free space coloured by the share of a turn with views, from red (none)
+    through yellow to green (all); squares below ``cov.need`` are hatched, for there
+    look-alike places end ambiguous. ``db_poses``: the database's image positions, as dots."""
+    db = None if db_poses is None else np.asarray(db_poses, dtype=np.float64).reshape(-1, 3)
+    fig, ax = _map_axes(
+        grid,
+        [cov.points] if db is None else [cov.points, db],
+        title
+        or f"Spin coverage {100 * cov.ready:.0f} %: free space with views for ≥ {100 * cov.need:.0f} % of a turn",
+    )
+    if cov.points.shape[0]:
+        ij = np.floor(cov.points / cov.step).astype(np.int64)
+        lo = ij.min(axis=0)
+        img = np.full(tuple((ij.max(axis=0) - lo + 1)[::-1]), np.nan)
+        img[ij[:, 1] - lo[1], ij[:, 0] - lo[0]] = cov.share
+        x0, y0 = lo * cov.step
+        x1, y1 = (ij.max(axis=0) + 1) * cov.step
+        shown = ax.imshow(
+            img, origin="lower", extent=(x0, x1, y0, y1), cmap="RdYlGn", vmin=0.0, vmax=1.0,
+            alpha=0.75, interpolation="nearest", zorder=2,
+        )  # fmt: skip
+        thin = np.where(np.isfinite(img) & (img < cov.need), 1.0, np.nan)
+        if np.isfinite(thin).any():
+            ax.contourf(
+                np.linspace(x0 + cov.step / 2, x1 - cov.step / 2, img.shape[1]),
+                np.linspace(y0 + cov.step / 2, y1 - cov.step / 2, img.shape[0]),
+                thin, levels=[0.5, 1.5], colors="none", hatches=["////"], zorder=2.5,
+            )  # fmt: skip
+        bar = fig.colorbar(shown, ax=ax, shrink=0.8, pad=0.01)
+        bar.set_label("share of a turn with database views")
+        bar.ax.axhline(cov.need, color="black", linewidth=1.2)
+    if db is not None and db.shape[0]:
+        ax.plot(
+            db[:, 0],
+            db[:, 1],
+            ".",
+            color="#1f3f8f",
+            markersize=1.5,
+            label=f"database images ({len(db)})",
+            zorder=3,
+        )
+    ax.plot(
+        [],
+        [],
+        " ",
+        label=f"hatched: below {100 * cov.need:.0f} % of a turn (look-alikes end ambiguous there)",
+    )
     _legend(ax)
     return _save(fig, out_png)
 
