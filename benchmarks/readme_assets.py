@@ -341,6 +341,33 @@ def deskew_asset(a: Asset, ctx: Ctx) -> dict[str, Any]:
     return {"command": "; ".join(cmds), "wall_s": wall, "numbers": nums}
 
 
+def coverage_asset(a: Asset, ctx: Ctx) -> dict[str, Any]:
+    """README "Honest outcomes": where the office database lets a spin's images decide —
+    ``vprtool db plot DB --map MAP --coverage`` on the office seed 0 data set that
+    ``accuracy_office_lab`` relocalizes (quick: the two-waypoint lab)."""
+    from vprtool.config import load_config
+    from vprtool.pipeline.check import database_on_map
+    from vprtool.report.plots import plot_coverage
+
+    world, trials, waypoints = ("lab", 1, SMOKE_WAYPOINTS) if ctx.quick else ("office", 10, None)
+    t0 = time.perf_counter()
+    manifest, _ = sim_dataset(world, 0, trials, "both", waypoints)
+    cfg = load_config("default", [])
+    cfg.seed = 0
+    db, _, _ = sim_database(manifest, cfg)
+    grid, poses, cov = database_on_map(db, manifest.parent / json.loads(manifest.read_text())["map"], cfg)
+    plot_coverage(grid, cov, ctx.out / a.files[0], db_poses=poses)
+    print(value_line(f"readme_{world}_spin_coverage", 100.0 * cov.ready, "%"), flush=True)
+    nums = {
+        "data_set": f"{world} seed 0 ({_rel(manifest.parent)}), {len(poses)} database images",
+        "spin_covered_pct": f"{100 * cov.ready:.1f}",
+        "any_view_pct": f"{100 * cov.any_view:.1f}",
+        "mean_turn_pct": f"{100 * cov.mean:.1f}",
+        "need": f"{cov.need:g} of a turn (outcome.coverage_min)",
+    }
+    return {"command": ctx.command(a), "wall_s": time.perf_counter() - t0, "numbers": nums}
+
+
 # --------------------------------------------------------------------------- the asset list
 
 
@@ -365,6 +392,15 @@ def _assets() -> list[Asset]:
             f"{PY} benchmarks/accuracy.py --quick --no-recall --no-carmen --out {{work}}/accuracy",
             10.0,
             accuracy_asset,
+        ),
+        Asset(
+            "office_coverage",
+            "README.md, Honest outcomes (where the office database lets the images decide)",
+            ("office_spin_coverage.png",),
+            f"{PY} benchmarks/readme_assets.py --only office_coverage",
+            f"{PY} benchmarks/readme_assets.py --quick --only office_coverage",
+            4.0,
+            coverage_asset,
         ),
         Asset(
             "accuracy_full",

@@ -89,7 +89,7 @@ app.command(
     "check",
     short_help="Preflight: can this bag serve build-db, relocalize and detect?",
     help="Check a bag before build-db, relocalize and detect: topics, frames, mounts, odometry, spin; "
-    "with --map and --db, that the database lies in the map. One line per problem with the fix; "
+    "with --map and --db, that the database lies in the map and where a spin finds its views. One line per problem with the fix; "
     "exit 0 when the bag is usable. Example: vprtool check run.bag --map map.yaml --db db",
 )(inspect.check_cmd)
 map_app.command("info")(inspect.map_info_cmd)
@@ -136,7 +136,10 @@ import_app.command(
     "Example: vprtool import carmen intel-corrected.log.gz --out intel",
 )(data.import_carmen_cmd)
 db_app.command(
-    "info", help="Counts, extent, backbone and thresholds of a database. Example: vprtool db info db"
+    "info",
+    help="Counts, extent, backbone and thresholds of a database; with --map, its spin coverage: the share of the "
+    "free space where a spin finds database views for outcome.coverage_min of its turn (less: look-alike places "
+    "there end ambiguous). Example: vprtool db info db --map map.yaml",
 )(inspect.db_info_cmd)
 db_app.command(
     "sparsify",
@@ -145,7 +148,8 @@ db_app.command(
 )(inspect.db_sparsify_cmd)
 db_app.command(
     "plot",
-    help="Plot database poses as arrows on the map (dense path vs sparse database, like thesis Figs 3.2/3.3). "
+    help="Plot database poses as arrows on the map (dense path vs sparse database, like thesis Figs 3.2/3.3); "
+    "--coverage shades the free space by the share of a spin's turn with database views instead. "
     "Example: vprtool db plot db --map map.yaml --out db.png",
 )(inspect.db_plot_cmd)
 

@@ -37,7 +37,11 @@ def coverage_points(grid: OccupancyGrid, step: float, clearance: float) -> F64:
     free = grid.free_cells_world()
     if free.shape[0] == 0:
         return np.zeros((0, 2))
-    squares = np.unique(np.floor(free / step).astype(np.int64), axis=0)
+    ij = np.floor(free / step).astype(np.int64)
+    lo = ij.min(axis=0)
+    rows = int(ij[:, 1].max() - lo[1]) + 1
+    flat = np.unique((ij[:, 0] - lo[0]) * rows + (ij[:, 1] - lo[1]))  # 1-D: far faster than rows
+    squares = np.column_stack([flat // rows + lo[0], flat % rows + lo[1]])
     pts = (squares + 0.5) * step
     ok = grid.is_free(pts)
     if clearance > 0.0:
@@ -46,28 +50,29 @@ def coverage_points(grid: OccupancyGrid, step: float, clearance: float) -> F64:
 
 
 def _in_sight(grid: OccupancyGrid, a: F64, b: F64) -> NDArray[np.bool_]:
-    """(m,): no occupied cell on the segment from each ``a`` to ``b`` (both (m, 2)), sampled
-    every half cell; the last 1.5 cells before ``b`` are not looked at (an image's own pose
-    may stand in the cell a wall was drawn into, as in :func:`vprtool.core.evidence.in_sight`)."""
+    """(m,): no occupied cell on the segment from each ``a`` to ``b`` (both (m, 2), ``map``),
+    sampled every half cell; the last 1.5 cells before ``b`` are not looked at (an image's own
+    pose may stand in the cell a wall was drawn into, as in :func:`vprtool.core.evidence.in_sight`)."""
     if a.shape[0] == 0:
         return np.zeros(0, dtype=np.bool_)
-    res = float(grid.resolution)
     occ = grid.occupied_mask()
-    d = np.hypot(*(b - a).T)
-    n = int(np.ceil(float(d.max()) / (0.5 * res))) + 1
+    h, w = occ.shape
+    ca, cb = grid.world_to_cell_float(a), grid.world_to_cell_float(b)  # cell units from here on
+    span = cb - ca
+    d = np.hypot(span[:, 0], span[:, 1])
+    n = int(np.ceil(float(d.max()) / 0.5)) + 1
     t = np.linspace(0.0, 1.0, n)
     ok = np.ones(a.shape[0], dtype=np.bool_)
-    # Chunked over the pairs so a large map's lattice stays within memory.
-    for s in range(0, a.shape[0], 20000):
-        aa, dd = a[s : s + 20000], (b - a)[s : s + 20000]
-        reach = np.maximum(d[s : s + 20000] - 1.5 * res, 0.0) / np.maximum(d[s : s + 20000], 1e-12)
-        xy = aa[:, None, :] + t[None, :, None] * dd[:, None, :]
-        cr = grid.world_to_cell(xy.reshape(-1, 2))
-        inside = grid.in_bounds(cr)
-        hit = np.zeros(cr.shape[0], dtype=np.bool_)
-        hit[inside] = occ[cr[inside, 1], cr[inside, 0]]
-        hit = hit.reshape(xy.shape[0], n) & (t[None, :] <= reach[:, None])
-        ok[s : s + 20000] = ~hit.any(axis=1)
+    chunk = max(1, 4_000_000 // n)  # pairs at a time: a large map's lattice stays within memory
+    for s in range(0, a.shape[0], chunk):
+        e = slice(s, s + chunk)
+        reach = np.maximum(d[e] - 1.5, 0.0) / np.maximum(d[e], 1e-12)
+        u = np.floor(ca[e, 0, None] + t[None, :] * span[e, 0, None]).astype(np.int64)
+        v = np.floor(ca[e, 1, None] + t[None, :] * span[e, 1, None]).astype(np.int64)
+        inside = (u >= 0) & (u < w) & (v >= 0) & (v < h)
+        hit = np.zeros(u.shape, dtype=np.bool_)
+        hit[inside] = occ[v[inside], u[inside]]
+        ok[e] = ~(hit & (t[None, :] <= reach[:, None])).any(axis=1)
     return ok
 
 
