@@ -20,10 +20,7 @@ from typing import Any, Literal
 
 import yaml
 
-from vprtool.core.clustering import ClusterMode
-from vprtool.core.detectors import DetectorName
-from vprtool.core.particle_filter import ScoreModel
-from vprtool.core.retrieval import Metric
+from vprtool.core.choices import ClusterMode, DetectorName, Metric, ScoreModel
 from vprtool.errors import ConfigError
 
 DescriptorDtype = Literal["float32", "float16"]

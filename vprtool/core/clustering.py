@@ -27,16 +27,12 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from vprtool.core.geometry import circular_mean, circular_std, wrap_angle
-
-#: How clusters become initial poses: ``thesis`` (centroid of the largest, database yaws) or
-#: ``default`` (votes, yaw from the rotation, top-K hypotheses, optional scan check).
-ClusterMode = Literal["thesis", "default"]
 
 
 @dataclass

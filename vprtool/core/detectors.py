@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Literal, TypedDict
+from typing import Any, TypedDict
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -44,9 +44,6 @@ DETECTORS: dict[str, DetectorSpec] = {
     "wfast-wslow": DetectorSpec("wfast-wslow", below=True, threshold=0.8, release=0.9),
 }
 
-
-#: Every detector ``vprtool detect`` offers (config ``detect.detector``).
-DetectorName = Literal["max-weight", "scan-fit", "entropy", "wfast-wslow"]
 
 #: Their firing rules: the core ones plus ``scan-fit``, the filter's own convergence score of
 #: the best particle (mean over beams of exp(-d²/2σ²): the soft fraction of the scan that

@@ -22,18 +22,18 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Literal, get_args
+from typing import Any, get_args
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from vprtool.core.choices import ScoreModel
 from vprtool.core.geometry import circular_mean, wrap_angle
 from vprtool.core.motion import sample_motion_odometry, wrap_scalar
 from vprtool.core.pf_modes import cluster_labels, heaviest_modes, resample_modes, systematic_resample
 from vprtool.core.pf_modes import logsumexp as _logsumexp
 from vprtool.core.sensor import Beams, LikelihoodField
 
-ScoreModel = Literal["field", "occlusion"]
 SCORE_MODELS: tuple[str, ...] = get_args(ScoreModel)
 
 

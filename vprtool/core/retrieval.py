@@ -25,15 +25,15 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Literal
+from typing import Any, get_args
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from vprtool.core.choices import Metric
 from vprtool.errors import ConfigError, DatabaseError
 
-Metric = Literal["euclidean", "cosine"]
-METRICS: tuple[str, ...] = ("euclidean", "cosine")
+METRICS: tuple[str, ...] = get_args(Metric)
 BACKENDS: tuple[str, ...] = ("auto", "numpy", "faiss")
 # auto: faiss (when installed) from this many rows. Measured (bench_retrieval.py --big, loaded
 # 2-core machine, 2026-12-15): at 100k × 1280-D the IVF search is 2.7x the exact one (0.37 s
