@@ -98,3 +98,25 @@ def test_database_coverage_summary_and_lookup():
     )
     empty = database_coverage(grid, np.zeros((0, 3)), radius=1.5, yaw_tol=0.5, sight=True, need=0.4)
     assert empty.ready == 0.0 and empty.any_view == 0.0 and len(empty.points) == len(cov.points)
+
+
+def test_a_rotated_map_origin_gives_the_same_shares():
+    """The map's origin may be yawed (a map_server origin with yaw): poses and points in the
+    map frame move with it, and every share stays the same."""
+    grid = _two_rooms()
+    yaw, ox, oy = 0.5, 3.0, -2.0
+    turned = OccupancyGrid(grid.data, RES, (ox, oy, yaw))
+    c, s = math.cos(yaw), math.sin(yaw)
+
+    def move(p: np.ndarray) -> np.ndarray:
+        q = np.array(p, dtype=np.float64, copy=True)
+        q[:, 0], q[:, 1] = ox + c * p[:, 0] - s * p[:, 1], oy + s * p[:, 0] + c * p[:, 1]
+        if q.shape[1] > 2:
+            q[:, 2] = p[:, 2] + yaw
+        return q
+
+    db = np.vstack([_spin(3.5, 2.0), [[6.0, 1.0, 0.3], [1.0, 3.0, -2.0]]])
+    pts = np.array([[3.0, 2.0], [4.5, 2.0], [5.5, 1.2], [1.4, 2.6], [2.2, 0.9]])
+    want = heading_coverage(grid, db, pts, 1.5, math.radians(30))
+    np.testing.assert_allclose(heading_coverage(turned, move(db), move(pts), 1.5, math.radians(30)), want)
+    assert want[0] == 1.0 and want[1] == 0.0  # the wall still hides the left room's turn
