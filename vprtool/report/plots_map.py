@@ -293,15 +293,7 @@ def plot_coverage(
         bar.set_label("share of a turn with database views")
         bar.ax.axhline(cov.need, color="black", linewidth=1.2)
     if db is not None and db.shape[0]:
-        ax.plot(
-            db[:, 0],
-            db[:, 1],
-            ".",
-            color="#1f3f8f",
-            markersize=1.5,
-            label=f"database images ({len(db)})",
-            zorder=3,
-        )
+        ax.plot(db[:, 0], db[:, 1], ".", color="#1f3f8f", markersize=1.5, label=f"database images ({len(db)})", zorder=3)  # fmt: skip
     ax.plot(
         [],
         [],
