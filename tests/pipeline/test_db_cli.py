@@ -83,7 +83,19 @@ def test_db_info_and_plot_say_where_a_spin_finds_views(
     assert near < 50 and hint  # views from within 0.5 m only: thin, and the hint says where to map again
     png = tmp_path / "cov.png"
     code, out, err = run(
-        ["db", "plot", str(lab_db), "--map", str(lab / "map.yaml"), "--coverage", "--out", str(png)], capsys
+        [
+            "db",
+            "plot",
+            str(lab_db),
+            "--map",
+            str(lab / "map.yaml"),
+            "--coverage",
+            "--out",
+            str(png),
+            "--bag",
+            str(lab / "bags" / "mapping"),
+        ],
+        capsys,
     )
     assert code == 0, err
     assert f"spin coverage: {base} %" in out

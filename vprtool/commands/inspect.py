@@ -157,8 +157,14 @@ def db_plot_cmd(
     if coverage:
         from vprtool.pipeline.check import database_on_map
 
-        grid, poses, cov = database_on_map(db, map_yaml, shared.cfg())
-        plot_coverage(grid, cov, out_png, db_poses=poses)
+        cfg = shared.cfg()
+        grid, poses, cov = database_on_map(db, map_yaml, cfg)
+        path = None
+        if bag is not None:
+            from vprtool.pipeline.build_db import dense_poses
+
+            path = dense_poses(bag, cfg)
+        plot_coverage(grid, cov, out_png, db_poses=poses, path=path)
         out.print(
             f"wrote {out_png} (spin coverage: {100 * cov.ready:.0f} % of the free space has views for "
             f"at least {100 * cov.need:.0f} % of a turn)"

@@ -258,18 +258,19 @@ def plot_coverage(
     cov: Coverage,
     out_png: Path | str,
     db_poses: ArrayLike | None = None,
-    title: str | None = None,
+    path: ArrayLike | None = None,
 ) -> Path:
     """Where a spin finds database views (:class:`vprtool.core.coverage.Coverage`): each lattice
     square of the free space coloured by the share of a turn with views, from red (none)
     through yellow to green (all); squares below ``cov.need`` are hatched, for there
-    look-alike places end ambiguous. ``db_poses``: the database's image positions, as dots."""
+    look-alike places end ambiguous. ``db_poses``: the database's image positions, as dots;
+    ``path``: the mapping run's dense path (N, ≥2), as a line."""
     db = None if db_poses is None else np.asarray(db_poses, dtype=np.float64).reshape(-1, 3)
+    route = None if path is None else _points(path)
     fig, ax = _map_axes(
         grid,
-        [cov.points] if db is None else [cov.points, db],
-        title
-        or f"Spin coverage {100 * cov.ready:.0f} %: free space with views for ≥ {100 * cov.need:.0f} % of a turn",
+        [a for a in (cov.points, db, route) if a is not None],
+        f"Spin coverage {100 * cov.ready:.0f} %: free space with views for ≥ {100 * cov.need:.0f} % of a turn",
     )
     if cov.points.shape[0]:
         ij = np.floor(cov.points / cov.step).astype(np.int64)
@@ -294,6 +295,8 @@ def plot_coverage(
         bar.ax.axhline(cov.need, color="black", linewidth=1.2)
     if db is not None and db.shape[0]:
         ax.plot(db[:, 0], db[:, 1], ".", color="#1f3f8f", markersize=1.5, label=f"database images ({len(db)})", zorder=3)  # fmt: skip
+    if route is not None and route.shape[0]:
+        ax.plot(route[:, 0], route[:, 1], "-", color="#d62728", linewidth=0.8, label="mapping run", zorder=4)
     ax.plot(
         [],
         [],
