@@ -89,7 +89,10 @@ def heading_coverage(
     evenly spaced headings of a full turn for which the database (``db_poses`` (n, 3), camera
     headings) holds an image taken within ``radius`` m, looking within ``yaw_tol`` rad of it,
     and (``sight``) in sight of the point on the map — the views the judge would predict for a
-    spin there."""
+    spin there. Two approximations keep a whole floor to a second or two: images taken within
+    one map cell of each other (a turn in place) share one line of sight, from their mean
+    position, and sight is sampled every half cell where the judge walks the cells exactly; on
+    random databases the shares come out equal (tests)."""
     pts = np.atleast_2d(np.asarray(points, dtype=np.float64))[:, :2]
     db = np.asarray(db_poses, dtype=np.float64).reshape(-1, 3)
     out = np.zeros(pts.shape[0])
