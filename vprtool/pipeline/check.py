@@ -29,9 +29,6 @@ from vprtool.io.odometry import OdomTrack, read_odometry
 from vprtool.io.roles import AmbiguousTopicError, Frames, Topics, resolve_frames, resolve_topics, tf_tree
 
 COMMANDS = ("build-db", "relocalize", "detect")
-#: Share of database poses that must fall on free map cells (SLAM maps leave some poses on
-#: unknown or inflated cells near walls; a database of another building has almost none).
-DB_FREE_SHARE = 0.8
 #: Below this share of the free space with spin coverage, ``check``/``db info`` add a hint
 #: (the simulated lab and procedural floors: 92–96 %; the office, where it costs answers: 80 %).
 READY_SHARE = 0.9
@@ -214,17 +211,24 @@ def _check_map_db(res: CheckResult, map_yaml: Path, db_dir: Path | None, cfg: Co
     except DatabaseError as e:
         res.problems.append(f"database: {e}")
         return
-    xy = np.asarray(db.poses[:, :2], dtype=np.float64)
-    free = float(np.mean(grid.is_free(xy))) if len(xy) else 0.0
-    res.info.append(("database", f"{db_dir} ({db.n} images, {100 * free:.0f} % on free map cells)"))
-    if free < DB_FREE_SHARE:
+    from vprtool.pipeline.reloc_jobs import DB_ON_MAP_M, DB_ON_MAP_SHARE, db_share_on_map
+
+    poses = np.asarray(db.poses, dtype=np.float64)
+    free = db_share_on_map(poses, grid)
+    res.info.append(
+        (
+            "database",
+            f"{db_dir} ({db.n} images, {100 * free:.0f} % within {DB_ON_MAP_M:g} m of free map cells)",
+        )
+    )
+    if free < DB_ON_MAP_SHARE:
         res.problems.append(
             f"database: only {100 * free:.0f} % of the {db.n} poses of {db_dir} lie in the free space of "
-            f"{map_yaml} (need {100 * DB_FREE_SHARE:.0f} %): the database was built in another building or "
+            f"{map_yaml} (need {100 * DB_ON_MAP_SHARE:.0f} %): the database was built in another building or "
             "another map frame; rebuild it with build-db from a mapping bag of this map"
         )
         return
-    res.info.extend(coverage_rows(spin_coverage(grid, np.asarray(db.poses, dtype=np.float64), cfg), cfg))
+    res.info.extend(coverage_rows(spin_coverage(grid, poses, cfg), cfg))
 
 
 def spin_coverage(grid: OccupancyGrid, db_poses: np.ndarray, cfg: Config) -> Coverage:

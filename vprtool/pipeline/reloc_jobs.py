@@ -19,7 +19,10 @@ from vprtool.errors import ConfigError, RunError
 from vprtool.io.odometry import OdomTrack
 from vprtool.io.runs import Spin, read_events, read_manifest
 
-__all__ = ["BagJob", "check_db_on_map", "event_start_s", "expand_jobs", "query_window"]
+__all__ = [
+    "DB_ON_MAP_M", "DB_ON_MAP_SHARE", "BagJob", "check_db_on_map", "db_share_on_map", "event_start_s",
+    "expand_jobs", "query_window",
+]  # fmt: skip
 
 
 @dataclass
@@ -90,13 +93,26 @@ def query_window(
     return win_start, win_end, spin_info
 
 
+#: A database belongs to a map when this share of its image poses lies within ``DB_ON_MAP_M``
+#: of the map's free cells (a SLAM map leaves some poses on unknown or inflated cells near
+#: walls; a database of another building, or in another map frame, has almost none there).
+DB_ON_MAP_SHARE = 0.8
+DB_ON_MAP_M = 0.5
+
+
+def db_share_on_map(db_poses: np.ndarray, grid: OccupancyGrid) -> float:
+    """Share of the database's image poses within ``DB_ON_MAP_M`` of the map's free cells (1.0
+    for an empty database): the one test ``relocalize`` and ``check`` both apply."""
+    if db_poses.shape[0] == 0:
+        return 1.0
+    return float(np.mean(grid.near_free(db_poses[:, :2], DB_ON_MAP_M)))
+
+
 def check_db_on_map(db_poses: np.ndarray, grid: OccupancyGrid, db_dir: Path, map_yaml: Path) -> None:
     """A database whose images were taken outside the map's free space was built in another
     building (or the map is another one): refuse it rather than relocalize on it."""
-    if db_poses.shape[0] == 0:
-        return
-    inside = float(np.mean(grid.near_free(db_poses[:, :2], 0.5)))
-    if inside < 0.8:
+    inside = db_share_on_map(db_poses, grid)
+    if inside < DB_ON_MAP_SHARE:
         raise ConfigError(
             f"database {db_dir} does not belong to map {map_yaml}: only {100 * inside:.0f} % of its "
             "image poses lie in the map's free space; build the database from a mapping bag of this "
