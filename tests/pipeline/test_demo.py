@@ -37,6 +37,11 @@ def test_demo_runs_the_whole_chain(lab: Path, tmp_path: Path) -> None:
     assert done.startswith("demo done in ") and f"VPR + PF {n_ok} of 4 runs succeeded" in done
     assert str(res.report_dir / "report.md") in where and "Table 5.1" in where
     assert str(res.run_dirs["vpr"]) in figures
+    assert res.spin_coverage is not None and 0.0 < res.spin_coverage <= 1.0
+    assert (
+        f"spin coverage {100 * res.spin_coverage:.0f} % of the free space" in figures
+        and "--coverage" in figures
+    )
     report = (res.report_dir / "report.md").read_text()
     assert "![comparison](comparison.png)" in report and report.count("How to read") >= 2
 

@@ -28,6 +28,8 @@ class DemoResult:
     report_dir: Path
     evaluation: Any
     timings: dict[str, float] = field(default_factory=dict)
+    map_yaml: Path | None = None
+    spin_coverage: float | None = None  # share of the free space a spin finds views for (core/coverage)
 
     def closing_lines(self) -> list[str]:
         """What the demo tells the user at the end: how it went, where ``report.md`` is and
@@ -47,7 +49,14 @@ class DemoResult:
             "the VPR vs global comparison (success, time to converge split into the query spin and the "
             "filter, final error) and one error-over-time plot per kidnap position, each with a sentence "
             "on how to read it.",
-            f"database: {self.db_dir}; each run's matches, clusters and particle figures: "
+            f"database: {self.db_dir}"
+            + (
+                ""
+                if self.spin_coverage is None
+                else f" (spin coverage {100 * self.spin_coverage:.0f} % of the free space: "
+                f"vprtool db plot {self.db_dir} --map {self.map_yaml} --coverage shows where)"
+            )
+            + "; each run's matches, clusters and particle figures: "
             + ", ".join(f"{p}/<trial>/" for p in self.run_dirs.values()),
         ]
 
@@ -102,6 +111,9 @@ def run_demo(
     db_dir = out_dir / "db"
     build_db(mapping_bag, db_dir, cfg, force=True, progress=progress)
     timings["build_db_s"] = time.perf_counter() - t0
+    from vprtool.pipeline.check import database_on_map
+
+    spin_coverage = database_on_map(db_dir, map_yaml, cfg)[2].ready
 
     run_dirs: dict[str, Path] = {}
     for mode in ("vpr", "global"):
@@ -131,4 +143,6 @@ def run_demo(
         force=True,
     )
     timings["evaluate_s"] = time.perf_counter() - t0
-    return DemoResult(out_dir, manifest, db_dir, run_dirs, report_dir, evaluation, timings)
+    return DemoResult(
+        out_dir, manifest, db_dir, run_dirs, report_dir, evaluation, timings, map_yaml, spin_coverage
+    )
