@@ -214,7 +214,7 @@ def _check_map_db(res: CheckResult, map_yaml: Path, db_dir: Path | None, cfg: Co
     from vprtool.pipeline.reloc_jobs import DB_ON_MAP_M, DB_ON_MAP_SHARE, db_share_on_map
 
     poses = np.asarray(db.poses, dtype=np.float64)
-    free = db_share_on_map(poses, grid)
+    free = db_share_on_map(poses, grid) if db.n else 0.0  # an empty database serves nothing
     res.info.append(
         (
             "database",
