@@ -1,8 +1,9 @@
 """The named choices of the config (``Literal`` types), in one light module.
 
-The modules that implement each choice import its name from here and check their registry
-against it (tests do too); :mod:`vprtool.config` imports only this module, so loading a config
-(and ``vprtool --help``) does not import the particle filter, numba and scipy.
+The modules that implement each choice import its name from here, and a test checks each
+registry against it (tests/core/test_choices.py); :mod:`vprtool.config` imports only this
+module, so loading a config (and ``vprtool --help``) does not import the particle filter,
+numba and scipy.
 """
 
 from __future__ import annotations

@@ -95,9 +95,8 @@ def heading_coverage(
     random databases the shares come out equal (tests)."""
     pts = np.atleast_2d(np.asarray(points, dtype=np.float64))[:, :2]
     db = np.asarray(db_poses, dtype=np.float64).reshape(-1, 3)
-    out = np.zeros(pts.shape[0])
     if pts.shape[0] == 0 or db.shape[0] == 0:
-        return out
+        return np.zeros(pts.shape[0])
     # Views taken from one spot (a turn in place) share one line of sight: look at each spot
     # once, with the headings its views cover.
     res = float(grid.resolution)
@@ -117,8 +116,7 @@ def heading_coverage(
     seen = np.zeros((pts.shape[0], headings), dtype=np.bool_)
     if pi.size:
         np.logical_or.at(seen, pi, looks[si])
-    out[:] = seen.mean(axis=1)
-    return out
+    return np.asarray(seen.mean(axis=1), dtype=np.float64)
 
 
 @dataclass(frozen=True)
