@@ -22,6 +22,19 @@ def small_cfg(**sets: object) -> Config:
     return load_config("default", overrides)
 
 
+def other_building_map(folder: Path) -> Path:
+    """A walled 3 m square 100 m away from every simulated world: a map no database of ours
+    belongs to (``folder``/other.yaml)."""
+    import numpy as np
+
+    from vprtool.core.grid import OccupancyGrid
+    from vprtool.io.maps import save_map
+
+    d = np.zeros((60, 60), dtype=np.int16)
+    d[0, :] = d[-1, :] = d[:, 0] = d[:, -1] = 100
+    return save_map(OccupancyGrid(d, 0.05, (100.0, 100.0, 0.0)), folder / "other.yaml")
+
+
 @pytest.fixture(scope="session")
 def lab(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A simulated lab: map, mapping bag, 2 positions x static/dynamic, ground truth."""

@@ -7,8 +7,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.pipeline.conftest import other_building_map
 from tests.test_cli import run
 from vprtool.io.database import load_database
+
+
+def _plot(
+    lab: Path, db: Path, png: Path, capsys: pytest.CaptureFixture[str], *extra: str
+) -> tuple[int, str, str]:
+    """``vprtool db plot`` of ``db`` on the lab map with its mapping bag, into ``png``."""
+    args = ["db", "plot", str(db), "--map", str(lab / "map.yaml"), "--out", str(png)]
+    return run([*args, "--bag", str(lab / "bags" / "mapping"), *extra], capsys)
 
 
 def test_db_info_sparsify_plot(
@@ -39,20 +48,7 @@ def test_db_info_sparsify_plot(
     idx = [int(np.nonzero(db.t_ns == t)[0][0]) for t in sp.t_ns]
     assert np.array_equal(np.asarray(sp.descriptors), np.asarray(db.descriptors)[idx])
     png = tmp_path / "db.png"
-    code, out, err = run(
-        [
-            "db",
-            "plot",
-            str(lab_db),
-            "--map",
-            str(lab / "map.yaml"),
-            "--out",
-            str(png),
-            "--bag",
-            str(lab / "bags" / "mapping"),
-        ],
-        capsys,
-    )
+    code, out, err = _plot(lab, lab_db, png, capsys)
     assert code == 0, err
     assert png.stat().st_size > 10_000 and png.read_bytes()[:4] == b"\x89PNG"
 
@@ -65,8 +61,6 @@ def test_db_info_and_plot_say_where_a_spin_finds_views(
     import re
 
     from tests.test_cli import assert_one_line_error
-    from vprtool.core.grid import OccupancyGrid
-    from vprtool.io.maps import save_map
 
     def ready(args: list[str]) -> tuple[int, bool]:
         code, out, err = run(["db", "info", str(lab_db), "--map", str(lab / "map.yaml"), *args], capsys)
@@ -82,27 +76,11 @@ def test_db_info_and_plot_say_where_a_spin_finds_views(
     near, hint = ready(["--set", "outcome.view_radius=0.5"])
     assert near < 50 and hint  # views from within 0.5 m only: thin, and the hint says where to map again
     png = tmp_path / "cov.png"
-    code, out, err = run(
-        [
-            "db",
-            "plot",
-            str(lab_db),
-            "--map",
-            str(lab / "map.yaml"),
-            "--coverage",
-            "--out",
-            str(png),
-            "--bag",
-            str(lab / "bags" / "mapping"),
-        ],
-        capsys,
-    )
+    code, out, err = _plot(lab, lab_db, png, capsys, "--coverage")
     assert code == 0, err
     assert f"spin coverage: {base} %" in out
     assert png.stat().st_size > 10_000 and png.read_bytes()[:4] == b"\x89PNG"
-    d = np.zeros((60, 60), dtype=np.int16)
-    d[0, :] = d[-1, :] = d[:, 0] = d[:, -1] = 100
-    other = save_map(OccupancyGrid(d, 0.05, (100.0, 100.0, 0.0)), tmp_path / "other.yaml")
+    other = other_building_map(tmp_path)
     for cmd in (
         ["db", "info", str(lab_db)],
         ["db", "plot", str(lab_db), "--coverage", "--out", str(tmp_path / "x.png")],

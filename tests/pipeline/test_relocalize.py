@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.pipeline.conftest import small_cfg
+from tests.pipeline.conftest import other_building_map, small_cfg
 from vprtool.errors import ConfigError, RunError
 from vprtool.pipeline.relocalize import expand_jobs, relocalize
 
@@ -293,12 +293,7 @@ def test_scan_mode_finds_the_robot_without_camera_or_database(lab: Path, tmp_pat
 
 def test_a_database_from_another_building_is_refused(lab: Path, lab_db: Path, tmp_path: Path) -> None:
     """The lab database against a map of somewhere else: one line, nothing written."""
-    from vprtool.core.grid import OccupancyGrid
-    from vprtool.io.maps import save_map
-
-    d = np.zeros((60, 60), dtype=np.int16)
-    d[0, :] = d[-1, :] = d[:, 0] = d[:, -1] = 100
-    other = save_map(OccupancyGrid(d, 0.05, (100.0, 100.0, 0.0)), tmp_path / "other.yaml")
+    other = other_building_map(tmp_path)
     with pytest.raises(ConfigError, match="does not belong to map"):
         relocalize([lab / "bags" / "trial_01_static"], other, tmp_path / "x", lab_db, "vpr", small_cfg())
     assert not (tmp_path / "x").exists()
