@@ -20,6 +20,7 @@ from vprtool.commands import chain, data, inspect
 from vprtool.commands.common import RichProgress, out
 from vprtool.commands.help import polish_help
 from vprtool.errors import VprError
+from vprtool.io.files import hold_interrupt
 
 EPILOG = """\b
 Examples:
@@ -170,7 +171,8 @@ class _Interrupted(BaseException):
 
 
 def _raise_interrupted(signum: int, _frame: Any) -> None:
-    raise _Interrupted(signum)
+    if not hold_interrupt(signum):  # inside a few statements that take the --out lock: soon
+        raise _Interrupted(signum)
 
 
 # An error line longer than this is cut: a message quoting a whole garbage file must not flood

@@ -6,7 +6,6 @@ import os
 import stat
 import subprocess
 import sys
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -173,7 +172,14 @@ def test_staged_output_errors_name_out_not_the_hidden_folder(tmp_path: Path, mon
         hidden = str(tmp_path / ".out.vprtool-1-abcdefgh.partial")
         raise PermissionError(errno.EACCES, "Permission denied", hidden)
 
-    monkeypatch.setattr(tempfile, "mkdtemp", refuse)
+    real_mkdir = os.mkdir
+
+    def refuse_partial(path: Any, *args: Any, **kw: Any) -> None:
+        if str(path).endswith(".partial"):
+            refuse()
+        real_mkdir(path, *args, **kw)
+
+    monkeypatch.setattr(os, "mkdir", refuse_partial)
     with pytest.raises(RunError) as e:
         _write_out(out, {"a": "1"})
     assert str(e.value) == f"cannot write to --out {out}: Permission denied (is its folder read-only?)"
@@ -209,3 +215,129 @@ def test_staged_output_never_replaces_a_folder_holding_its_inputs(tmp_path: Path
 def _write_out_with_inputs(out: Path, inputs: list[Path]) -> None:
     with staged_output(out, force=True, inputs=inputs) as stage:
         (stage / "a.txt").write_text("1")
+
+
+# --------------------------------------------------------------------------- Ctrl-C right after a temporary is made
+
+
+def _interrupt_after(monkeypatch: Any, name: str, suffix: str) -> None:
+    """``os.<name>`` (mkdir or open) does its work on a path ending in ``suffix``, then a
+    KeyboardInterrupt arrives before the caller's next statement: the window in which
+    ``tempfile.mkdtemp`` had made the folder but not yet handed its name over."""
+    real = getattr(os, name)
+
+    def made_then_interrupted(path: Any, *args: Any, **kw: Any) -> Any:
+        r = real(path, *args, **kw)
+        if str(path).endswith(suffix):
+            if isinstance(r, int):
+                os.close(r)
+            raise KeyboardInterrupt
+        return r
+
+    monkeypatch.setattr(os, name, made_then_interrupted)
+
+
+@pytest.mark.parametrize("force", [False, True])
+def test_staged_output_interrupt_just_after_making_its_folder_leaves_nothing(
+    tmp_path: Path, monkeypatch: Any, force: bool
+) -> None:
+    out = tmp_path / "out"
+    if force:
+        _write_out(out, {"a.txt": "1"})
+    before = _tree(tmp_path)
+    names = sorted(p.name for p in tmp_path.iterdir())
+    _interrupt_after(monkeypatch, "mkdir", ".partial")
+    with pytest.raises(KeyboardInterrupt):
+        _write_out(out, {"b.txt": "2"}, force=force)
+    assert _tree(tmp_path) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == names
+
+
+def test_atomic_dir_interrupt_just_after_making_its_folder_leaves_nothing(
+    tmp_path: Path, monkeypatch: Any
+) -> None:
+    _interrupt_after(monkeypatch, "mkdir", ".partial")
+    with pytest.raises(KeyboardInterrupt):
+        with atomic_dir(tmp_path / "out") as tmp:
+            (tmp / "a").write_text("1")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_atomic_write_interrupt_just_after_making_its_file_leaves_nothing(
+    tmp_path: Path, monkeypatch: Any
+) -> None:
+    (tmp_path / "a.txt").write_text("old")
+    _interrupt_after(monkeypatch, "open", ".tmp")
+    with pytest.raises(KeyboardInterrupt):
+        atomic_write_text(tmp_path / "a.txt", "new")
+    assert _tree(tmp_path) == {"a.txt": "old"}
+
+
+def test_bag_writer_interrupt_just_after_making_its_folder_leaves_nothing(
+    tmp_path: Path, monkeypatch: Any
+) -> None:
+    from vprtool.io.bag_writer import BagWriter
+
+    _interrupt_after(monkeypatch, "mkdir", ".partial")
+    with pytest.raises(KeyboardInterrupt):
+        with BagWriter(tmp_path / "trial.mcap"):
+            pass
+    assert list(tmp_path.iterdir()) == []
+
+
+class _Stop(BaseException):
+    pass
+
+
+def _cli_like_handler(signum: int, frame: Any) -> None:
+    """What the CLI's handler does: wait inside a held section, else raise at once."""
+    from vprtool.io.files import hold_interrupt
+
+    if not hold_interrupt(signum):
+        raise _Stop(signum)
+
+
+def test_interrupts_held_defers_the_signal_to_the_end_of_the_block() -> None:
+    import signal
+
+    from vprtool.io.files import interrupts_held
+
+    saved = signal.signal(signal.SIGINT, _cli_like_handler)
+    try:
+        done = []
+        with pytest.raises(_Stop):
+            with interrupts_held():
+                signal.raise_signal(signal.SIGINT)
+                done.append("after the signal")
+            done.append("after the block")  # never: the held signal is raised on leaving
+        assert done == ["after the signal"]
+        with pytest.raises(_Stop):  # outside a held block it acts at once
+            signal.raise_signal(signal.SIGINT)
+    finally:
+        signal.signal(signal.SIGINT, saved)
+
+
+@pytest.mark.parametrize("after", ["open", "flock"])
+def test_out_lock_interrupt_while_taking_it_leaves_no_lock_file(
+    tmp_path: Path, monkeypatch: Any, after: str
+) -> None:
+    """Ctrl-C the moment the lock file is made (or locked): it is removed, nothing else is made."""
+    import fcntl
+    import signal
+
+    real = getattr(os, after) if after == "open" else fcntl.flock
+
+    def then_ctrl_c(*args: Any, **kw: Any) -> Any:
+        r = real(*args, **kw)
+        signal.raise_signal(signal.SIGINT)
+        return r
+
+    saved = signal.signal(signal.SIGINT, _cli_like_handler)
+    try:
+        monkeypatch.setattr(*((os, "open") if after == "open" else (fcntl, "flock")), then_ctrl_c)
+        with pytest.raises(_Stop):
+            _write_out(tmp_path / "out", {"a": "1"})
+    finally:
+        monkeypatch.undo()
+        signal.signal(signal.SIGINT, saved)
+    assert list(tmp_path.iterdir()) == []

@@ -11,7 +11,6 @@ from __future__ import annotations
 import contextlib
 import os
 import shutil
-import tempfile
 from pathlib import Path
 from types import TracebackType
 from typing import Any, Literal
@@ -34,6 +33,7 @@ from vprtool.io.bag_types import (
     decode_image,
     normalize_msgtype,
 )
+from vprtool.io.files import temp_name
 
 __all__ = ["FORMATS", "BagFormat", "BagWriter", "describe_error", "writer_typestore"]
 
@@ -135,19 +135,24 @@ class BagWriter:
             return self
         parent = self.path.parent
         parent.mkdir(parents=True, exist_ok=True)
-        self._tmp = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.", suffix=".partial", dir=parent))
+        # Named before it is made, so that a Ctrl-C right after the mkdir still finds it.
+        self._tmp = temp_name(parent, f".{self.path.name}.", ".partial")
         # Inside the temporary folder the bag has its final name: ROS 2 names the storage file
         # after the bag folder and records that name in metadata.yaml.
         inner = self._tmp / self.path.name
         try:
+            os.mkdir(self._tmp)
             if self.fmt == "ros1":
                 self._writer = Writer1(inner)
             else:
                 plugin = StoragePlugin.MCAP if self.fmt == "mcap" else StoragePlugin.SQLITE3
                 self._writer = Writer2(inner, version=8, storage_plugin=plugin)
             self._writer.open()
-        except Exception as err:
+        except BaseException as err:
+            self._writer = None
             self._discard()
+            if not isinstance(err, Exception):
+                raise
             raise BagError(f"cannot create bag {self.path}: {describe_error(err)}") from err
         return self
 

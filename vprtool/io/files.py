@@ -12,9 +12,11 @@ import fcntl
 import json
 import os
 import re
+import secrets
 import shutil
+import signal
 import stat
-import tempfile
+import threading
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager, suppress
 from pathlib import Path
@@ -49,10 +51,15 @@ def require_regular(path: Path, what: str, error: type[VprError] = VprError) -> 
     raise error(f"{what} {path} is {kind}; give a regular file")
 
 
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
+def temp_name(parent: Path, prefix: str, suffix: str) -> Path:
+    """A new name in ``parent`` for a temporary (64 random bits between prefix and suffix).
+
+    Callers hold the name *before* they create the file or folder (``os.mkdir``,
+    ``O_CREAT | O_EXCL``, which refuse an existing name), so a Ctrl-C that lands just after
+    the creation still finds the temporary to remove. ``tempfile.mkdtemp`` hands the name over
+    only on return: a signal in between left a stray ``.partial`` folder beside ``--out``.
+    """
+    return parent / f"{prefix}{secrets.token_hex(8)}{suffix}"
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
@@ -63,11 +70,12 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    tmp = temp_name(path.parent, f".{path.name}.", ".tmp")
     try:
+        # O_EXCL: never an existing file; 0o666 less the umask, as open() gives.
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
         with os.fdopen(fd, "wb") as f:
             f.write(data)
-        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -108,9 +116,9 @@ def atomic_dir(target: Path, overwrite: bool = False) -> Iterator[Path]:
     """
     target = Path(target)
     target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".partial", dir=target.parent))
+    tmp = temp_name(target.parent, f".{target.name}.", ".partial")
     try:
-        os.chmod(tmp, 0o777 & ~_umask())
+        os.mkdir(tmp)  # 0o777 less the umask, as a plain mkdir gives
         yield tmp
         if target.exists() and not overwrite:
             raise FileExistsError(str(target))
@@ -183,49 +191,79 @@ def _why(e: OSError) -> str:
     return e.strerror or type(e).__name__
 
 
+# Interrupts held back while a lock or temporary is taken and recorded. The CLI's signal
+# handler asks :func:`hold_interrupt` first; a held signal is raised again on leaving.
+_held = {"depth": 0, "signal": 0}
+
+
+def hold_interrupt(signum: int) -> bool:
+    """For a signal handler: True when ``signum`` arrived inside :func:`interrupts_held` and
+    waits (it is raised again when the section ends); False when it should act now."""
+    if _held["depth"] == 0 or threading.current_thread() is not threading.main_thread():
+        return False
+    _held["signal"] = _held["signal"] or signum
+    return True
+
+
+@contextmanager
+def interrupts_held() -> Iterator[None]:
+    """Defer SIGINT/SIGTERM (as the CLI handles them) until the block ends.
+
+    For the few statements that make a file and record that it is ours (the ``--out`` lock):
+    a Ctrl-C between the two would leave the file behind, or remove someone else's.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    _held["depth"] += 1
+    try:
+        yield
+    finally:
+        _held["depth"] -= 1
+        if _held["depth"] == 0 and _held["signal"]:
+            signum, _held["signal"] = _held["signal"], 0
+            signal.raise_signal(signum)
+
+
 @contextmanager
 def _out_lock(out: Path, label: Path) -> Iterator[None]:
     """Hold an exclusive lock on ``out`` (``flock`` on the sibling ``.OUT.lock``) while inside.
 
     The lock file is removed on release; a process that locked a removed file notices (its
     inode is no longer the path's) and locks the new one instead. ``label``: the user's
-    spelling of ``out``, for messages.
+    spelling of ``out``, for messages. A Ctrl-C at any point removes the lock file exactly
+    when this process held it (never another writer's).
     """
     path = out.parent / f".{out.name}.lock"
-    while True:
-        try:
-            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666 & ~_umask())
-        except OSError as e:
-            raise RunError(f"cannot write to --out {label}: {_why(e)}") from None
-        locked = False
-        try:
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                raise RunError(
-                    f"another vprtool is writing {label}; wait for it to finish or choose another --out"
-                ) from None
-            locked = True
-            try:
-                same = os.stat(path).st_ino == os.fstat(fd).st_ino
-            except FileNotFoundError:
-                same = False
-        except BaseException:
-            # Ctrl-C while taking the lock: remove the lock file only if it is ours.
-            if locked:
-                with suppress(OSError):
-                    os.unlink(path)
-            os.close(fd)
-            raise
-        if same:
-            break
-        os.close(fd)
+    fd, ours = -1, False
     try:
+        while not ours:
+            with interrupts_held():
+                try:
+                    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+                except OSError as e:
+                    raise RunError(f"cannot write to --out {label}: {_why(e)}") from None
+                try:
+                    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                except BlockingIOError:
+                    raise RunError(
+                        f"another vprtool is writing {label}; wait for it to finish or choose another --out"
+                    ) from None
+                try:
+                    ours = os.stat(path).st_ino == os.fstat(fd).st_ino
+                except FileNotFoundError:
+                    ours = False
+                if not ours:  # the last holder removed it after we opened it: take the new one
+                    os.close(fd)
+                    fd = -1
         yield
     finally:
-        with suppress(OSError):
-            os.unlink(path)
-        os.close(fd)
+        with interrupts_held():
+            if ours:
+                with suppress(OSError):
+                    os.unlink(path)
+            if fd >= 0:
+                os.close(fd)
 
 
 @contextmanager
@@ -270,15 +308,10 @@ def staged_output(
                     f"--out {label} already holds files; choose another --out, or pass --force to replace "
                     f"the whole folder with the new {what}"
                 )
-            tmp = out.parent / f".{out.name}.{_TAG}-{os.getpid()}-unset.partial"
+            tmp = temp_name(out.parent, f".{out.name}.{_TAG}-{os.getpid()}-", ".partial")
             try:
                 try:
-                    tmp = Path(
-                        tempfile.mkdtemp(
-                            prefix=f".{out.name}.{_TAG}-{os.getpid()}-", suffix=".partial", dir=out.parent
-                        )
-                    )
-                    os.chmod(tmp, 0o777 & ~_umask())
+                    os.mkdir(tmp)  # 0o777 less the umask, as a plain mkdir gives
                 except OSError as e:
                     raise RunError(f"cannot write to --out {label}: {_why(e)}") from None
                 try:

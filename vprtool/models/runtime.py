@@ -30,7 +30,6 @@ import hashlib
 import importlib
 import json
 import os
-import tempfile
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
@@ -42,6 +41,7 @@ from numpy.typing import NDArray
 from torch import nn
 
 from vprtool.errors import ModelError
+from vprtool.io.files import temp_name
 from vprtool.models.embed import BackboneIdentity, Preprocessing, TorchBackbone, resize_batch
 
 RUNTIMES: tuple[str, ...] = ("torch", "onnx", "openvino")
@@ -123,8 +123,9 @@ def export_onnx(bb: TorchBackbone, root: Path | None = None) -> Path:
     net = _Uint8Graph(copy.deepcopy(bb.net), bb._scale.view(1, 3, 1, 1), bb._shift.view(1, 3, 1, 1))
     net = net.to("cpu").to(memory_format=torch.contiguous_format).eval()  # type: ignore[call-overload]
     example = torch.zeros((2, h, w, 3), dtype=torch.uint8)
-    fd, tmp = tempfile.mkstemp(prefix=path.stem + ".", suffix=".tmp", dir=folder)
-    os.close(fd)
+    # Named before anything is written (the exporter creates it), so the ``finally`` below
+    # finds it whenever the export stops.
+    tmp = str(temp_name(folder, path.stem + ".", ".tmp"))
     try:
         with warnings.catch_warnings(), torch.inference_mode(False), torch.no_grad():
             warnings.simplefilter("ignore")
