@@ -246,10 +246,17 @@ def score_records(
     manifests: dict[tuple[str, int], Path],
     world_places: dict[tuple[str, int], Any],
     coverages: dict[tuple[str, int], Any] | None = None,
+    spin_views: dict[tuple[str, int], tuple[Any, Any, Any]] | None = None,
 ) -> list[dict[str, Any]]:
     """One row per run: outcome, errors, status, time, the kidnap room (procedural), and
     (``coverages``: the data set's database spin coverage, vprtool.core.coverage) the share
-    of a turn with database views where the robot truly stands."""
+    of a turn with database views where the robot truly stands: computed at that very point
+    from ``spin_views`` (map, database poses, config) as the judge computes it, else read off
+    the coverage lattice (0.25 m apart: near the edge of a view radius the nearest lattice
+    point can say 0 where the point itself has views for the whole turn)."""
+    import math
+
+    from vprtool.core.coverage import heading_coverage
     from vprtool.io.groundtruth import read_trajectory
 
     truths: dict[tuple[str, int, str], Any] = {}
@@ -292,7 +299,15 @@ def score_records(
         if cov is not None:
             # Where the robot stands after the kidnap: the truth at the end of the bag's spin.
             at = truths[key].interpolate([truths[key].end_ns])[0]
-            row["spin_coverage"] = float(cov.at(at[None, :2])[0])
+            views = (spin_views or {}).get((rec["world"], rec["seed"]))
+            if views is not None:
+                grid, db_poses, o = views[0], views[1], views[2].outcome
+                share = heading_coverage(
+                    grid, db_poses, at[None, :2], o.view_radius, math.radians(o.view_yaw_deg), o.view_sight
+                )
+                row["spin_coverage"] = float(share[0])
+            else:
+                row["spin_coverage"] = float(cov.at(at[None, :2])[0])
             row["spin_covered"] = row["spin_coverage"] >= cov.need
         row["timings"] = {
             k: float(v) for k, v in (res.get("timings") or {}).items() if isinstance(v, (int, float))
@@ -537,6 +552,7 @@ def main() -> int:
     manifests: dict[tuple[str, int], Path] = {}
     places: dict[tuple[str, int], Any] = {}
     coverages: dict[tuple[str, int], Any] = {}
+    spin_views: dict[tuple[str, int], tuple[Any, Any, Any]] = {}
     tasks: list[dict[str, Any]] = []
     for world in plan["worlds"]:
         for seed in plan["seeds"][world]:
@@ -567,7 +583,10 @@ def main() -> int:
                 )
                 from vprtool.pipeline.check import database_on_map
 
-                coverages[(world, seed)] = database_on_map(db, manifest.parent / m["map"], cfg)[2]
+                grid, db_poses, coverages[(world, seed)] = database_on_map(
+                    db, manifest.parent / m["map"], cfg
+                )
+                spin_views[(world, seed)] = (grid, db_poses, cfg)
                 print(
                     f"  spin coverage {world} seed {seed}: {100 * coverages[(world, seed)].ready:.0f} % of the free space"
                 )
@@ -602,7 +621,7 @@ def main() -> int:
         )
         return 0
     records = run_tasks(tasks, args.jobs)
-    rows = score_records(records, manifests, places, coverages)
+    rows = score_records(records, manifests, places, coverages, spin_views)
     groups = tables(rows, plan, coverages)
     wall = time.perf_counter() - t_all
     print()

@@ -225,6 +225,7 @@ class OutcomeConfig:
     unconverged_min_fit: float = num(
         0.93, 0.0, 1.0
     )  # the filter did not converge: a clear candidate still answers when it fits this well
+    settled_answers: bool = True  # ... or when the filter settled on it (one tight mode), its score low
     lookalikes: int = num(5, 1, 50)  # look-alike places the global scan matcher hands the outcome
     fit_scans: int = num(5, 1, 50)  # scan fit = mean over the filter's last this many weighed scans
     separation_m: float = num(

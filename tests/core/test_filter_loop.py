@@ -72,3 +72,27 @@ def test_convergence_rule_with_dominance_reads_the_heaviest_mode():
     assert not rule.holds(est(0.6, 0.1))  # two modes share the weight: not converged
     assert not rule.holds(est(0.95, 0.5))  # the heavy mode itself is wide
     assert not ConvergenceRule(0.85, 0.3).holds(est(0.95, 0.1))  # without dominance: overall spread
+
+
+def test_convergence_rule_tells_settled_from_converged():
+    """Settled: one tight, dominant mode for ``updates`` updates in a row, whatever the score
+    (a scan full of people scores low at the right place too); converged needs the score."""
+    from vprtool.core.filter_loop import ConvergenceRule
+    from vprtool.core.particle_filter import Estimate
+
+    def est(score, mass=0.95, mode_spread=0.1):
+        return Estimate(np.zeros(3), 5.0, 0.1, score, 100, 50.0, mass, mode_spread)
+
+    rule = ConvergenceRule(score=0.85, spread=0.3, updates=3, dominance=0.9)
+    seq = [est(0.8), est(0.8), est(0.8, mass=0.5), est(0.8), est(0.8)]
+    flags = []
+    for e in seq:
+        assert not rule.observe(e)
+        flags.append(rule.settled)
+    assert flags == [False, False, False, False, False] and rule.settled_streak == 2
+    assert not rule.observe(est(0.8)) and rule.settled and rule.streak == 0
+    assert not rule.observe(est(0.8, mode_spread=0.4)) and not rule.settled  # the mode widened
+    # the score alone never settles or converges a wide cloud
+    wide = ConvergenceRule(score=0.85, spread=0.3, updates=1, dominance=0.9)
+    assert not wide.observe(est(0.99, mass=0.6)) and not wide.settled
+    assert wide.observe(est(0.99)) and wide.settled

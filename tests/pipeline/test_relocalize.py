@@ -399,7 +399,7 @@ def test_a_clear_candidate_answers_even_when_the_filter_did_not_converge(
     job = [lab / "bags" / "trial_01_static"]
     never = {"filter.converge_score": 1.0, "filter.time_limit_s": 4}
     (a,) = relocalize(job, lab / "map.yaml", tmp_path / "a", lab_db, "vpr", small_cfg(**never), plots=False)
-    strict = small_cfg(**never, **{"outcome.unconverged_min_fit": 1.0})
+    strict = small_cfg(**never, **{"outcome.unconverged_min_fit": 1.0, "outcome.settled_answers": False})
     (b,) = relocalize(job, lab / "map.yaml", tmp_path / "b", lab_db, "vpr", strict, plots=False)
     assert b.status == "failed" and "no convergence within 4 s" in b.reason
     assert a.status in ("converged", "ambiguous")
@@ -407,6 +407,27 @@ def test_a_clear_candidate_answers_even_when_the_filter_did_not_converge(
         assert "the filter did not converge" in a.reason and a.final_fit is not None and a.final_fit >= 0.93
         t = _truth_at(lab, a.name, a.final_pose.t_s, a.bag_start_ns)
         assert math.hypot(a.final_pose.x - t[0], a.final_pose.y - t[1]) < 0.3
+
+
+def test_a_settled_filter_answers_with_the_candidates_when_its_score_stays_low(
+    lab: Path, lab_db: Path, tmp_path: Path
+) -> None:
+    """outcome.settled_answers: a filter that settled on one tight mode, its score under an
+    impossible converge_score (people and moved furniture pull a true fit down), answers
+    where the candidates' evidence names that same place; off, the run fails. A bag that
+    ends before filter.time_limit_s says so."""
+    job = [lab / "bags" / "trial_01_static"]
+    low = {"filter.converge_score": 1.0, "filter.time_limit_s": 1000, "outcome.unconverged_min_fit": 1.0}
+    (a,) = relocalize(job, lab / "map.yaml", tmp_path / "a", lab_db, "vpr", small_cfg(**low), plots=False)
+    off = small_cfg(**low, **{"outcome.settled_answers": False})
+    (b,) = relocalize(job, lab / "map.yaml", tmp_path / "b", lab_db, "vpr", off, plots=False)
+    assert a.status == "converged", a.reason
+    assert "the filter settled here, its score under filter.converge_score 1.00" in a.reason
+    t = _truth_at(lab, a.name, a.final_pose.t_s, a.bag_start_ns)
+    assert math.hypot(a.final_pose.x - t[0], a.final_pose.y - t[1]) < 0.3
+    assert b.status == "failed" and b.final_pose is not None
+    assert "the bag ended" in b.reason and "before it converged (filter.time_limit_s 1000 s)" in b.reason
+    assert "no convergence within" not in b.reason
 
 
 def test_each_bag_is_opened_and_its_odometry_read_once(

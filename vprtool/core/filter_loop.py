@@ -32,18 +32,30 @@ class ConvergenceRule:
     updates: int = 1
     streak: int = 0
     dominance: float = 0.0
+    settled_streak: int = 0
+
+    def settles(self, est: Estimate) -> bool:
+        """The rule less its score: the cloud is tight (with ``dominance``: one mode holds
+        that share of the weight and is tight itself). A filter can settle on a place whose
+        best particle still scores under ``score``: people and moved furniture pull the score
+        of a scan down at the right place too."""
+        if self.dominance > 0.0:
+            return est.mode_mass >= self.dominance and est.mode_spread <= self.spread
+        return est.spread <= self.spread
 
     def holds(self, est: Estimate) -> bool:
-        if self.dominance > 0.0:
-            return (
-                est.score >= self.score and est.mode_mass >= self.dominance and est.mode_spread <= self.spread
-            )
-        return est.score >= self.score and est.spread <= self.spread
+        return est.score >= self.score and self.settles(est)
 
     def observe(self, est: Estimate) -> bool:
         """Count this update; True once the rule has held ``updates`` times in a row."""
         self.streak = self.streak + 1 if self.holds(est) else 0
+        self.settled_streak = self.settled_streak + 1 if self.settles(est) else 0
         return self.streak >= max(1, self.updates)
+
+    @property
+    def settled(self) -> bool:
+        """The last ``updates`` updates all settled (:meth:`settles`), whatever their score."""
+        return self.settled_streak >= max(1, self.updates)
 
 
 #: One scan for :func:`run_updates`: ``(t_ns, odom_pose, beams)`` where ``odom_pose`` is the

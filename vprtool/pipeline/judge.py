@@ -123,6 +123,13 @@ def _still_tied(
     return np.asarray(tied[np.asarray(keeps, dtype=bool)], dtype=np.int64)
 
 
+def _same_mode(a: np.ndarray, b: np.ndarray, o: OutcomeConfig) -> bool:
+    """``a`` and ``b`` (x, y, yaw) are one mode: within ``separation_m`` and ``separation_deg``."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    near = math.hypot(float(a[0] - b[0]), float(a[1] - b[1])) <= o.separation_m
+    return near and abs(float(angle_diff(a[2], b[2]))) <= math.radians(o.separation_deg)
+
+
 def judge(
     pf: ParticleFilter,
     final_pose: np.ndarray,
@@ -135,6 +142,7 @@ def judge(
     cfg: Config,
     spin: dict[str, Any] | None = None,
     extra: Sequence[tuple[np.ndarray, int, str]] = (),
+    filter_settled: bool = False,
 ) -> Outcome:
     """The outcome of one relocalization.
 
@@ -144,7 +152,9 @@ def judge(
     (one scan's fit is noisy where people stand near the robot); ``hyps``: VPR
     hypotheses at ``t_ref``; ``spin``: for the appearance score, ``query_t_ns``,
     ``query_desc``, ``db_desc``, ``db_poses`` and ``metric``; ``extra``: more candidate poses
-    with the bag time (ns) each refers to and their source (the lidar-only global matcher).
+    with the bag time (ns) each refers to and their source (the lidar-only global matcher);
+    ``filter_settled``: the filter did not converge, but its last updates held one tight,
+    dominant mode (at ``final_pose``) with a best-particle score under ``converge_score``.
     """
     o = cfg.outcome
     sep_rad = math.radians(o.separation_deg)
@@ -246,17 +256,24 @@ def judge(
     if not filter_converged:
         # The filter's cloud went elsewhere or stayed wide, yet the candidates may still
         # name the place (the global matcher's pose, refined): only on clearer evidence.
-        if (
-            out.status == "converged"
-            and out.best is not None
-            and out.best.scan_score >= o.unconverged_min_fit
-        ):
-            return Outcome(
-                "converged",
-                out.best,
-                out.candidates,
-                f"{out.reason} (the filter did not converge; the candidate's fit is above "
-                f"{o.unconverged_min_fit:.2f})",
-            )
+        if out.status == "converged" and out.best is not None:
+            if out.best.scan_score >= o.unconverged_min_fit:
+                return Outcome(
+                    "converged",
+                    out.best,
+                    out.candidates,
+                    f"{out.reason} (the filter did not converge; the candidate's fit is above "
+                    f"{o.unconverged_min_fit:.2f})",
+                )
+            if o.settled_answers and filter_settled and _same_mode(out.best.pose, final_pose, o):
+                # Two sources agree: the filter settled on this very place over its last
+                # updates, and the candidates' evidence names it against every rival.
+                return Outcome(
+                    "converged",
+                    out.best,
+                    out.candidates,
+                    f"{out.reason} (the filter settled here, its score under "
+                    f"filter.converge_score {cfg.filter.converge_score:.2f}: the scan holds much the map lacks)",
+                )
         return Outcome("failed", None, out.candidates, "the filter did not converge")
     return out

@@ -91,7 +91,9 @@ def check_with_scan(
 class FilterRun:
     """Trace rows (``t_s,x,y,yaw,score,spread,particles``), the final pose and its time
     (ns), whether the convergence rule was met, the map-frame scan endpoints at the final
-    pose (for the plot) and how many recoveries respread the cloud."""
+    pose (for the plot) and how many recoveries respread the cloud; ``settled``: the last
+    updates met the rule but for its score (:meth:`ConvergenceRule.settles`); ``bag_ended``:
+    the odometry ended before ``filter.time_limit_s``."""
 
     trace: list[tuple[float, ...]]
     final: np.ndarray
@@ -101,6 +103,8 @@ class FilterRun:
     recoveries: int
     last_beams: tuple[Any, Any, float, float] | None = None
     recent: list[tuple[int, tuple[Any, Any, float, float]]] = field(default_factory=list)
+    settled: bool = False
+    bag_ended: bool = False
 
 
 def run_filter(
@@ -148,6 +152,7 @@ def run_filter(
         f.converge_score, f.converge_spread, f.converge_updates, dominance=f.converge_dominance
     )
     run = FilterRun([], pf.estimate().pose, False, t0_ns, None, 0)
+    run.bag_ended = end_ns < t0_ns + int(f.time_limit_s * 1e9)
     seeded_ns = t0_ns
     keep = max(1, cfg.outcome.fit_scans)
     for t, est in run_updates(pf, samples(), rng):
@@ -156,8 +161,9 @@ def run_filter(
             ((t - bag_start_ns) * 1e-9, *(float(v) for v in est.pose), est.score, est.spread, float(pf.n))
         )
         run.final, run.t_final = est.pose, t
-        if rule.observe(est):
-            run.converged = True
+        run.converged = rule.observe(est)
+        run.settled = rule.settled
+        if run.converged:
             break
         if f.recovery_after_s > 0 and rule.streak == 0 and t - seeded_ns >= f.recovery_after_s * 1e9:
             pf.respread(f.recovery_fraction, rng)

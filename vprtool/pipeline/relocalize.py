@@ -122,6 +122,11 @@ def relocalize_bag(
     final, status, candidates, fit = run.final, "converged" if run.converged else "failed", [], None
     if run.converged:
         reason = ""
+    elif run.trace and run.bag_ended:
+        reason = (
+            f"the bag ended {(run.t_final - t_ref) * 1e-9:.1f} s after the filter started, before it converged "
+            f"(filter.time_limit_s {f.time_limit_s:g} s)"
+        )
     elif run.trace:
         reason = f"no convergence within {f.time_limit_s:g} s of bag time"
     else:
@@ -141,7 +146,18 @@ def relocalize_bag(
             }
         t_j = time.perf_counter()
         outcome = judge(
-            pf, run.final, run.t_final, run.recent, run.converged, hyps, t_ref, odom, cfg, spin, extra
+            pf,
+            run.final,
+            run.t_final,
+            run.recent,
+            run.converged,
+            hyps,
+            t_ref,
+            odom,
+            cfg,
+            spin,
+            extra,
+            filter_settled=run.settled,
         )
         timings["judge_s"] = time.perf_counter() - t_j
         status, candidates = outcome.status, list(outcome.candidates)
