@@ -378,6 +378,7 @@ def test_weak_beams_widen_the_tie_in_the_judge(lab: Path, lab_db: Path, tmp_path
         "outcome.lookalikes": 10,
         "outcome.margin": 0.0,
         "scanmatch.window": 0.5,
+        "outcome.map_twins": False,  # the same candidates in both runs: only the tie differs
     }
     (a,) = relocalize(job, lab / "map.yaml", tmp_path / "a", lab_db, "vpr", small_cfg(**base), plots=False)
     # +10 per beam is more than any scan reaches: this scan counts as poorly explained
@@ -428,6 +429,25 @@ def test_a_settled_filter_answers_with_the_candidates_when_its_score_stays_low(
     assert b.status == "failed" and b.final_pose is not None
     assert "the bag ended" in b.reason and "before it converged (filter.time_limit_s 1000 s)" in b.reason
     assert "no convergence within" not in b.reason
+
+
+def test_map_twins_put_the_places_the_map_cannot_tell_apart_before_the_judge(
+    lab: Path, lab_db: Path, tmp_path: Path
+) -> None:
+    """outcome.map_twins: the places where the map looks as it does at the best-fitting
+    candidate join the candidates (source "twin"), each refined and scored on the robot's
+    scan like the others; off, none does. The lab has no real twin: the answer stays."""
+    job = [lab / "bags" / "trial_01_static"]
+    # a wide matcher window and a wide tie: the lab's half-alike places count as twins here
+    wide = {"scanmatch.window": 0.5, "outcome.weak_margin": 1.0, "outcome.weak_beams": 10.0}
+    on = small_cfg(**wide)
+    (a,) = relocalize(job, lab / "map.yaml", tmp_path / "a", lab_db, "vpr", on, plots=False)
+    off = small_cfg(**wide, **{"outcome.map_twins": False})
+    (b,) = relocalize(job, lab / "map.yaml", tmp_path / "b", lab_db, "vpr", off, plots=False)
+    twins = [c for c in a.candidates if c.source == "twin"]
+    assert twins and not any(c.source == "twin" for c in b.candidates)
+    assert all(0.0 <= c.scan_score <= 1.0 and c.scan_score < a.candidates[0].scan_score + 0.05 for c in twins)
+    assert a.status == b.status
 
 
 def test_each_bag_is_opened_and_its_odometry_read_once(

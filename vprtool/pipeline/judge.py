@@ -28,8 +28,11 @@ from vprtool.core.evidence import (
     view_scores,
 )
 from vprtool.core.geometry import angle_diff, se2_between, se2_compose
+from vprtool.core.globalmatch import MatchPyramid, match
+from vprtool.core.grid import OccupancyGrid
 from vprtool.core.outcome import Candidate, Outcome, beam_keeps, decide, tie_margin
 from vprtool.core.particle_filter import ParticleFilter
+from vprtool.core.raycast import raycast
 from vprtool.core.scanmatch import fit_poses
 from vprtool.io.odometry import OdomTrack
 
@@ -123,6 +126,34 @@ def _still_tied(
     return np.asarray(tied[np.asarray(keeps, dtype=bool)], dtype=np.int64)
 
 
+def map_twins(
+    pyr: MatchPyramid, grid: OccupancyGrid, pose: np.ndarray, cfg: Config, beams: int = 180
+) -> tuple[np.ndarray, np.ndarray]:
+    """Places where the *map* looks as it does around ``pose`` (x, y, yaw in ``map``): a
+    noise-free full turn of ``beams`` ranges ray-cast on the map from ``pose``, matched against
+    the whole map by the global matcher (section ``scanmatch``: every distinct pose within
+    its ``window`` of the best, up to ``outcome.lookalikes`` + 1). Poses (k, 3) and their
+    lattice scores (k,); ``pose`` itself is among them. The scan the robot took there may
+    have missed a twin room (people in the way, moved furniture): the map does not."""
+    a = np.linspace(-math.pi, math.pi, beams, endpoint=False)
+    r = raycast(grid, pose, a, pyr.reach)
+    ok = np.isfinite(r) & (r > 0.0)
+    if not ok.any():
+        return np.zeros((0, 3)), np.zeros(0)
+    pts = np.column_stack([r[ok] * np.cos(a[ok]), r[ok] * np.sin(a[ok])])
+    s = cfg.scanmatch
+    res = match(
+        pyr,
+        pts,
+        math.radians(s.yaw_step_deg),
+        keep=max(1, cfg.outcome.lookalikes) + 1,
+        window=s.window,
+        min_separation_m=cfg.outcome.separation_m,
+        min_separation_rad=math.radians(cfg.outcome.separation_deg),
+    )
+    return np.asarray(res.poses, dtype=np.float64).reshape(-1, 3), np.asarray(res.scores, dtype=np.float64)
+
+
 def _same_mode(a: np.ndarray, b: np.ndarray, o: OutcomeConfig) -> bool:
     """``a`` and ``b`` (x, y, yaw) are one mode: within ``separation_m`` and ``separation_deg``."""
     a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
@@ -143,6 +174,7 @@ def judge(
     spin: dict[str, Any] | None = None,
     extra: Sequence[tuple[np.ndarray, int, str]] = (),
     filter_settled: bool = False,
+    pyramid: MatchPyramid | None = None,
 ) -> Outcome:
     """The outcome of one relocalization.
 
@@ -154,7 +186,8 @@ def judge(
     ``query_desc``, ``db_desc``, ``db_poses`` and ``metric``; ``extra``: more candidate poses
     with the bag time (ns) each refers to and their source (the lidar-only global matcher);
     ``filter_settled``: the filter did not converge, but its last updates held one tight,
-    dominant mode (at ``final_pose``) with a best-particle score under ``converge_score``.
+    dominant mode (at ``final_pose``) with a best-particle score under ``converge_score``;
+    ``pyramid``: the global matcher's tables of the map, for ``outcome.map_twins``.
     """
     o = cfg.outcome
     sep_rad = math.radians(o.separation_deg)
@@ -186,6 +219,25 @@ def judge(
         r, a, rmin, rmax = recent[-1][1]
         refined, last_fit = fit_poses(pf, at_final, r, a, rmin, rmax)
         fits = _mean_fit(pf, refined, t_final, recent, odom, last_fit)
+        if o.map_twins and pyramid is not None and len(fits):
+            # The places the map cannot tell from the best-fitting one: a twin that neither
+            # the filter, the images nor the scan's own search put forward would otherwise
+            # leave the best one alone, "converged" in the wrong room.
+            twins, _ = map_twins(pyramid, pf.sensor.grid, refined[int(np.argmax(fits))], cfg)
+            new = [q for q in twins if not any(_same_mode(q, p, o) for p in refined)]
+            if new:
+                # Refine only those the robot's own scan could tie: at the lattice pose it
+                # already fits within a few margins of the best (refining gains ~0.01-0.05).
+                sel = pf.sensor.select_beams(r, a, rmin, rmax)
+                quick = [pf.pose_score(q, sel) for q in new] if len(sel) else [0.0] * len(new)
+                floor = float(np.max(fits)) - 3.0 * max(o.margin, o.weak_margin)
+                new = [q for q, f_q in zip(new, quick, strict=True) if f_q >= floor]
+            if new:
+                t_ref_, t_last = fit_poses(pf, np.array(new), r, a, rmin, rmax)
+                refined = np.vstack([refined, t_ref_])
+                fits = np.concatenate([fits, _mean_fit(pf, t_ref_, t_final, recent, odom, t_last)])
+                poses.extend(list(new))
+                sources.extend(["twin"] * len(new))
         tied = fits >= np.max(fits) - o.margin
         through, beam_ll = _beam_evidence(pf, refined, t_final, recent, odom, tied, o)
         wide = tie_margin(o.margin, beam_ll[int(np.argmax(fits))], o.weak_beams, o.weak_margin)

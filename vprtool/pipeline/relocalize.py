@@ -158,6 +158,7 @@ def relocalize_bag(
             spin,
             extra,
             filter_settled=run.settled,
+            pyramid=pyramid,
         )
         timings["judge_s"] = time.perf_counter() - t_j
         status, candidates = outcome.status, list(outcome.candidates)
