@@ -236,7 +236,10 @@ class OutcomeConfig:
     view_yaw_deg: float = num(30.0, 0.0, 180.0, open_lo=True)  # and how far their heading may differ
     view_sight: bool = True  # ... and only images in sight of the place on the map (not behind a wall)
     global_candidates: bool = True  # also weigh the global scan matcher's look-alikes (section scanmatch)
-    map_twins: bool = True  # and the places where the map looks like it does at the best-fitting one
+    map_twins: bool = True  # and the places where the map looks like it does at the best-fitting one:
+    twin_window: float = num(
+        0.2, 0.0, 1.0
+    )  # the map's own view from there fits them this close (look-alike rooms with other furniture: ~0.1)
     verify: Rerank = "none"  # none | orb | sift: tied places' predicted views checked with local features
     verify_queries: int = num(8, 1)  # spin images checked per tied place (evenly spaced over the turn)
     verify_views: int = num(2, 1)  # predicted database views checked per spin image (most alike first)

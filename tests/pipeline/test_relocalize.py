@@ -439,7 +439,7 @@ def test_map_twins_put_the_places_the_map_cannot_tell_apart_before_the_judge(
     scan like the others; off, none does. The lab has no real twin: the answer stays."""
     job = [lab / "bags" / "trial_01_static"]
     # a wide matcher window and a wide tie: the lab's half-alike places count as twins here
-    wide = {"scanmatch.window": 0.5, "outcome.weak_margin": 1.0, "outcome.weak_beams": 10.0}
+    wide = {"outcome.twin_window": 0.5, "outcome.weak_margin": 1.0, "outcome.weak_beams": 10.0}
     on = small_cfg(**wide)
     (a,) = relocalize(job, lab / "map.yaml", tmp_path / "a", lab_db, "vpr", on, plots=False)
     off = small_cfg(**wide, **{"outcome.map_twins": False})

@@ -132,7 +132,7 @@ def map_twins(
     """Places where the *map* looks as it does around ``pose`` (x, y, yaw in ``map``): a
     noise-free full turn of ``beams`` ranges ray-cast on the map from ``pose``, matched against
     the whole map by the global matcher (section ``scanmatch``: every distinct pose within
-    its ``window`` of the best, up to ``outcome.lookalikes`` + 1). Poses (k, 3) and their
+    ``outcome.twin_window`` of the best, up to ``outcome.lookalikes`` + 1). Poses (k, 3) and their
     lattice scores (k,); ``pose`` itself is among them. The scan the robot took there may
     have missed a twin room (people in the way, moved furniture): the map does not."""
     a = np.linspace(-math.pi, math.pi, beams, endpoint=False)
@@ -147,7 +147,7 @@ def map_twins(
         pts,
         math.radians(s.yaw_step_deg),
         keep=max(1, cfg.outcome.lookalikes) + 1,
-        window=s.window,
+        window=cfg.outcome.twin_window,
         min_separation_m=cfg.outcome.separation_m,
         min_separation_rad=math.radians(cfg.outcome.separation_deg),
     )
@@ -227,10 +227,10 @@ def judge(
             new = [q for q in twins if not any(_same_mode(q, p, o) for p in refined)]
             if new:
                 # Refine only those the robot's own scan could tie: at the lattice pose it
-                # already fits within a few margins of the best (refining gains ~0.01-0.05).
+                # already fits within two tie margins of the best (refining gains ~0.01-0.05).
                 sel = pf.sensor.select_beams(r, a, rmin, rmax)
                 quick = [pf.pose_score(q, sel) for q in new] if len(sel) else [0.0] * len(new)
-                floor = float(np.max(fits)) - 3.0 * max(o.margin, o.weak_margin)
+                floor = float(np.max(fits)) - 2.0 * max(o.margin, o.weak_margin)
                 new = [q for q, f_q in zip(new, quick, strict=True) if f_q >= floor]
             if new:
                 t_ref_, t_last = fit_poses(pf, np.array(new), r, a, rmin, rmax)
