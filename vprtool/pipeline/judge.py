@@ -233,9 +233,9 @@ def judge(
                 floor = float(np.max(fits)) - 2.0 * max(o.margin, o.weak_margin)
                 new = [q for q, f_q in zip(new, quick, strict=True) if f_q >= floor]
             if new:
-                t_ref_, t_last = fit_poses(pf, np.array(new), r, a, rmin, rmax)
-                refined = np.vstack([refined, t_ref_])
-                fits = np.concatenate([fits, _mean_fit(pf, t_ref_, t_final, recent, odom, t_last)])
+                tw, tw_last = fit_poses(pf, np.array(new), r, a, rmin, rmax)
+                refined = np.vstack([refined, tw])
+                fits = np.concatenate([fits, _mean_fit(pf, tw, t_final, recent, odom, tw_last)])
                 poses.extend(list(new))
                 sources.extend(["twin"] * len(new))
         tied = fits >= np.max(fits) - o.margin
