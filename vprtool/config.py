@@ -238,8 +238,8 @@ class OutcomeConfig:
     global_candidates: bool = True  # also weigh the global scan matcher's look-alikes (section scanmatch)
     map_twins: bool = True  # and the places where the map looks like it does at the best-fitting one:
     twin_window: float = num(
-        0.2, 0.0, 1.0
-    )  # the map's own view from there fits them this close (look-alike rooms with other furniture: ~0.1)
+        0.1, 0.0, 1.0
+    )  # the map's own view from there fits them this close (0.2 also finds rooms of one shape furnished otherwise, and costs right answers)
     verify: Rerank = "none"  # none | orb | sift: tied places' predicted views checked with local features
     verify_queries: int = num(8, 1)  # spin images checked per tied place (evenly spaced over the turn)
     verify_views: int = num(2, 1)  # predicted database views checked per spin image (most alike first)
