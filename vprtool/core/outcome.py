@@ -37,7 +37,7 @@ from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from vprtool.core.evidence import paired_lead
 
@@ -51,6 +51,7 @@ __all__ = [
     "decide",
     "merge_modes",
     "normalise_weights",
+    "same_mode",
     "tie_margin",
 ]
 
@@ -143,6 +144,16 @@ def normalise_weights(cands: Iterable[Candidate]) -> tuple[Candidate, ...]:
     return tuple(replace(c, weight=max(c.weight, 0.0) / total) for c in cs)
 
 
+def same_mode(a: ArrayLike, b: ArrayLike, min_separation_m: float, min_separation_rad: float) -> bool:
+    """Poses ``a`` and ``b`` (x, y, yaw) are one mode: closer than ``min_separation_m`` (m)
+    *and* ``min_separation_rad`` (rad)."""
+    p, q = np.asarray(a, dtype=np.float64).ravel(), np.asarray(b, dtype=np.float64).ravel()
+    return (
+        math.hypot(float(p[0] - q[0]), float(p[1] - q[1])) < min_separation_m
+        and _yaw_gap(float(p[2]), float(q[2])) < min_separation_rad
+    )
+
+
 def merge_modes(
     candidates: Iterable[Candidate], min_separation_m: float, min_separation_rad: float
 ) -> tuple[Candidate, ...]:
@@ -152,10 +163,7 @@ def merge_modes(
     modes: list[Candidate] = []
     for c in ordered:
         for i, m in enumerate(modes):
-            if (
-                math.hypot(c.x - m.x, c.y - m.y) < min_separation_m
-                and _yaw_gap(c.yaw, m.yaw) < min_separation_rad
-            ):
+            if same_mode((c.x, c.y, c.yaw), (m.x, m.y, m.yaw), min_separation_m, min_separation_rad):
                 modes[i] = replace(m, weight=m.weight + c.weight)
                 break
         else:

@@ -30,7 +30,7 @@ from vprtool.core.evidence import (
 from vprtool.core.geometry import angle_diff, se2_between, se2_compose
 from vprtool.core.globalmatch import MatchPyramid, match
 from vprtool.core.grid import OccupancyGrid
-from vprtool.core.outcome import Candidate, Outcome, beam_keeps, decide, tie_margin
+from vprtool.core.outcome import Candidate, Outcome, beam_keeps, decide, same_mode, tie_margin
 from vprtool.core.particle_filter import ParticleFilter
 from vprtool.core.raycast import raycast
 from vprtool.core.scanmatch import fit_poses
@@ -154,13 +154,6 @@ def map_twins(
     return np.asarray(res.poses, dtype=np.float64).reshape(-1, 3), np.asarray(res.scores, dtype=np.float64)
 
 
-def _same_mode(a: np.ndarray, b: np.ndarray, o: OutcomeConfig) -> bool:
-    """``a`` and ``b`` (x, y, yaw) are one mode: within ``separation_m`` and ``separation_deg``."""
-    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
-    near = math.hypot(float(a[0] - b[0]), float(a[1] - b[1])) <= o.separation_m
-    return near and abs(float(angle_diff(a[2], b[2]))) <= math.radians(o.separation_deg)
-
-
 def judge(
     pf: ParticleFilter,
     final_pose: np.ndarray,
@@ -224,7 +217,7 @@ def judge(
             # the filter, the images nor the scan's own search put forward would otherwise
             # leave the best one alone, "converged" in the wrong room.
             twins, _ = map_twins(pyramid, pf.sensor.grid, refined[int(np.argmax(fits))], cfg)
-            new = [q for q in twins if not any(_same_mode(q, p, o) for p in refined)]
+            new = [q for q in twins if not any(same_mode(q, p, o.separation_m, sep_rad) for p in refined)]
             if new:
                 # Refine only those the robot's own scan could tie: at the lattice pose it
                 # already fits within two tie margins of the best (refining gains ~0.01-0.05).
@@ -317,7 +310,11 @@ def judge(
                     f"{out.reason} (the filter did not converge; the candidate's fit is above "
                     f"{o.unconverged_min_fit:.2f})",
                 )
-            if o.settled_answers and filter_settled and _same_mode(out.best.pose, final_pose, o):
+            if (
+                o.settled_answers
+                and filter_settled
+                and same_mode(out.best.pose, final_pose, o.separation_m, sep_rad)
+            ):
                 # Two sources agree: the filter settled on this very place over its last
                 # updates, and the candidates' evidence names it against every rival.
                 return Outcome(
