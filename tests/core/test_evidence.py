@@ -264,3 +264,72 @@ def test_mean_beam_evidence_averages_the_scans_and_keeps_the_first_ones_see_thro
     assert two.through[0] > 0.5 and both.through[0] == one.through[0] < 0.05
     none = mean_beam_evidence(grid, (0, 0, 0), [])
     assert none.ll.shape == (0,) and none.through.shape == (0,)
+
+
+def _near_and_far_db() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Two twin rooms that look exactly alike. The mapping run took room A's pictures 0.1 m
+    from its centre, room B's 1.0 m from it; a picture's likeness to what a camera at the
+    centre sees falls off with the distance it was taken at (1 - 0.4 d). ``(query_rel,
+    similarity, db_poses, centres)`` for a 12-image spin at either centre."""
+    poses, sims = [], []
+    for cx, off in ((2.0, 0.1), (12.0, 1.0)):
+        for k in range(12):
+            yaw = wrap_angle(k * math.pi / 6)
+            poses.append((cx + off * math.cos(yaw + math.pi), 1.0 + off * math.sin(yaw + math.pi), yaw))
+            sims.append(1.0 - 0.4 * off)
+    db = np.array(poses)
+    rel = np.array([(0.0, 0.0, j * math.pi / 6) for j in range(12)])
+    # query j looks like heading j's pictures of either room, by their distance
+    sim = np.zeros((12, 24))
+    for j in range(12):
+        sim[j, j] = sims[j]
+        sim[j, 12 + j] = sims[12 + j]
+    return rel, sim, db, np.array([[2.0, 1.0, 0.0], [12.0, 1.0, 0.0]])
+
+
+def test_view_profiles_sort_the_predicted_views_by_the_distance_they_were_taken_at():
+    from vprtool.core.evidence import PROFILE_STEP, view_profiles
+
+    rel, sim, db, cands = _near_and_far_db()
+    prof = view_profiles(cands, rel, sim, db, 1.5, math.radians(20))
+    assert prof.near.shape == (2, 12) and prof.far.shape == (2, 12, 16)
+    np.testing.assert_allclose(prof.near[0], 0.1, atol=1e-9)
+    np.testing.assert_allclose(prof.near[1], 1.0, atol=1e-9)
+    # column 0 is view_scores; room A has nothing taken 0.2 m or farther, room B until 1.0 m
+    np.testing.assert_allclose(prof.far[:, :, 0], view_scores(cands, rel, sim, db, 1.5, math.radians(20)))
+    np.testing.assert_allclose(prof.far[0, :, 1], 0.96)
+    assert np.isnan(prof.far[0, :, 2:]).all()
+    b_cols = int(round(1.0 / PROFILE_STEP))
+    np.testing.assert_allclose(prof.far[1, :, : b_cols + 1], 0.6)
+    assert np.isnan(prof.far[1, :, b_cols + 1 :]).all()
+    # nothing in view: NaN everywhere
+    none = view_profiles(np.array([[40.0, 40.0, 0.0]]), rel, sim, db, 1.5, math.radians(20))
+    assert np.isnan(none.near).all() and np.isnan(none.far).all()
+    with pytest.raises(ValueError, match="similarity must be"):
+        view_profiles(cands, rel, sim[:, :3], db)
+
+
+def test_matched_views_compare_twins_on_views_taken_at_like_distances():
+    from vprtool.core.evidence import matched_views, paired_lead, view_profiles
+
+    rel, sim, db, cands = _near_and_far_db()
+    # The robot stands in room B. Every view agrees with B's prediction as well as its
+    # distance allows, yet room A, photographed closer, scores higher on the raw views:
+    v = view_scores(cands, rel, sim, db, 1.5, math.radians(20))
+    a, b, _ = paired_lead(v[0], v[1])
+    assert a - b > 0.3
+    # Matched: A's pictures are all nearer than B's nearest minus the slack, so no view of A
+    # is comparable; the two rooms cannot be told apart by these pictures (no shared view).
+    prof = view_profiles(cands, rel, sim, db, 1.5, math.radians(20))
+    va, vb = matched_views(prof.near[0], prof.far[0], prof.near[1], prof.far[1], slack=0.2)
+    assert np.isnan(va).all() and np.isfinite(vb).all()
+    assert paired_lead(va, vb) == (0.0, 0.0, 0.0)
+    # With a slack wider than the gap in distance, A's near views count again.
+    va, vb = matched_views(prof.near[0], prof.far[0], prof.near[1], prof.far[1], slack=1.0)
+    np.testing.assert_allclose(va, 0.96)
+    np.testing.assert_allclose(vb, 0.6)
+    # The same place against itself: matched = raw.
+    va, vb = matched_views(prof.near[1], prof.far[1], prof.near[1], prof.far[1], slack=0.2)
+    np.testing.assert_allclose(va, v[1]) and np.testing.assert_allclose(vb, v[1])
+    with pytest.raises(ValueError, match="different shapes"):
+        matched_views(prof.near[0], prof.far[0], prof.near[1][:3], prof.far[1][:3], 0.2)

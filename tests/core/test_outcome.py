@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import pytest
 
@@ -295,3 +296,72 @@ def test_a_scan_the_map_explains_poorly_widens_the_tie() -> None:
     assert tie_margin(0.04, 0.3, -0.2, 0.1) == 0.04
     assert tie_margin(0.04, None, -0.2, 0.1) == 0.04  # unknown beams: as before
     assert tie_margin(0.04, -1.4, -0.2, 0.0) == 0.04  # never narrower than margin
+
+
+def _profiled(x: float, views: list[list[tuple[float, float]]], yaw: float = 0.0) -> Candidate:
+    """A tied place with, per spin image, its predicted database views as (distance m,
+    score): the view profile of evidence.view_profiles, built by hand."""
+    near = tuple(min(d for d, _ in v) if v else NAN for v in views)
+    far = tuple(
+        tuple(max((sc for d, sc in v if d >= b * 0.1 - 1e-9), default=NAN) for b in range(16)) for v in views
+    )
+    raw = tuple(far_q[0] for far_q in far)
+    app = sum(r for r in raw if math.isfinite(r)) / len(raw)
+    return Candidate(x, 1, yaw, 0.5, app, 0.99, "scan", 1.0, None, raw, None, near, far)
+
+
+def test_vpr_twins_photographed_nearer_do_not_win_for_it():
+    """Exact twin rooms (held-out procedural 922): the mapping run took most of the wrong
+    room's pictures 0.1 m from where it predicts the robot and the true room's 1 m away, so
+    the wrong room's views look more alike (0.95 against 0.6) for that alone. On the views
+    taken at like distances (here both rooms have some at 1 m) they are the same room:
+    ambiguous, never the nearer-photographed twin."""
+    twin = _profiled(1, [[(0.1, 0.95), (1.0, 0.6)]] * 5 + [[(0.1, 0.95)]] * 3)
+    true = _profiled(12, [[(1.0, 0.6)]] * 8)
+    raw = [replace(c, view_near=None, view_far=None) for c in (twin, true)]
+    out = decide(raw, **KW, coverage_min=0.5)
+    assert out.status == "converged" and out.best is not None and out.best.x == 1  # the old, wrong answer
+    out = decide([twin, true], **KW, coverage_min=0.5)
+    assert out.status == "ambiguous", out.reason
+    assert "do not tell them apart (0.60 against 0.60 on the views both have at like distances" in out.reason
+    # A slack as wide as the gap in distance compares the near views again: the old answer.
+    out = decide([twin, true], **KW, coverage_min=0.5, view_match_slack=1.0)
+    assert out.status == "converged" and out.best is not None and out.best.x == 1
+    # Rooms that look different, photographed at like distances, are still told apart.
+    other = _profiled(12, [[(0.2, 0.3)]] * 8)
+    out = decide([_profiled(1, [[(0.1, 0.9)]] * 8), other], **KW, coverage_min=0.5)
+    assert out.status == "converged" and out.best is not None and out.best.x == 1
+    assert "at least 0.90 against at most 0.30 on the views both places have at like distances" in out.reason
+    # Too few views at like distances (under coverage_min of the spin): the pair is compared
+    # on all its views, as without profiles, and the reason does not claim like distances.
+    far_rival = _profiled(12, [[(1.2, 0.3)]] * 8)
+    out = decide([_profiled(1, [[(0.1, 0.9)]] * 8), far_rival], **KW, coverage_min=0.5)
+    assert out.status == "converged" and out.best is not None and out.best.x == 1
+    assert "against at most 0.30 on the views both places have)" in out.reason
+    # The profile stays out of result.json and out of equality.
+    assert "view_near" not in twin.to_dict() and "view_far" not in twin.to_dict()
+    assert twin == replace(twin, view_near=None, view_far=None)
+
+
+def test_beam_veto_withholds_an_answer_whose_beams_a_rival_explains_better():
+    """procedural 923 pos. 6 (people round the robot), --mode scan: the submap fits a wrong
+    room best (0.712 against 0.655) while 40 % of its beams pass through that room's walls;
+    the true room explains the beams far better (-0.43 per beam against -2.47)."""
+    from vprtool.core.outcome import beam_veto
+
+    wrong = Candidate(13.4, 3.5, 2.37, 0.5, None, 0.712, "scan", None, 0.40, None, -2.47)
+    true = Candidate(15.1, 8.0, -2.38, 0.5, None, 0.655, "scan", None, 0.08, None, -0.43)
+    out = decide([wrong, true], min_fit=0.45, margin=0.03)
+    assert out.status == "converged" and out.best is not None and out.best.x == 13.4
+    vetoed = beam_veto(out, lead=0.2, fit_trade=4.0)
+    assert vetoed.status == "ambiguous" and vetoed.candidates == out.candidates
+    assert "contradicted by its beams" in vetoed.reason and "-0.43 per beam against -2.47" in vetoed.reason
+    # A rival whose beams are better by less than lead + trade x its fit deficit: kept.
+    close = Candidate(15.1, 8.0, -2.38, 0.5, None, 0.655, "scan", None, 0.08, None, -2.1)
+    assert beam_veto(decide([wrong, close], min_fit=0.45, margin=0.03), 0.2, 4.0).status == "converged"
+    # Off (lead 0), unknown log-likelihoods, or not converged: unchanged.
+    assert beam_veto(out, 0.0, 4.0) is out
+    plain = decide([replace(wrong, scan_ll=None), true], min_fit=0.45, margin=0.03)
+    assert beam_veto(plain, 0.2, 4.0) is plain
+    tie = decide([wrong, replace(true, scan_score=0.70)], min_fit=0.45, margin=0.03)
+    assert tie.status == "ambiguous" and beam_veto(tie, 0.2, 4.0) is tie

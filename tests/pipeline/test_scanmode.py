@@ -115,3 +115,23 @@ def test_given_window_and_errors(tmp_path: Path) -> None:
         )
     with pytest.raises(RunError, match="--start 100 s is past the end"):
         scan_relocalize(tmp_path / "bag", tmp_path / "map.yaml", cfg, 100.0, 101.0)
+
+
+def test_candidates_carry_the_beam_evidence_and_the_veto_can_be_turned_off(tmp_path: Path) -> None:
+    """Every scan-mode candidate is scored by the ray-cast beam model on the reference scan:
+    at the true pose no beam passes through a wall; turned off, the fields stay unknown."""
+    grid = room(8.0, 6.0, features=True)
+    save_map(grid, tmp_path / "map.yaml")
+    at = np.array([3.37, 4.21, 0.5])
+    spin_bag(tmp_path / "bag", grid, at)
+    out, det = scan_relocalize(tmp_path / "bag", tmp_path / "map.yaml", load_config("default"))
+    assert out.status == "converged" and out.best is not None
+    assert all(c.scan_ll is not None and c.see_through is not None for c in out.candidates)
+    assert out.best.see_through == 0.0
+    assert out.best.scan_ll == max(float(c.scan_ll or 0.0) for c in out.candidates)
+    assert "beams_s" in det["timings"] and out.reason.startswith("best scan fit")
+    off, det_off = scan_relocalize(
+        tmp_path / "bag", tmp_path / "map.yaml", load_config("default", ["scanmatch.beam_veto=false"])
+    )
+    assert off.status == "converged" and all(c.scan_ll is None for c in off.candidates)
+    assert "beams_s" not in det_off["timings"]

@@ -110,6 +110,43 @@ def view_scores(
     says nothing about the place. ``visible`` (k, n), when given (:func:`in_sight`), leaves
     out database images not in sight of the candidate.
     """
+    return view_profiles(candidates, query_rel, similarity, db_poses, radius, yaw_tol, visible, bins=1).far[
+        :, :, 0
+    ]
+
+
+#: Distance step (m) of :func:`view_profiles`: column b holds the views taken at least
+#: ``b * PROFILE_STEP`` m from the predicted pose.
+PROFILE_STEP = 0.1
+
+
+class ViewProfile(NamedTuple):
+    """Per candidate and spin image, the predicted database views by distance
+    (:func:`view_profiles`): ``near`` (k, q), how far from the predicted pose the nearest
+    was taken (m; NaN: none); ``far`` (k, q, B), the best similarity among those taken at
+    least ``b * PROFILE_STEP`` m away (non-increasing in b; NaN: none that far)."""
+
+    near: NDArray[np.float64]
+    far: NDArray[np.float64]
+
+
+def view_profiles(
+    candidates: ArrayLike,
+    query_rel: ArrayLike,
+    similarity: ArrayLike,
+    db_poses: ArrayLike,
+    radius: float = 1.5,
+    yaw_tol: float = math.radians(30.0),
+    visible: ArrayLike | None = None,
+    bins: int | None = None,
+) -> ViewProfile:
+    """:func:`view_scores` by the distance the views were taken at. A picture taken 0.1 m
+    from a place resembles what a camera there sees more than one taken 1 m away, so two
+    places are compared fairly only on views taken at like distances from each
+    (:func:`matched_views`): a twin room the mapping run crossed near the predicted spot
+    must not outscore the true room it passed a metre from. ``bins`` distance columns
+    (default: up to ``radius``, every :data:`PROFILE_STEP` m); arguments otherwise as in
+    :func:`view_scores`, whose scores are column 0."""
     cand = np.asarray(candidates, dtype=np.float64).reshape(-1, 3)
     rel = np.asarray(query_rel, dtype=np.float64).reshape(-1, 3)
     sim = np.asarray(similarity, dtype=np.float64)
@@ -118,15 +155,58 @@ def view_scores(
         raise ValueError(
             f"similarity must be (queries, database) = {(rel.shape[0], db.shape[0])}, got {sim.shape}"
         )
-    out = np.full((cand.shape[0], rel.shape[0]), np.nan)
+    nb = int(bins) if bins is not None else int(math.floor(radius / PROFILE_STEP + 1e-9)) + 1
+    nb = max(nb, 1)
+    near = np.full((cand.shape[0], rel.shape[0]), np.nan)
+    far = np.full((cand.shape[0], rel.shape[0], nb), np.nan)
     if rel.shape[0] == 0 or db.shape[0] == 0:
-        return out
+        return ViewProfile(near, far)
     vis = _visibility(visible, cand.shape[0], db.shape[0])
     for i, c in enumerate(cand):
-        ok = _predicted_views(se2_compose(c, rel), db, radius, yaw_tol, None if vis is None else vis[i])
+        pred = se2_compose(c, rel)
+        ok = _predicted_views(pred, db, radius, yaw_tol, None if vis is None else vis[i])
         seen = ok.any(axis=1)
-        out[i, seen] = np.max(np.where(ok, sim, 0.0), axis=1)[seen]
-    return out
+        if not seen.any():
+            continue
+        qi, vi = np.nonzero(ok)  # the few predicted views of each image
+        d = np.hypot(db[vi, 0] - pred[qi, 0], db[vi, 1] - pred[qi, 1])
+        lo = np.full(rel.shape[0], np.inf)
+        np.minimum.at(lo, qi, d)
+        near[i, seen] = lo[seen]
+        # best per distance bin, then the best of every bin at or beyond each one
+        by_bin = np.full((rel.shape[0], nb), -np.inf)
+        np.maximum.at(
+            by_bin, (qi, np.minimum(np.floor(d / PROFILE_STEP + 1e-9), nb - 1).astype(np.int64)), sim[qi, vi]
+        )
+        best = np.maximum.accumulate(by_bin[:, ::-1], axis=1)[:, ::-1]
+        far[i] = np.where(np.isfinite(best), best, np.nan)
+    return ViewProfile(near, far)
+
+
+def matched_views(
+    near_a: ArrayLike, far_a: ArrayLike, near_b: ArrayLike, far_b: ArrayLike, slack: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Two places' per-image view scores on views taken at like distances: for each spin
+    image, only the views of either place taken at least (the farther of the two nearest
+    views) − ``slack`` m from its predicted pose count (the :data:`PROFILE_STEP` column at
+    or just beyond that distance). ``near_*`` (q,), ``far_*`` (q, B): one candidate's rows of
+    :func:`view_profiles`. NaN where either place has no view that far; compare the two
+    with :func:`paired_lead`."""
+    na, nb_ = np.asarray(near_a, dtype=np.float64).ravel(), np.asarray(near_b, dtype=np.float64).ravel()
+    fa, fb = np.asarray(far_a, dtype=np.float64), np.asarray(far_b, dtype=np.float64)
+    if fa.ndim != 2 or fa.shape != fb.shape or na.shape != nb_.shape or fa.shape[0] != na.size:
+        raise ValueError(
+            f"view profiles of different shapes: {fa.shape}/{na.shape} and {fb.shape}/{nb_.shape}"
+        )
+    va, vb = np.full(na.size, np.nan), np.full(na.size, np.nan)
+    both = np.isfinite(na) & np.isfinite(nb_)
+    if not both.any() or fa.shape[1] == 0:
+        return va, vb
+    floor = np.maximum(na[both], nb_[both]) - max(float(slack), 0.0)
+    col = np.clip(np.ceil(floor / PROFILE_STEP - 1e-9), 0, fa.shape[1] - 1).astype(np.int64)
+    rows = np.nonzero(both)[0]
+    va[rows], vb[rows] = fa[rows, col], fb[rows, col]
+    return va, vb
 
 
 def _visibility(visible: ArrayLike | None, k: int, n: int) -> NDArray[np.bool_] | None:

@@ -33,13 +33,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from vprtool.core.evidence import paired_lead
+from vprtool.core.evidence import matched_views, paired_lead
 
 Status = Literal["converged", "ambiguous", "failed"]
 
@@ -48,6 +48,7 @@ __all__ = [
     "Outcome",
     "Status",
     "beam_keeps",
+    "beam_veto",
     "decide",
     "merge_modes",
     "normalise_weights",
@@ -75,6 +76,11 @@ class Candidate:
     ``scan_ll``: the scan's mean log-likelihood per beam under a ray-cast beam model
     (:func:`vprtool.core.evidence.beam_evidence`, over the same scans for every candidate
     of one outcome; None: not known). Places the likelihood-field fit ties can differ here.
+    ``view_near`` / ``view_far``: the same per-image agreement by the distance its database
+    views were taken at (:func:`vprtool.core.evidence.view_profiles`: the nearest view's
+    distance, and the best score among views at least 0, 0.1, 0.2 ... m away); with them,
+    two tied places are compared on views taken at like distances (None: not known; not
+    written to result.json).
     """
 
     x: float
@@ -88,6 +94,8 @@ class Candidate:
     see_through: float | None = None
     view_scores: tuple[float, ...] | None = None
     scan_ll: float | None = None
+    view_near: tuple[float, ...] | None = field(default=None, repr=False, compare=False)
+    view_far: tuple[tuple[float, ...], ...] | None = field(default=None, repr=False, compare=False)
 
     @property
     def pose(self) -> NDArray[np.float64]:
@@ -188,6 +196,7 @@ def decide(
     beam_trade: float = 0.0,
     weak_beams: float = -math.inf,
     weak_margin: float = 0.0,
+    view_match_slack: float = 0.2,
 ) -> Outcome:
     """Turn candidates into ``converged`` / ``ambiguous`` / ``failed`` (see the module docstring).
 
@@ -216,7 +225,10 @@ def decide(
     ``beam_trade`` × d larger. When the best place explains its beams poorly (``scan_ll``
     below ``weak_beams``: people or moved furniture the map lacks fill the scan), fit
     differences are less sure and the tie widens to ``weak_margin`` (:func:`tie_margin`).
-    Separations in metres and radians. The returned candidates are the distinct modes, best
+    When two tied modes both carry ``view_near``/``view_far``, their pairwise comparison
+    counts, per spin image, only views taken at least (the farther of the two nearest) −
+    ``view_match_slack`` m from each (:func:`vprtool.core.evidence.matched_views`): a place
+    the mapping run passed closer to looks more alike for that alone. Separations in metres and radians. The returned candidates are the distinct modes, best
     first, weights summing to 1; ``best`` is the first of them (also for ambiguous/failed:
     for plots, never an answer).
     """
@@ -267,7 +279,15 @@ def decide(
         if scored and all(m.view_scores is not None for m in tied):
             assert appearance_min is not None
             return _by_paired_views(
-                tied, modes, margin, appearance_min, appearance_lead, coverage_min, fit_trade, beam_trade
+                tied,
+                modes,
+                margin,
+                appearance_min,
+                appearance_lead,
+                coverage_min,
+                fit_trade,
+                beam_trade,
+                view_match_slack,
             )
         if scored:
             by_look = sorted(tied, key=lambda m: -(m.appearance_score or 0.0))
@@ -334,6 +354,39 @@ def beam_keeps(
     ]
 
 
+def beam_veto(out: Outcome, lead: float, fit_trade: float = 0.0) -> Outcome:
+    """A converged answer withheld when the ray-cast beam model prefers a rival: one whose
+    ``scan_ll`` beats the answer's by more than ``lead`` plus ``fit_trade`` times the
+    likelihood-field fit by which the answer fits better. The likelihood field looks only at
+    beam end points, and a crowd around the robot can make a wrong place's walls catch them;
+    the beams that pass through that place's walls (low log-likelihood, high ``see_through``)
+    say so. The outcome is then ``ambiguous`` with the same candidates; otherwise (not
+    converged, ``lead`` <= 0, or log-likelihoods unknown) it is returned as it is."""
+    best = out.best
+    if not out.converged or best is None or lead <= 0.0 or best.scan_ll is None:
+        return out
+    rivals = [c for c in out.candidates if c is not best and c.scan_ll is not None]
+    over = [
+        r
+        for r in rivals
+        if float(r.scan_ll or 0.0) - best.scan_ll
+        > lead + fit_trade * max(0.0, best.scan_score - r.scan_score)
+    ]
+    if not over:
+        return out
+    r = max(over, key=lambda c: float(c.scan_ll or 0.0))
+    gap = math.hypot(r.x - best.x, r.y - best.y)
+    return Outcome(
+        "ambiguous",
+        best,
+        out.candidates,
+        f"the best fit ({best.scan_score:.3f}) is contradicted by its beams: ray-cast along every beam, a place "
+        f"{gap:.2f} m and {math.degrees(_yaw_gap(r.yaw, best.yaw)):.0f} deg away explains the scan better "
+        f"({float(r.scan_ll or 0.0):.2f} per beam against {best.scan_ll:.2f}, fit {r.scan_score:.3f}; "
+        f"lead allowed {lead:.2f} + {fit_trade:g} x the fit lead)",
+    )
+
+
 def _by_beams(
     tied: list[Candidate], modes: tuple[Candidate, ...], scan_lead: float, fit_trade: float, beam_min: float
 ) -> tuple[list[Candidate], Outcome | None]:
@@ -394,6 +447,7 @@ def _by_paired_views(
     coverage_min: float,
     fit_trade: float,
     beam_trade: float,
+    view_match_slack: float = 0.2,
 ) -> Outcome:
     """Places tied on geometry, told apart by their per-image view scores: the answer is the
     one that, against *every* other tied place and on the spin images both have database
@@ -403,33 +457,37 @@ def _by_paired_views(
     place the scan prefers is overruled only by clearer images. Comparing on shared views
     only means a place the mapping tour saw from fewer headings is neither ruled out nor
     favoured for it; a pair with too few shared views cannot be told apart, so it stays
-    ambiguous."""
+    ambiguous. Where both carry view profiles, the views are taken at like distances
+    (:func:`_pair_lead`)."""
     by_look = sorted(tied, key=lambda m: -(m.appearance_score or 0.0))
-    first_failure: tuple[Candidate, float, float, float] | None = None
+    first_failure: tuple[Candidate, float, float, float, bool] | None = None
+    profiled = all(m.view_near is not None and m.view_far is not None for m in tied)
     for w in by_look:
-        rivals = [(r, *paired_lead(w.view_scores or (), r.view_scores or ())) for r in tied if r is not w]
+        rivals = [
+            (r, *_pair_lead(w, r, profiled, view_match_slack, coverage_min)) for r in tied if r is not w
+        ]
         failing = [
-            (r, sw, sr, share)
-            for r, sw, sr, share in rivals
-            if share < coverage_min
-            or sw < appearance_min
-            or sw - sr < appearance_lead + _scan_edge(w, r, fit_trade, beam_trade)
+            f
+            for f in rivals
+            if f[3] < coverage_min
+            or f[1] < appearance_min
+            or f[1] - f[2] < appearance_lead + _scan_edge(w, f[0], fit_trade, beam_trade)
         ]
         if not failing:
-            best_rival = max(sr for _, _, sr, _ in rivals)
+            best_rival = max(f[2] for f in rivals)
             return Outcome(
                 "converged",
                 w,
                 (w, *[m for m in modes if m is not w]),
                 f"{len(tied)} places fit alike (scan {w.scan_score:.3f}); the spin's images pick this one "
-                f"(at least {min(sw for _, sw, _, _ in rivals):.2f} against at most {best_rival:.2f} "
-                "on the views both places have)",
+                f"(at least {min(f[1] for f in rivals):.2f} against at most {best_rival:.2f} "
+                f"on the views both places have{_like(all(f[4] for f in rivals))})",
             )
         if first_failure is None:
             first_failure = min(failing, key=lambda f: (f[3] >= coverage_min, f[1] - f[2]))
     assert first_failure is not None
     w = by_look[0]
-    r, sw, sr, share = first_failure
+    r, sw, sr, share, like = first_failure
     if share < coverage_min:
         why = (
             f"the database has views of both the best-looking place and a rival for only {100 * share:.0f} % "
@@ -437,5 +495,26 @@ def _by_paired_views(
             "lets the images decide)"
         )
     else:
-        why = f"the images do not tell them apart ({sw:.2f} against {sr:.2f} on the views both have)"
+        why = f"the images do not tell them apart ({sw:.2f} against {sr:.2f} on the views both have{_like(like)})"
     return _ambiguous_by_look(tied, (w, *[m for m in modes if m is not w]), w, r, margin, why)
+
+
+def _like(matched: bool) -> str:
+    return " at like distances" if matched else ""
+
+
+def _pair_lead(
+    w: Candidate, r: Candidate, profiled: bool, slack: float, coverage_min: float
+) -> tuple[float, float, float, bool]:
+    """``(mean w, mean r, shared share, at like distances)``: :func:`paired_lead` of the two
+    places on views taken at like distances when both carry view profiles and those views
+    cover at least ``coverage_min`` of the spin (:func:`vprtool.core.evidence.matched_views`);
+    else on all their views (fewer such views: the distance cannot be allowed for, and the
+    comparison is the one without profiles)."""
+    if profiled:
+        assert w.view_near is not None and w.view_far is not None
+        assert r.view_near is not None and r.view_far is not None
+        sw, sr, share = paired_lead(*matched_views(w.view_near, w.view_far, r.view_near, r.view_far, slack))
+        if share >= coverage_min and share > 0.0:
+            return sw, sr, share, True
+    return (*paired_lead(w.view_scores or (), r.view_scores or ()), False)

@@ -25,7 +25,7 @@ from vprtool.core.evidence import (
     query_similarity,
     spin_evidence,
     verified_views,
-    view_scores,
+    view_profiles,
 )
 from vprtool.core.geometry import angle_diff, se2_between, se2_compose
 from vprtool.core.globalmatch import MatchPyramid, match
@@ -245,6 +245,8 @@ def judge(
     appearance: list[float | None] = [None] * len(poses)
     coverage: list[float | None] = [None] * len(poses)
     per_view: list[tuple[float, ...] | None] = [None] * len(poses)
+    near_d: list[tuple[float, ...] | None] = [None] * len(poses)
+    far_d: list[tuple[tuple[float, ...], ...] | None] = [None] * len(poses)
     if spin is not None and len(spin["query_t_ns"]):
         back = se2_between(*odom.at(np.array([t_final, t_ref], dtype=np.int64)))
         at_ref = se2_compose(refined, back)
@@ -252,9 +254,10 @@ def judge(
         rel = se2_between(o_ref, odom.at(np.asarray(spin["query_t_ns"], dtype=np.int64)))
         sim = query_similarity(spin["query_desc"], spin["db_desc"], spin["metric"])
         vis = in_sight(pf.sensor.grid, at_ref, spin["db_poses"], o.view_radius) if o.view_sight else None
-        views = view_scores(
+        profile = view_profiles(
             at_ref, rel, sim, spin["db_poses"], o.view_radius, math.radians(o.view_yaw_deg), vis
         )
+        views = profile.far[:, :, 0].copy()
         scores, cover = spin_evidence(views)
         coverage = [float(v) for v in cover]
         verifier = spin.get("verifier")
@@ -286,13 +289,28 @@ def judge(
                 scores[k] = (1.0 - share) * scores[k] + share * whole[row]
                 ok = np.isfinite(checked[row])
                 views[k, ok] = (1.0 - share) * views[k, ok] + share * checked[row, ok]
+                profile.far[k, ok] = (1.0 - share) * profile.far[k, ok] + share * checked[row, ok, None]
         appearance = [float(v) for v in scores]
         per_view = [tuple(float(v) for v in row) for row in views]
+        if o.view_match:
+            near_d = [tuple(float(v) for v in row) for row in profile.near]
+            far_d = [tuple(tuple(float(v) for v in col) for col in row) for row in profile.far]
     mass = _mass_near(pf, refined, o.separation_m, sep_rad) + 1e-9
     cands = [
-        Candidate(float(p[0]), float(p[1]), float(p[2]), float(m), a, float(f), s, c, st, v, ll)
-        for p, m, a, f, s, c, st, v, ll in zip(
-            refined, mass, appearance, fits, sources, coverage, through, per_view, beam_ll, strict=True
+        Candidate(float(p[0]), float(p[1]), float(p[2]), float(m), a, float(f), s, c, st, v, ll, vn, vf)
+        for p, m, a, f, s, c, st, v, ll, vn, vf in zip(
+            refined,
+            mass,
+            appearance,
+            fits,
+            sources,
+            coverage,
+            through,
+            per_view,
+            beam_ll,
+            near_d,
+            far_d,
+            strict=True,
         )
     ]
     out = decide(

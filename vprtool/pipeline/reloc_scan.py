@@ -108,7 +108,7 @@ def scan_mode_bag(
         time_to_converge_s=t_ref - window["start_s"] if out.converged else None,
         trigger_t_s=window["start_s"],
         converged_t_s=t_ref if out.converged else None,
-        reason=out.reason if not out.converged else "",
+        reason=out.reason,
         candidates=list(out.candidates),
         timings=timings,
         extra={"window": dict(window), "scans_used": len(det["used"]), "travel_m": det["travel_m"]},

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import replace
 from functools import partial
 from pathlib import Path
 from typing import Any, TypedDict
@@ -27,10 +28,11 @@ from typing import Any, TypedDict
 import numpy as np
 
 from vprtool.config import Config, ScanMatchConfig, section_kwargs
+from vprtool.core.evidence import beam_evidence
 from vprtool.core.geometry import se2_between
 from vprtool.core.globalmatch import MatchPyramid, SearchStats, build_pyramid, match, track_candidates
 from vprtool.core.grid import OccupancyGrid
-from vprtool.core.outcome import Candidate, Outcome, decide
+from vprtool.core.outcome import Candidate, Outcome, beam_veto, decide
 from vprtool.core.scan import deskew
 from vprtool.core.sensor import LikelihoodField
 from vprtool.core.spin import find_spins
@@ -209,6 +211,42 @@ def _track(
     return new, info
 
 
+def _beam_checked(
+    out: Outcome,
+    ranges: np.ndarray,
+    angles: np.ndarray,
+    rmin: float,
+    laser: np.ndarray,
+    grid: OccupancyGrid,
+    cfg: Config,
+) -> Outcome:
+    """The candidates with the reference scan's ray-cast beam evidence (``see_through``,
+    ``scan_ll``: :func:`vprtool.core.evidence.beam_evidence`), and the answer withheld when the
+    beams prefer a rival (:func:`vprtool.core.outcome.beam_veto`, with the judge's
+    ``outcome.scan_lead`` and ``outcome.fit_trade``): the submap's fit looks only at where
+    beams end, and in a crowd a wrong place's walls can catch them."""
+    o = cfg.outcome
+    poses = np.array([[c.x, c.y, c.yaw] for c in out.candidates], dtype=np.float64)
+    ev = beam_evidence(
+        grid,
+        poses,
+        laser,
+        ranges,
+        angles,
+        rmin,
+        cfg.scanmatch.max_range,
+        o.see_through_tol,
+        o.beam_sigma,
+        max_dist=cfg.filter.likelihood_max_dist,
+    )
+    cands = tuple(
+        replace(c, see_through=float(t), scan_ll=float(v))
+        for c, t, v in zip(out.candidates, ev.through, ev.ll, strict=True)
+    )
+    best = next((cands[i] for i, c in enumerate(out.candidates) if c is out.best), None)
+    return beam_veto(Outcome(out.status, best, cands, out.reason), o.scan_lead, o.fit_trade)
+
+
 def past_end(lo_ns: int | None, start_s: float | None, last_ns: int, bag_start_ns: int, bag: Path) -> None:
     """RunError when the query window starts after the bag's last odometry message (``lo_ns``,
     ``last_ns``, ``bag_start_ns``: bag time in ns; ``start_s``: the user's --start, s)."""
@@ -350,6 +388,10 @@ def scan_relocalize_in(
         out, details["track"] = _track(out, sub.ref, track, ranges, angles, od, grid, laser, rmin, cfg)
         timings["track_s"] = time.perf_counter() - tic
         details["track"]["scans_t_s"] = [(stamps[i] - bag_start) * 1e-9 for i in track]
+    if s.beam_veto and out.candidates:
+        tic = time.perf_counter()
+        out = _beam_checked(out, ranges[sub.ref], angles[sub.ref], rmin, laser, grid, cfg)
+        timings["beams_s"] = time.perf_counter() - tic
     timings["total_s"] = time.perf_counter() - t_all
     details["window"] = {
         "start_s": (lo - bag_start) * 1e-9,
