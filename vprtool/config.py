@@ -235,12 +235,10 @@ class OutcomeConfig:
     view_radius: float = num(1.5, 0.0, open_lo=True)  # m: database images a predicted view may come from
     view_yaw_deg: float = num(30.0, 0.0, 180.0, open_lo=True)  # and how far their heading may differ
     view_sight: bool = True  # ... and only images in sight of the place on the map (not behind a wall)
-    view_match: bool = (
-        True  # two tied places compared on database views taken at like distances from each ...
-    )
+    view_match: bool = True  # tied places also compared on views taken at like distances ...
     view_match_slack: float = num(
         0.2, 0.0
-    )  # m: ... at least the farther one's nearest view distance minus this
+    )  # m: ... at least the farther one's nearest view distance minus this; the images must agree on both
     global_candidates: bool = True  # also weigh the global scan matcher's look-alikes (section scanmatch)
     map_twins: bool = True  # and the places where the map looks like it does at the best-fitting one:
     twin_window: float = num(

@@ -331,11 +331,33 @@ def test_vpr_twins_photographed_nearer_do_not_win_for_it():
     other = _profiled(12, [[(0.2, 0.3)]] * 8)
     out = decide([_profiled(1, [[(0.1, 0.9)]] * 8), other], **KW, coverage_min=0.5)
     assert out.status == "converged" and out.best is not None and out.best.x == 1
-    assert "at least 0.90 against at most 0.30 on the views both places have at like distances" in out.reason
-    # Too few views at like distances (under coverage_min of the spin): the pair is compared
-    # on all its views, as without profiles, and the reason does not claim like distances.
+    assert (
+        "at least 0.90 against at most 0.30 on the views both places have, and on those taken at like"
+        in out.reason
+    )
+    # The other way round (held-out procedural 901): the true room's views are nearer and it
+    # wins on all of them, the twin wins on those at like distances; the two comparisons
+    # disagree, so neither is named.
+    near_true = _profiled(1, [[(0.7, 0.9), (0.9, 0.4)]] * 8)
+    far_twin = _profiled(12, [[(1.0, 0.7)]] * 8)
+    out = decide([near_true, far_twin], **KW, coverage_min=0.5)
+    assert (
+        out.status == "ambiguous"
+        and "(0.40 against 0.70 on the views both have at like distances" in out.reason
+    )
+    out = decide([far_twin, near_true], **KW, coverage_min=0.5)
+    assert out.status == "ambiguous"
+    # Too few views at like distances (under coverage_min of the spin; held-out procedural
+    # 926): if the better-looking place's views were taken nearer, its lead may be nothing
+    # but that, so no answer, and the reason says why ...
     far_rival = _profiled(12, [[(1.2, 0.3)]] * 8)
     out = decide([_profiled(1, [[(0.1, 0.9)]] * 8), far_rival], **KW, coverage_min=0.5)
+    assert out.status == "ambiguous" and "views were taken nearer to it than a rival's" in out.reason
+    assert "cover only 0 % of the spin (need 50 %)" in out.reason
+    # ... if they were taken farther, its lead is no artefact of that: compared on all views.
+    out = decide(
+        [_profiled(1, [[(1.2, 0.9)]] * 8), _profiled(12, [[(0.1, 0.3)]] * 8)], **KW, coverage_min=0.5
+    )
     assert out.status == "converged" and out.best is not None and out.best.x == 1
     assert "against at most 0.30 on the views both places have)" in out.reason
     # The profile stays out of result.json and out of equality.

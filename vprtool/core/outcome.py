@@ -464,7 +464,10 @@ def _by_paired_views(
     profiled = all(m.view_near is not None and m.view_far is not None for m in tied)
     for w in by_look:
         rivals = [
-            (r, *_pair_lead(w, r, profiled, view_match_slack, coverage_min)) for r in tied if r is not w
+            (r, *lead)
+            for r in tied
+            if r is not w
+            for lead in _pair_leads(w, r, profiled, view_match_slack, coverage_min)
         ]
         failing = [
             f
@@ -474,21 +477,28 @@ def _by_paired_views(
             or f[1] - f[2] < appearance_lead + _scan_edge(w, f[0], fit_trade, beam_trade)
         ]
         if not failing:
-            best_rival = max(f[2] for f in rivals)
+            plain = [f for f in rivals if not f[4]]
+            also = ", and on those taken at like distances" if len(plain) < len(rivals) else ""
             return Outcome(
                 "converged",
                 w,
                 (w, *[m for m in modes if m is not w]),
                 f"{len(tied)} places fit alike (scan {w.scan_score:.3f}); the spin's images pick this one "
-                f"(at least {min(f[1] for f in rivals):.2f} against at most {best_rival:.2f} "
-                f"on the views both places have{_like(all(f[4] for f in rivals))})",
+                f"(at least {min(f[1] for f in plain):.2f} against at most {max(f[2] for f in plain):.2f} "
+                f"on the views both places have{also})",
             )
         if first_failure is None:
             first_failure = min(failing, key=lambda f: (f[3] >= coverage_min, f[1] - f[2]))
     assert first_failure is not None
     w = by_look[0]
     r, sw, sr, share, like = first_failure
-    if share < coverage_min:
+    if share < coverage_min and like:
+        why = (
+            f"the best-looking place's database views were taken nearer to it than a rival's to the rival, and "
+            f"views at like distances cover only {100 * share:.0f} % of the spin (need {100 * coverage_min:.0f} %): "
+            "its better look may be no more than that"
+        )
+    elif share < coverage_min:
         why = (
             f"the database has views of both the best-looking place and a rival for only {100 * share:.0f} % "
             f"of the spin (need {100 * coverage_min:.0f} %; a mapping run that turns around in those rooms "
@@ -503,18 +513,35 @@ def _like(matched: bool) -> str:
     return " at like distances" if matched else ""
 
 
-def _pair_lead(
+def _pair_leads(
     w: Candidate, r: Candidate, profiled: bool, slack: float, coverage_min: float
-) -> tuple[float, float, float, bool]:
-    """``(mean w, mean r, shared share, at like distances)``: :func:`paired_lead` of the two
-    places on views taken at like distances when both carry view profiles and those views
-    cover at least ``coverage_min`` of the spin (:func:`vprtool.core.evidence.matched_views`);
-    else on all their views (fewer such views: the distance cannot be allowed for, and the
-    comparison is the one without profiles)."""
+) -> list[tuple[float, float, float, bool]]:
+    """The comparisons ``w`` must pass against ``r``, each ``(mean w, mean r, shared share,
+    at like distances)`` (:func:`paired_lead`): on all the views both places have, and —
+    when both carry view profiles and their views taken at like distances cover at least
+    ``coverage_min`` of the spin — on those too (:func:`vprtool.core.evidence.matched_views`);
+    when they cover less and ``w``'s views were taken nearer than ``r``'s (by more than
+    ``slack``, the median over the spin), a comparison that fails for want of shared views.
+    The images name a place only when both comparisons agree: the nearer-photographed of
+    two twins wins the first for that alone, and the second, which sets a place's nearest
+    views against the other's farther ones, can favour the farther place for as little
+    reason (held-out procedural 901: the true room's views 0.75 m away, its twin's 1.03 m)."""
+    leads = [(*paired_lead(w.view_scores or (), r.view_scores or ()), False)]
     if profiled:
         assert w.view_near is not None and w.view_far is not None
         assert r.view_near is not None and r.view_far is not None
         sw, sr, share = paired_lead(*matched_views(w.view_near, w.view_far, r.view_near, r.view_far, slack))
-        if share >= coverage_min and share > 0.0:
-            return sw, sr, share, True
-    return (*paired_lead(w.view_scores or (), r.view_scores or ()), False)
+        if (share >= coverage_min and share > 0.0) or _nearer(w.view_near, r.view_near, slack):
+            # Too few views at like distances, and w's were taken nearer: its lead on all
+            # views may be nothing but that (held-out procedural 926: a twin photographed
+            # 0.1 m from its predicted spot, the true room 0.6-0.8 m); this one fails.
+            leads.append((sw, sr, share, True))
+    return leads
+
+
+def _nearer(near_w: Sequence[float], near_r: Sequence[float], slack: float) -> bool:
+    """``w``'s nearest predicted views were taken nearer than ``r``'s by more than ``slack`` m
+    (the median over the spin images both have views for)."""
+    a, b = np.asarray(near_w, dtype=np.float64), np.asarray(near_r, dtype=np.float64)
+    both = np.isfinite(a) & np.isfinite(b)
+    return bool(both.any() and float(np.median(a[both] - b[both])) < -slack)
