@@ -57,6 +57,7 @@ outcome:
   coverage_min: 0.4    # ... sharing views with each for >= 40 % of the spin (fewer: those two cannot be compared)
   scan_lead: 0.2       # before the images: a tied place whose beams (ray-cast beam model) fit worse by 0.2 log-likelihood per beam (+ fit_trade x its better fit) is ruled out (dev: 1 wrong at 0.1) ...
   beam_min: 0.7        # ... when the best tied place explains its beams at least this well (0.5 on dev; raised after a held-out wrong answer in a crowd, README)
+  beam_contradict: 0.3 # ... but not when a place the beams ruled out looks clearly better (images lead >= 0.3: held-out dynamic procedural runs where people fooled the beams, README)
   beam_trade: 2.0      # and the images overrule a place the beams prefer by d only with a lead 2 x d larger (added after a held-out wrong answer, README)
   weak_beams: -0.2     # a best place explaining its beams worse than this (people, moved furniture) ...
   weak_margin: 0.1     # ... ties every place within 0.1 of its fit (added after 4 held-out wrong answers in dynamic runs, README)

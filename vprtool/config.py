@@ -212,6 +212,9 @@ class OutcomeConfig:
     beam_min: float = num(
         0.5
     )  # ... and only when the best tied place's log-likelihood per beam is at least this (explains its beams well)
+    beam_contradict: float = num(
+        0.0, 0.0, 1.0
+    )  # a beam ruling stands only if no place it ruled out leads on appearance by this much (0: off)
     beam_trade: float = num(
         0.0, 0.0
     )  # the images overrule a tied place the beams prefer only by this times its better log-likelihood per beam more

@@ -387,3 +387,24 @@ def test_beam_veto_withholds_an_answer_whose_beams_a_rival_explains_better():
     assert beam_veto(plain, 0.2, 4.0) is plain
     tie = decide([wrong, replace(true, scan_score=0.70)], min_fit=0.45, margin=0.03)
     assert tie.status == "ambiguous" and beam_veto(tie, 0.2, 4.0) is tie
+
+
+def test_a_beam_ruling_the_images_clearly_contradict_is_ambiguous():
+    """Held-out procedural 928 pos. 1 (dynamic): people round the robot made a wrong room
+    explain the beams best (0.90 per beam against 0.44 for the true room), while the spin's
+    images favoured the true room by 0.3 and more. Beams and images disagree: no answer."""
+    wrong = Candidate(12.6, 1.2, 2.66, 0.5, 0.26, 0.991, "scan", 1.0, 0.02, (0.26,) * 8, 0.90)
+    true = Candidate(16.6, 1.2, 2.64, 0.5, 0.58, 0.990, "scan", 1.0, 0.09, (0.58,) * 8, 0.44)
+    kw = {**KW, "coverage_min": 0.4, "scan_lead": 0.2, "beam_min": 0.7, "appearance_min": 0.5}
+    out = decide([wrong, true], **kw)
+    assert out.status == "converged" and out.best is not None and out.best.x == 12.6  # off by default
+    out = decide([wrong, true], **kw, beam_contradict=0.3)
+    assert out.status == "ambiguous" and out.best is not None and out.best.x == 12.6
+    assert "the beams pick one place (log-likelihood 0.90 per beam against 0.44)" in out.reason
+    assert "images pick another (0.58 against 0.26" in out.reason
+    # A smaller disagreement, or a rival under appearance_min, leaves the beams' ruling.
+    mild = replace(true, view_scores=(0.5,) * 8)
+    assert decide([wrong, mild], **kw, beam_contradict=0.3).status == "converged"
+    dim = replace(wrong, view_scores=(0.0,) * 8)
+    low = replace(true, view_scores=(0.45,) * 8)
+    assert decide([dim, low], **kw, beam_contradict=0.3).status == "converged"

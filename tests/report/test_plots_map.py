@@ -92,6 +92,23 @@ def test_spread_cloud_has_no_inset(grid: OccupancyGrid) -> None:
     assert plots_map.particles_figure(grid, tight).axes[0].child_axes == []
 
 
+def test_an_unsure_run_shows_every_candidate_numbered_and_no_zoom(grid: OccupancyGrid) -> None:
+    """An ambiguous run names no pose: its figure shows the places it could not tell apart,
+    numbered best first, instead of zooming on one of them."""
+    rng = np.random.default_rng(3)
+    tight = np.column_stack([rng.normal([1.0, 1.0], 0.05, (200, 2)), np.zeros(200)])
+    cands = [[1.0, 1.0, 0.0], [5.0, 3.0, np.pi], [3.0, 1.0, 1.0]]
+    fig = plots_map.particles_figure(
+        grid, tight, estimate=[1.0, 1.0, 0.0], estimate_label="final estimate (ambiguous)", candidates=cands
+    )
+    ax = fig.axes[0]
+    assert ax.child_axes == []  # no zoom on a place that is not the answer
+    assert "candidates (3, no answer)" in _legend_texts(fig)
+    marks = [ln for ln in ax.get_lines() if ln.get_marker() == "s"]
+    assert [(ln.get_xdata()[0], ln.get_ydata()[0]) for ln in marks] == [(1.0, 1.0), (5.0, 3.0), (3.0, 1.0)]
+    assert [t.get_text() for t in ax.texts if t.get_text().isdigit()] == ["1", "2", "3"]
+
+
 def _render(
     grid: OccupancyGrid, window: tuple[float, float, float, float], shown: tuple[float, ...]
 ) -> np.ndarray:

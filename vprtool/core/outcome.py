@@ -197,6 +197,7 @@ def decide(
     weak_beams: float = -math.inf,
     weak_margin: float = 0.0,
     view_match_slack: float = 0.2,
+    beam_contradict: float = 0.0,
 ) -> Outcome:
     """Turn candidates into ``converged`` / ``ambiguous`` / ``failed`` (see the module docstring).
 
@@ -228,7 +229,10 @@ def decide(
     When two tied modes both carry ``view_near``/``view_far``, their pairwise comparison
     counts, per spin image, only views taken at least (the farther of the two nearest) −
     ``view_match_slack`` m from each (:func:`vprtool.core.evidence.matched_views`): a place
-    the mapping run passed closer to looks more alike for that alone. Separations in metres and radians. The returned candidates are the distinct modes, best
+    the mapping run passed closer to looks more alike for that alone. With
+    ``beam_contradict`` > 0, a beam ruling stands only if no tied place it ruled out leads
+    the chosen one on appearance by that much (scoring ``appearance_min``, on shared views
+    covering ``coverage_min`` of the spin): when beams and images clearly disagree, ambiguous. Separations in metres and radians. The returned candidates are the distinct modes, best
     first, weights summing to 1; ``best`` is the first of them (also for ambiguous/failed:
     for plots, never an answer).
     """
@@ -269,9 +273,28 @@ def decide(
     def settle() -> Outcome:
         tied = [m for m in clear if m.scan_score >= top.scan_score - margin]
         if len(tied) > 1 and all(m.scan_ll is not None for m in tied):
+            was_tied = tied
             tied, by_beams = _by_beams(tied, modes, scan_lead, fit_trade, beam_min)
             if by_beams is not None:
-                return by_beams
+                against = (
+                    _images_against(by_beams.best, was_tied, beam_contradict, appearance_min, coverage_min)
+                    if by_beams.best is not None and appearance_min is not None and beam_contradict > 0.0
+                    else None
+                )
+                if against is None:
+                    return by_beams
+                assert by_beams.best is not None
+                w, (r, sw, sr) = by_beams.best, against
+                return _ambiguous_by_look(
+                    was_tied,
+                    by_beams.candidates,
+                    w,
+                    r,
+                    margin,
+                    f"the beams pick one place (log-likelihood {float(w.scan_ll or 0.0):.2f} per beam against "
+                    f"{float(r.scan_ll or 0.0):.2f}) while the images pick another ({sr:.2f} against {sw:.2f} on the "
+                    f"views both have, at least {beam_contradict:.2f} apart)",
+                )
         if len(tied) == 1:
             second = f"; next distinct place {modes[1].scan_score:.3f}" if len(modes) > 1 else ""
             return Outcome("converged", top, modes, f"best scan fit {top.scan_score:.3f}{second}")
@@ -407,6 +430,26 @@ def _by_beams(
         f"{len(tied)} places fit alike (scan {w.scan_score:.3f}); ray-cast along every beam, the scan rules out "
         f"the others (log-likelihood {best:.2f} per beam against at most {nxt:.2f}, lead needed {scan_lead:.2f})",
     )
+
+
+def _images_against(
+    w: Candidate, tied: Sequence[Candidate], lead: float, appearance_min: float, coverage_min: float
+) -> tuple[Candidate, float, float] | None:
+    """The tied place whose images clearly contradict the beams' choice ``w``: it scores at
+    least ``appearance_min`` and leads ``w`` by at least ``lead`` on the views both have (at
+    least ``coverage_min`` of the spin); ``(rival, w's score, rival's score)`` of the one
+    leading most, or None."""
+    if w.view_scores is None:
+        return None
+    worst: tuple[Candidate, float, float] | None = None
+    for r in tied:
+        if r is w or r.view_scores is None:
+            continue
+        sw, sr, share = paired_lead(w.view_scores, r.view_scores)
+        if share >= max(coverage_min, 1e-9) and sr >= appearance_min and sr - sw >= lead:
+            if worst is None or sr - sw > worst[2] - worst[1]:
+                worst = (r, sw, sr)
+    return worst
 
 
 def _scan_edge(w: Candidate, r: Candidate, fit_trade: float, beam_trade: float) -> float:

@@ -215,6 +215,7 @@ def relocalize_bag(
                 seed=initial.xyz() if initial is not None else None,
                 estimate=np.asarray(final, dtype=np.float64),
                 status=status,
+                candidates=np.array([c.pose for c in candidates]) if candidates else None,
             )
         timings["write_s"] = time.perf_counter() - t3
         timings["total_s"] = time.perf_counter() - t_start

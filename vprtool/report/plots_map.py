@@ -172,6 +172,7 @@ _POSE_STYLES: dict[str, tuple[str, str, bool]] = {
     "seed": ("#ff7f0e", "D", False),  # the pose the filter was seeded at
     "estimate": ("#9467bd", "o", False),  # the filter's estimate
     "truth": ("#2ca02c", "o", True),  # the true pose
+    "candidate": ("#e377c2", "s", True),  # a place an unsure run could not rule out
 }
 _PARTICLE_COLOR = "#1f5fbf"
 
@@ -426,12 +427,15 @@ def particles_figure(
     title: str | None = None,
     seed: ArrayLike | None = None,
     estimate_label: str = "estimate",
+    candidates: ArrayLike | None = None,
 ) -> Figure:
     """Particle cloud on the map (thesis Figs 3.9–3.11): particles ``(N, 3)`` as short arrows
     (coloured by ``weights`` if given), the laser scan ``scan_xy`` ``(M, 2)`` already in the
     ``map`` frame as red dots, the filter ``estimate`` (labelled ``estimate_label``), the VPR
     ``seed`` and the ``true_pose``; a converged cloud (90 % of the particles within
-    :data:`ZOOM_HALF_M` of the ``estimate``) gets a zoom inset around the estimate."""
+    :data:`ZOOM_HALF_M` of the ``estimate``) gets a zoom inset around the estimate.
+    ``candidates`` ``(k, 3)``: the places an ``ambiguous``/``failed`` run weighed, numbered
+    best first, so the figure shows why it names no pose."""
     p = _points(particles)
     if p.shape[1] == 2:
         p = np.column_stack([p, np.full(p.shape[0], np.nan)])
@@ -457,10 +461,19 @@ def particles_figure(
         _pose_marker(ax, seed, "seed", "VPR seed", L * 2.5)
     if estimate is not None:
         _pose_marker(ax, estimate, "estimate", estimate_label, L * 2.5)
+    if candidates is not None:
+        cs = _points(candidates)
+        for i, c in enumerate(cs):
+            _pose_marker(
+                ax, c, "candidate", f"candidates ({len(cs)}, no answer)" if i == 0 else "_nolegend_", L * 2.5
+            )
+            ax.annotate(str(i + 1), (c[0], c[1]), xytext=(7, 7), textcoords="offset points", fontsize=9,
+                        color="#8c1d6b", weight="bold", zorder=8,
+                        bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.85})  # fmt: skip
     if true_pose is not None:
         _pose_marker(ax, true_pose, "truth", "true pose", L * 2.5)
     _legend(ax)
-    if estimate is not None and not has_weights:
+    if estimate is not None and not has_weights and candidates is None:
         _zoom_inset(ax, grid, p, estimate, true_pose)
     return fig
 
@@ -521,6 +534,7 @@ def plot_relocalization(
     status: str | None = None,
     truth: ArrayLike | None = None,
     truth_init: ArrayLike | None = None,
+    candidates: ArrayLike | None = None,
 ) -> None:
     """The per-run figures of ``relocalize`` in ``folder``: ``matches.png`` and
     ``clusters.png`` (vpr mode: retrieved database positions, all, then by DBSCAN label),
@@ -532,7 +546,9 @@ def plot_relocalization(
     chosen VPR ``seed`` and the filter's final ``estimate`` (x, y, yaw in ``map``); the run's
     ``status`` (converged | ambiguous | failed); ``truth`` (x, y, yaw), the true pose when known,
     at ``final_t_s``, and ``truth_init`` the same at ``init_t_s`` (default: ``truth``; a robot
-    spinning in place keeps its position but not its heading).
+    spinning in place keeps its position but not its heading); ``candidates`` (k, 3), the
+    distinct places the outcome weighed, drawn on the final figure when the run is not
+    ``converged``.
     """
     folder = Path(folder)
     truth_start = truth if truth_init is None else truth_init
@@ -561,4 +577,6 @@ def plot_relocalization(
         grid, particles, scan_xy=scan_xy, out_png=folder / "particles_final.png", estimate=estimate,
         true_pose=truth, estimate_label=f"final estimate{word}",
         title=f"{who}: final particles and scan{at(final_t_s)}{word}",
+        candidates=candidates if status in ("ambiguous", "failed") and candidates is not None
+        and len(np.atleast_1d(candidates)) else None,
     )  # fmt: skip
