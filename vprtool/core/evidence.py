@@ -120,16 +120,6 @@ def view_scores(
 PROFILE_STEP = 0.1
 
 
-class ViewProfile(NamedTuple):
-    """Per candidate and spin image, the predicted database views by distance
-    (:func:`view_profiles`): ``near`` (k, q), how far from the predicted pose the nearest
-    was taken (m; NaN: none); ``far`` (k, q, B), the best similarity among those taken at
-    least ``b * PROFILE_STEP`` m away (non-increasing in b; NaN: none that far)."""
-
-    near: NDArray[np.float64]
-    far: NDArray[np.float64]
-
-
 def view_profiles(
     candidates: ArrayLike,
     query_rel: ArrayLike,
@@ -181,6 +171,16 @@ def view_profiles(
         best = np.maximum.accumulate(by_bin[:, ::-1], axis=1)[:, ::-1]
         far[i] = np.where(np.isfinite(best), best, np.nan)
     return ViewProfile(near, far)
+
+
+class ViewProfile(NamedTuple):
+    """Per candidate and spin image, the predicted database views by distance
+    (:func:`view_profiles`): ``near`` (k, q), how far from the predicted pose the nearest
+    was taken (m; NaN: none); ``far`` (k, q, B), the best similarity among those taken at
+    least ``b * PROFILE_STEP`` m away (non-increasing in b; NaN: none that far)."""
+
+    near: NDArray[np.float64]
+    far: NDArray[np.float64]
 
 
 def matched_views(
