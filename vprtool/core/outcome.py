@@ -226,14 +226,15 @@ def decide(
     ``beam_trade`` × d larger. When the best place explains its beams poorly (``scan_ll``
     below ``weak_beams``: people or moved furniture the map lacks fill the scan), fit
     differences are less sure and the tie widens to ``weak_margin`` (:func:`tie_margin`).
-    When two tied modes both carry ``view_near``/``view_far``, their pairwise comparison
-    counts, per spin image, only views taken at least (the farther of the two nearest) −
-    ``view_match_slack`` m from each (:func:`vprtool.core.evidence.matched_views`): a place
-    the mapping run passed closer to looks more alike for that alone. With
-    ``beam_contradict`` > 0, a beam ruling stands only if no tied place it ruled out leads
-    the chosen one on appearance by that much (scoring ``appearance_min``, on shared views
-    covering ``coverage_min`` of the spin): when beams and images clearly disagree, ambiguous. Separations in metres and radians. The returned candidates are the distinct modes, best
-    first, weights summing to 1; ``best`` is the first of them (also for ambiguous/failed:
+    When two tied modes both carry ``view_near``/``view_far``, the answer must also win the
+    comparison on the views taken at least (the farther of the two nearest) −
+    ``view_match_slack`` m from each (:func:`vprtool.core.evidence.matched_views`), for a
+    place the mapping run passed closer to looks more alike for that alone (see
+    :func:`_pair_leads`). With ``beam_contradict`` > 0, a beam ruling stands only if no tied
+    place it ruled out leads the chosen one on appearance by that much (scoring
+    ``appearance_min``, on shared views covering ``coverage_min`` of the spin): when beams
+    and images clearly disagree, ambiguous. Separations in metres and radians. The returned
+    candidates are the distinct modes, best first, weights summing to 1; ``best`` is the first of them (also for ambiguous/failed:
     for plots, never an answer).
     """
     if not math.isfinite(min_fit) or not math.isfinite(margin) or margin < 0:
