@@ -501,8 +501,8 @@ def _by_paired_views(
     place the scan prefers is overruled only by clearer images. Comparing on shared views
     only means a place the mapping tour saw from fewer headings is neither ruled out nor
     favoured for it; a pair with too few shared views cannot be told apart, so it stays
-    ambiguous. Where both carry view profiles, the views are taken at like distances
-    (:func:`_pair_lead`)."""
+    ambiguous. Where both carry view profiles, it must also win on the views taken at like
+    distances (:func:`_pair_leads`)."""
     by_look = sorted(tied, key=lambda m: -(m.appearance_score or 0.0))
     first_failure: tuple[Candidate, float, float, float, bool] | None = None
     profiled = all(m.view_near is not None and m.view_far is not None for m in tied)
