@@ -257,8 +257,7 @@ def judge(
         profile = view_profiles(
             at_ref, rel, sim, spin["db_poses"], o.view_radius, math.radians(o.view_yaw_deg), vis
         )
-        views = profile.far[:, :, 0].copy()
-        scores, cover = spin_evidence(views)
+        scores, cover = spin_evidence(profile.far[:, :, 0])
         coverage = [float(v) for v in cover]
         verifier = spin.get("verifier")
         # Local features decide between the places the scan cannot tell apart (the only ones
@@ -283,15 +282,14 @@ def judge(
                 None if vis is None else vis[near],
             )
             share = o.verify_weight
-            picked = checked_queries(views.shape[1], o.verify_queries)
+            picked = checked_queries(profile.far.shape[1], o.verify_queries)
             whole = spin_evidence(checked[:, picked])[0]  # the verified whole-spin score
             for row, k in enumerate(near):
                 scores[k] = (1.0 - share) * scores[k] + share * whole[row]
                 ok = np.isfinite(checked[row])
-                views[k, ok] = (1.0 - share) * views[k, ok] + share * checked[row, ok]
                 profile.far[k, ok] = (1.0 - share) * profile.far[k, ok] + share * checked[row, ok, None]
         appearance = [float(v) for v in scores]
-        per_view = [tuple(float(v) for v in row) for row in views]
+        per_view = [tuple(float(v) for v in row) for row in profile.far[:, :, 0]]
         if o.view_match:
             near_d = [tuple(float(v) for v in row) for row in profile.near]
             far_d = [tuple(tuple(float(v) for v in col) for col in row) for row in profile.far]
