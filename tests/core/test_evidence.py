@@ -8,8 +8,13 @@ import math
 import numpy as np
 import pytest
 
-from vprtool.core.evidence import query_similarity, spin_evidence, view_scores
+from vprtool.core.evidence import query_similarity, spin_evidence, view_profiles
 from vprtool.core.geometry import wrap_angle
+
+
+def view_scores(*args, **kw):
+    """Per-image view scores (k, q) from a one-column profile."""
+    return view_profiles(*args, **kw, bins=1).scores
 
 
 def spin_agreement(*args, **kw):

@@ -168,7 +168,7 @@ def test_malformed_files_name_the_line(tmp_path: Path, name: str, text: str, mat
 def test_missing_file_and_directory(tmp_path: Path) -> None:
     with pytest.raises(GroundTruthError, match="does not exist"):
         read_trajectory(tmp_path / "nope.csv")
-    with pytest.raises(GroundTruthError, match="directory"):
+    with pytest.raises(GroundTruthError, match="is a folder"):
         read_trajectory(tmp_path)
 
 

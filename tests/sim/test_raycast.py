@@ -129,7 +129,7 @@ def test_fast_grid_cast_equals_dda_exactly(yaw: float) -> None:
         )
         ang = rng.uniform(-np.pi, np.pi, 400)
         a = raycast.cast_grid(occ, 0.05, origin, o, dirs_of(ang), 6.0)
-        b = raycast.cast_grid_fast(occ, dist, 0.05, origin, o, dirs_of(ang), 6.0)
+        b = raycast.cast_grid(occ, 0.05, origin, o, dirs_of(ang), 6.0, dist_cells=dist)
         np.testing.assert_array_equal(a.row, b.row)
         np.testing.assert_array_equal(a.col, b.col)
         np.testing.assert_array_equal(a.side, b.side)

@@ -3,7 +3,7 @@
 The judge (:mod:`vprtool.pipeline.judge`) scores a place by the database views a robot
 spinning there should resemble: images taken within ``radius`` m of it, in sight of it,
 looking within ``yaw_tol`` of each spin image's heading
-(:func:`vprtool.core.evidence.view_scores`). Where the mapping tour never turned around, most
+(:attr:`vprtool.core.evidence.ViewProfile.scores`). Where the mapping tour never turned around, most
 headings have no such view, and a place tied on the scan with a look-alike ends
 ``ambiguous`` for want of pictures ("the database has views … for only 20 % of the spin").
 :func:`heading_coverage` gives, for points of the free space, the share of a full turn's

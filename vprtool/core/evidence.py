@@ -86,35 +86,6 @@ def in_sight(grid: OccupancyGrid, places: ArrayLike, db_poses: ArrayLike, radius
     return out
 
 
-def view_scores(
-    candidates: ArrayLike,
-    query_rel: ArrayLike,
-    similarity: ArrayLike,
-    db_poses: ArrayLike,
-    radius: float = 1.5,
-    yaw_tol: float = math.radians(30.0),
-    visible: ArrayLike | None = None,
-) -> NDArray[np.float64]:
-    """(k, q): how well each spin image agrees with what each candidate pose predicts it shows.
-
-    ``candidates`` (k, 3): base poses in ``map`` at the reference time t_ref (m, rad);
-    ``query_rel`` (q, 3): the base pose at each query's time seen from the base at t_ref
-    (odometry ``odom(t_ref)^-1 ⊕ odom(t_query)``; yaw only, for a spin in place);
-    ``similarity`` (q, n): :func:`query_similarity`; ``db_poses`` (n, 3): the database
-    images' poses (``map``, the camera heading as the database records it).
-
-    For candidate c and query j the predicted pose is ``c ⊕ query_rel[j]``; the database
-    images within ``radius`` m of it whose heading is within ``yaw_tol`` of its heading are
-    what query j should look like, and entry (c, j) is the query's best similarity among
-    them — NaN when there is none: the mapping tour never looked that way from there, which
-    says nothing about the place. ``visible`` (k, n), when given (:func:`in_sight`), leaves
-    out database images not in sight of the candidate.
-    """
-    return view_profiles(candidates, query_rel, similarity, db_poses, radius, yaw_tol, visible, bins=1).far[
-        :, :, 0
-    ]
-
-
 #: Distance step (m) of :func:`view_profiles`: column b holds the views taken at least
 #: ``b * PROFILE_STEP`` m from the predicted pose.
 PROFILE_STEP = 0.1
@@ -130,13 +101,27 @@ def view_profiles(
     visible: ArrayLike | None = None,
     bins: int | None = None,
 ) -> ViewProfile:
-    """:func:`view_scores` by the distance the views were taken at. A picture taken 0.1 m
-    from a place resembles what a camera there sees more than one taken 1 m away, so two
-    places are compared fairly only on views taken at like distances from each
-    (:func:`matched_views`): a twin room the mapping run crossed near the predicted spot
-    must not outscore the true room it passed a metre from. ``bins`` distance columns
-    (default: up to ``radius``, every :data:`PROFILE_STEP` m); arguments otherwise as in
-    :func:`view_scores`, whose scores are column 0."""
+    """Per candidate and spin image, how well the image agrees with the views the candidate
+    predicts it shows, by the distance those views were taken at.
+
+    ``candidates`` (k, 3): base poses in ``map`` at the reference time t_ref (m, rad);
+    ``query_rel`` (q, 3): the base pose at each query's time seen from the base at t_ref
+    (odometry ``odom(t_ref)^-1 ⊕ odom(t_query)``; yaw only, for a spin in place);
+    ``similarity`` (q, n): :func:`query_similarity`; ``db_poses`` (n, 3): the database
+    images' poses (``map``, the camera heading as the database records it).
+
+    For candidate c and query j the predicted pose is ``c ⊕ query_rel[j]``; the database
+    images within ``radius`` m of it whose heading is within ``yaw_tol`` of its heading are
+    what query j should look like. :attr:`ViewProfile.scores` (k, q) is the query's best
+    similarity among them — NaN when there is none: the mapping tour never looked that way
+    from there, which says nothing about the place. ``visible`` (k, n), when given
+    (:func:`in_sight`), leaves out database images not in sight of the candidate.
+
+    A picture taken 0.1 m from a place resembles what a camera there sees more than one
+    taken 1 m away, so two places are compared fairly only on views taken at like distances
+    from each (:func:`matched_views`): a twin room the mapping run crossed near the
+    predicted spot must not outscore the true room it passed a metre from. ``bins``
+    distance columns (default: up to ``radius``, every :data:`PROFILE_STEP` m)."""
     cand = np.asarray(candidates, dtype=np.float64).reshape(-1, 3)
     rel = np.asarray(query_rel, dtype=np.float64).reshape(-1, 3)
     sim = np.asarray(similarity, dtype=np.float64)
@@ -182,6 +167,11 @@ class ViewProfile(NamedTuple):
     near: NDArray[np.float64]
     far: NDArray[np.float64]
 
+    @property
+    def scores(self) -> NDArray[np.float64]:
+        """(k, q): each image's best score over all its predicted views (column 0)."""
+        return self.far[:, :, 0]
+
 
 def matched_views(
     near_a: ArrayLike, far_a: ArrayLike, near_b: ArrayLike, far_b: ArrayLike, slack: float
@@ -220,7 +210,7 @@ def _visibility(visible: ArrayLike | None, k: int, n: int) -> NDArray[np.bool_] 
 
 def spin_evidence(views: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Whole-spin appearance score in [0, 1] of each candidate, and its coverage, from its
-    per-image :func:`view_scores` (k, q).
+    per-image :attr:`ViewProfile.scores` (k, q).
 
     The score is the mean over the spin's images (0 where the candidate predicts a view the
     database never saw); the *coverage* is the share of the images for which such a
@@ -239,7 +229,7 @@ def spin_evidence(views: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.flo
 
 
 def paired_lead(a: ArrayLike, b: ArrayLike) -> tuple[float, float, float]:
-    """Compare two candidates' per-query view scores (:func:`view_scores`, NaN = no view) on
+    """Compare two candidates' per-query view scores (:attr:`ViewProfile.scores`, NaN = no view) on
     the queries *both* have a database view for: ``(mean a, mean b, shared share of the
     spin)`` over those queries (means 0 when none is shared). A place the mapping tour saw
     from fewer headings is thus neither punished nor favoured for it."""
@@ -271,13 +261,13 @@ def verified_views(
     Global descriptors of two rooms furnished from the same catalogue are close; which
     poster hangs on *this* wall, seen from *here*, is not. For ``queries`` spin images
     spread evenly over the turn, each candidate predicts its views as in
-    :func:`view_scores`; the ``views`` predicted database images most alike in the global
+    :attr:`ViewProfile.scores`; the ``views`` predicted database images most alike in the global
     descriptor are checked, the best count is taken, and ``min(count / full, 1)`` is the
     entry. NaN for the images not checked and where the candidate predicts no view.
     ``inliers(pairs)``: the counts (RANSAC inliers of local features,
     :class:`vprtool.models.rerank.Reranker`) for an (n, 2) array of distinct
     ``(query index, db index)`` pairs, asked once for all of them, so the caller may check
-    them in parallel. Arguments otherwise as in :func:`view_scores`.
+    them in parallel. Arguments otherwise as in :attr:`ViewProfile.scores`.
     """
     cand = np.asarray(candidates, dtype=np.float64).reshape(-1, 3)
     rel = np.asarray(query_rel, dtype=np.float64).reshape(-1, 3)

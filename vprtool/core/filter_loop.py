@@ -7,7 +7,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -30,9 +30,10 @@ class ConvergenceRule:
     score: float = 0.85
     spread: float = 0.3
     updates: int = 1
-    streak: int = 0
     dominance: float = 0.0
-    settled_streak: int = 0
+    # State, not settings: consecutive updates the rule held / the cloud settled.
+    streak: int = field(default=0, init=False)
+    settled_streak: int = field(default=0, init=False)
 
     def settles(self, est: Estimate) -> bool:
         """The rule less its score: the cloud is tight (with ``dominance``: one mode holds

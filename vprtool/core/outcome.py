@@ -70,7 +70,7 @@ class Candidate:
     ``see_through``: the share of the scan's beams that pass through the map's walls from
     this pose (:func:`vprtool.core.evidence.beam_evidence`; None: not known).
     ``view_scores``: per spin image, how well it agrees with the view this pose predicts
-    (:func:`vprtool.core.evidence.view_scores`, verified where checked; NaN: the database
+    (:attr:`vprtool.core.evidence.ViewProfile.scores`, verified where checked; NaN: the database
     has no view from there that way; None: not known). Tied places are compared on the
     images both have views for.
     ``scan_ll``: the scan's mean log-likelihood per beam under a ray-cast beam model

@@ -51,6 +51,16 @@ def require_regular(path: Path, what: str, error: type[VprError] = VprError) -> 
     raise error(f"{what} {path} is {kind}; give a regular file")
 
 
+def require_file(path: Path, what: str, error: type[VprError], fix: str) -> None:
+    """A file to read: it exists, is not a folder and is a regular file (:func:`require_regular`);
+    otherwise ``error`` with one line naming ``what`` and the ``fix`` ("give a ... file")."""
+    if not path.exists():
+        raise error(f"{what} {path} does not exist; {fix}")
+    if path.is_dir():
+        raise error(f"{what} {path} is a folder; {fix}")
+    require_regular(path, what, error)
+
+
 def temp_name(parent: Path, prefix: str, suffix: str) -> Path:
     """A new name in ``parent`` for a temporary (64 random bits between prefix and suffix).
 

@@ -44,7 +44,7 @@ from numpy.typing import NDArray
 from vprtool.core.geometry import quaternion_from_yaw, wrap_angle, yaw_from_quaternion
 from vprtool.core.trajectory import Trajectory
 from vprtool.errors import GroundTruthError
-from vprtool.io.files import atomic_write_json, atomic_write_text, require_regular
+from vprtool.io.files import atomic_write_json, atomic_write_text, require_file, require_regular
 
 FORMATS = ("auto", "vicon-tracker", "timestamped", "tum")
 ROTATIONS = ("euler-xyz", "helical")
@@ -206,11 +206,7 @@ def _finish(
 
 
 def _read_text(path: Path) -> list[str]:
-    if not path.exists():
-        raise GroundTruthError(f"ground-truth file {path} does not exist")
-    if path.is_dir():
-        raise GroundTruthError(f"{path} is a directory; give a ground-truth file (CSV or TUM)")
-    require_regular(path, "ground-truth file", GroundTruthError)
+    require_file(path, "ground-truth file", GroundTruthError, "give a ground-truth file (CSV or TUM)")
     try:
         return path.read_text(encoding="utf-8-sig").splitlines()
     except UnicodeDecodeError:

@@ -9,7 +9,6 @@ the map's last row: cell (0, 0) is the lower-left corner.
 from __future__ import annotations
 
 import math
-import stat
 from pathlib import Path
 from typing import Any
 
@@ -19,21 +18,10 @@ import yaml
 
 from vprtool.core.grid import OccupancyGrid
 from vprtool.errors import MapError
-from vprtool.io.files import atomic_write_bytes, atomic_write_text
+from vprtool.io.files import atomic_write_bytes, atomic_write_text, require_file, require_regular
 from vprtool.io.quiet import captured_stderr
 
 MODES = ("trinary", "scale", "raw")
-
-
-def _regular(path: Path, what: str, yaml_path: Path) -> None:
-    """Refuse anything but a regular file: reading a named pipe or a device would block or never end."""
-    try:
-        st = path.stat()
-    except OSError as e:
-        raise MapError(f"map {yaml_path}: cannot read {what} {path}: {e.strerror}") from None
-    if not stat.S_ISREG(st.st_mode):
-        kind = "a named pipe" if stat.S_ISFIFO(st.st_mode) else "not a regular file"
-        raise MapError(f"map {yaml_path}: {what} {path} is {kind}; give a regular .yaml/.pgm/.png file")
 
 
 def _number(meta: dict[str, Any], key: str, path: Path, default: float | None = None) -> float:
@@ -50,11 +38,7 @@ def _number(meta: dict[str, Any], key: str, path: Path, default: float | None = 
 def read_map_yaml(yaml_path: str | Path) -> dict[str, Any]:
     """Parse and validate the YAML of a map_server map; returns the normalised metadata."""
     path = Path(yaml_path)
-    if not path.exists():
-        raise MapError(f"map file {path} does not exist; give the path of a map_server .yaml file")
-    if path.is_dir():
-        raise MapError(f"map path {path} is a directory; give the map's .yaml file")
-    _regular(path, "map file", path)
+    require_file(path, "map file", MapError, "give the path of a map_server .yaml file")
     try:
         meta = yaml.safe_load(path.read_text())
     except (yaml.YAMLError, UnicodeDecodeError):
@@ -134,7 +118,7 @@ def load_map(yaml_path: str | Path) -> OccupancyGrid:
     image: Path = meta["image"]
     if not image.exists():
         raise MapError(f"map {yaml_path}: image file {image} does not exist; fix 'image' in the YAML")
-    _regular(image, "map image", Path(yaml_path))
+    require_regular(image, f"map {yaml_path}: map image", MapError)
     # OpenCV prints "imread_(...): can't read data" for a truncated PGM on fd 2; the MapError
     # below says it once, in our words.
     with captured_stderr():

@@ -257,7 +257,7 @@ def judge(
         profile = view_profiles(
             at_ref, rel, sim, spin["db_poses"], o.view_radius, math.radians(o.view_yaw_deg), vis
         )
-        scores, cover = spin_evidence(profile.far[:, :, 0])
+        scores, cover = spin_evidence(profile.scores)
         coverage = [float(v) for v in cover]
         verifier = spin.get("verifier")
         # Local features decide between the places the scan cannot tell apart (the only ones
@@ -289,7 +289,7 @@ def judge(
                 ok = np.isfinite(checked[row])
                 profile.far[k, ok] = (1.0 - share) * profile.far[k, ok] + share * checked[row, ok, None]
         appearance = [float(v) for v in scores]
-        per_view = [tuple(float(v) for v in row) for row in profile.far[:, :, 0]]
+        per_view = [tuple(float(v) for v in row) for row in profile.scores]
         if o.view_match:
             near_d = [tuple(float(v) for v in row) for row in profile.near]
             far_d = [tuple(tuple(float(v) for v in col) for col in row) for row in profile.far]

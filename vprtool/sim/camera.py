@@ -62,16 +62,16 @@ class _Planes:
 @dataclass
 class CameraModel:
     """Pinhole camera: ``width`` × ``height`` pixels over ``hfov_deg`` × ``vfov_deg``, mounted
-    ``z`` metres above the floor. ``noise_sigma`` in 8-bit grey levels."""
+    ``z`` metres above the floor."""
 
-    width: int = 160
-    height: int = 120
-    hfov_deg: float = 69.4
-    vfov_deg: float = 42.5
-    z: float = 0.30
-    noise_sigma: float = 2.0
-    max_range: float = 80.0
-    exposure_s: float = 1.0 / 60.0
+    width: int = 160  # pixels
+    height: int = 120  # pixels
+    hfov_deg: float = 69.4  # horizontal field of view
+    vfov_deg: float = 42.5  # vertical field of view
+    z: float = 0.30  # m above the floor
+    noise_sigma: float = 2.0  # image noise, 8-bit grey levels
+    max_range: float = 80.0  # m; nothing further is drawn
+    exposure_s: float = 1.0 / 60.0  # motion blur over this time
 
     def __post_init__(self) -> None:
         if self.width < 8 or self.height < 8:

@@ -23,16 +23,16 @@ F64 = NDArray[np.float64]
 class LidarModel:
     """RPLidar-A1-like scanner mounted ``z`` metres above the floor."""
 
-    beams: int = 360
-    angle_min: float = -np.pi
-    range_min: float = 0.15
-    range_max: float = 12.0
-    rate_hz: float = 5.5
-    noise_frac: float = 0.01
-    noise_min: float = 0.003
-    dropout: float = 0.01
-    grazing_dropout: float = 0.3
-    z: float = 0.38
+    beams: int = 360  # per revolution, evenly spaced
+    angle_min: float = -np.pi  # rad, the first beam's bearing
+    range_min: float = 0.15  # m
+    range_max: float = 12.0  # m; further returns are lost
+    rate_hz: float = 5.5  # revolutions per second
+    noise_frac: float = 0.01  # range noise sigma as a fraction of the range ...
+    noise_min: float = 0.003  # ... but at least this (m)
+    dropout: float = 0.01  # chance a beam returns nothing
+    grazing_dropout: float = 0.3  # extra chance at a grazing angle of incidence
+    z: float = 0.38  # m above the floor
 
     @property
     def angle_increment(self) -> float:

@@ -10,6 +10,7 @@ path. Pure numpy; no Python loop over rays.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -204,23 +205,35 @@ class GridHits:
         self.side[rays] = side
 
 
+class _Start(NamedTuple):
+    """The rays in grid units: start ``px``, ``py`` and direction ``vx``, ``vy`` (cells from
+    the corner of cell (0, 0)), the column ``ci`` and row ``ri`` of each start cell, and
+    whether it is ``inside`` the grid."""
+
+    px: F64
+    py: F64
+    vx: F64
+    vy: F64
+    ci: I64
+    ri: I64
+    inside: NDArray[np.bool_]
+
+
 def _start_cells(
     occupied: NDArray[np.bool_],
     resolution: float,
     origin: tuple[float, float, float],
     origins: np.ndarray,
     dirs: np.ndarray,
-) -> tuple[F64, F64, F64, F64, I64, I64, NDArray[np.bool_]]:
-    """The rays in grid units (start ``px``, ``py`` and direction ``vx``, ``vy``, in cells from
-    the corner of cell (0, 0)), the column and row of each start cell, and whether it is inside
-    the grid."""
+) -> _Start:
+    """Where each ray starts, in grid units (:class:`_Start`)."""
     ox, oy, dx, dy = _rays(origins, dirs)
     h, w = occupied.shape
     px, py, vx, vy = _grid_rays(ox, oy, dx, dy, origin, resolution)
     ci = np.floor(px).astype(np.int64)
     ri = np.floor(py).astype(np.int64)
     inside = (ci >= 0) & (ci < w) & (ri >= 0) & (ri < h)
-    return px, py, vx, vy, ci, ri, inside
+    return _Start(px, py, vx, vy, ci, ri, inside)
 
 
 def _hits_at_start(start_hit: NDArray[np.bool_], ri: I64, ci: I64) -> GridHits:
@@ -260,16 +273,32 @@ def cast_grid(
     origins: np.ndarray,
     dirs: np.ndarray,
     max_range: float,
+    dist_cells: NDArray[np.float32] | None = None,
 ) -> GridHits:
-    """Amanatides–Woo DDA through an occupancy grid, all rays in lock-step.
+    """First occupied cell along each ray through an occupancy grid.
 
     ``occupied[row, col]`` with row 0 at the bottom (the ROS/`OccupancyGrid` convention);
     ``origin`` is the pose of cell (0, 0)'s lower-left corner. Rays leaving the grid or going
     further than ``max_range`` (metres) miss. A ray starting inside an occupied cell hits at 0.
-    The loop is over cell steps (at most about 2·max_range/resolution), vectorised over rays
-    still travelling.
+
+    Without ``dist_cells`` this is an Amanatides–Woo DDA, all rays in lock-step (the loop is
+    over cell steps, at most about 2·max_range/resolution, vectorised over rays still
+    travelling). With ``dist_cells`` (:func:`grid_distance_cells` of ``occupied``) and every
+    ray starting inside the grid, the same result comes much faster in open space: far from
+    walls a ray jumps by a safe distance (sphere tracing: a point in a cell whose centre is
+    D cells from the nearest occupied cell centre is at least D - sqrt(2) cells from any
+    occupied cell); within a few cells of a wall it walks cell by cell, so the hit cell and
+    face are exactly the DDA's.
     """
-    px, py, vx, vy, ci, ri, inside = _start_cells(occupied, resolution, origin, origins, dirs)
+    start = _start_cells(occupied, resolution, origin, origins, dirs)
+    if dist_cells is not None and np.all(start.inside):
+        return _walk_traced(occupied, dist_cells, resolution, max_range, start)
+    return _walk_dda(occupied, resolution, max_range, start)
+
+
+def _walk_dda(occupied: NDArray[np.bool_], resolution: float, max_range: float, start: _Start) -> GridHits:
+    """:func:`cast_grid` by DDA from the rays' start cells (updated in place)."""
+    px, py, vx, vy, ci, ri, inside = start
     n = px.size
     h, w = occupied.shape
     start_hit = np.zeros(n, dtype=bool)
@@ -393,28 +422,16 @@ def grid_distance_cells(occupied: NDArray[np.bool_]) -> NDArray[np.float32]:
     return np.asarray(ndimage.distance_transform_edt(~occupied), dtype=np.float32)
 
 
-def cast_grid_fast(
+def _walk_traced(
     occupied: NDArray[np.bool_],
     dist_cells: NDArray[np.float32],
     resolution: float,
-    origin: tuple[float, float, float],
-    origins: np.ndarray,
-    dirs: np.ndarray,
     max_range: float,
+    start: _Start,
 ) -> GridHits:
-    """Same result as :func:`cast_grid`, much faster in open space.
-
-    Far from walls a ray jumps by a safe distance read from ``dist_cells`` (sphere tracing: a
-    point in a cell whose centre is D cells from the nearest occupied cell centre is at least
-    D - sqrt(2) cells from any occupied cell); within a few cells of a wall it walks cell by
-    cell (exact DDA), so the hit cell and face are exactly those of the DDA. Rays must start
-    inside the grid (others fall back to :func:`cast_grid`).
-    """
-    px, py, vx, vy, ci, ri, inside = _start_cells(occupied, resolution, origin, origins, dirs)
+    """:func:`cast_grid` by sphere tracing from start cells all inside the grid."""
+    px, py, vx, vy, ci, ri, _ = start
     h, w = occupied.shape
-    if not np.all(inside):
-        return cast_grid(occupied, resolution, origin, origins, dirs, max_range)
-
     start_hit = occupied[ri, ci]
     hits = _hits_at_start(start_hit, ri, ci)
 

@@ -37,12 +37,12 @@ WAIT, TURN, DRIVE = 0, 1, 2
 class MotionLimits:
     """Velocity (m/s, rad/s) and acceleration (m/s², rad/s²) limits of one kind of motion."""
 
-    v: float = 0.5
-    a: float = 0.5
-    w: float = 1.5
-    aw: float = 2.0
-    spin_w: float = 1.0
-    spin_aw: float = 2.0
+    v: float = 0.5  # m/s, driving
+    a: float = 0.5  # m/s², driving
+    w: float = 1.5  # rad/s, turning on the way
+    aw: float = 2.0  # rad/s², turning on the way
+    spin_w: float = 1.0  # rad/s, spinning in place
+    spin_aw: float = 2.0  # rad/s², spinning in place
 
     def __post_init__(self) -> None:
         if not (0 < self.v <= MAX_V and 0 < self.w <= MAX_W and 0 < self.spin_w <= MAX_W):

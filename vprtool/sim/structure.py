@@ -176,9 +176,7 @@ class GridStructure:
         rng_cap = max_range if np.isfinite(max_range) else float(np.hypot(h, w) * self.resolution)
         if self._dist is None:
             self._dist = raycast.grid_distance_cells(self.occupied)
-        g = raycast.cast_grid_fast(
-            self.occupied, self._dist, self.resolution, self.origin, origins, d, rng_cap
-        )
+        g = raycast.cast_grid(self.occupied, self.resolution, self.origin, origins, d, rng_cap, self._dist)
         hit = g.row >= 0
         out = SurfaceHits.empty(n)
         out.t = g.t
