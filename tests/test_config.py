@@ -101,6 +101,10 @@ def test_named_choices_are_checked_up_front(item: str, needle: str, tmp_path: Pa
         ("filter.sigma_hit=.nan", "filter.sigma_hit = nan is out of range"),
         ("filter.alphas=[0.2,0.2]", "filter.alphas = [0.2, 0.2]: it must be four numbers"),
         ("cluster.scan_yaw_step_deg=0", "cluster.scan_yaw_step_deg = 0.0 is out of range"),
+        ("scanmatch.depth=13", "scanmatch.depth = 13 is out of range: it must be in [0, 12]"),
+        ("scanmatch.keep=0", "scanmatch.keep = 0 is out of range: it must be >= 1"),
+        ("scanmatch.voxel=0", "scanmatch.voxel = 0.0 is out of range: it must be > 0"),
+        ("scanmatch.window=0.01", "scanmatch.window (0.01) must be >= scanmatch.margin (0.03)"),
     ],
 )
 def test_ranges_are_checked_at_load_with_key_value_and_range(item: str, needle: str, tmp_path: Path) -> None:

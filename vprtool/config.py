@@ -80,9 +80,8 @@ class QueryConfig:
     image_topic: str | None = None
     rate_hz: float = num(2.5, 0.0, open_lo=True)  # thesis: 18 images per 2*pi turn at 1 rad/s
     spin_min_rate: float = num(0.3, 0.0, open_lo=True)  # rad/s: odometry yaw rate that counts as spinning
-    spin_max_speed: float = num(
-        0.1, 0.0
-    )  # m/s: odometry translation allowed while spinning (drift, wheel slip)
+    # m/s: odometry translation allowed while spinning (drift, wheel slip)
+    spin_max_speed: float = num(0.1, 0.0)
     start_s: float | None = None
     end_s: float | None = None
 
@@ -115,9 +114,8 @@ class ClusterConfig:
     scan_check: bool = False  # default mode: search each cluster's area with the scan, then refine
     scan_margin: float = num(1.0, 0.0)  # m around a cluster's matched positions searched by the scan check
     scan_keep: float = num(0.8, 0.0, 1.0)  # hypotheses scoring under this share of the best seed no particles
-    scan_accept: float = num(
-        0.9, 0.0, 1.0
-    )  # best cluster scores less: also search around every match (fallback)
+    # best cluster scores less: also search around every match (fallback)
+    scan_accept: float = num(0.9, 0.0, 1.0)
     scan_fallback: bool = False
     scan_step: float = num(0.1, 0.0, open_lo=True)  # m, the scan check's coarse position grid
     scan_yaw_step_deg: float = num(4.0, 0.1, 90.0)  # deg, its coarse yaw steps
@@ -146,9 +144,8 @@ class FilterConfig:
     likelihood_max_dist: float = num(2.0, 0.0, open_lo=True)
     beams: int = num(60, 1)
     deskew: bool = False  # undo the scan's rotation during its 0.18 s sweep with odometry
-    likelihood_scale: float = num(
-        1.0, 0.0, open_lo=True
-    )  # exponent on the scan likelihood; < 1 tempers correlated beams
+    # exponent on the scan likelihood; < 1 tempers correlated beams
+    likelihood_scale: float = num(1.0, 0.0, open_lo=True)
     update_min_d: float = num(0.05, 0.0)  # thesis: 0.05 m
     update_min_a: float = num(0.05, 0.0)  # thesis: 0.05 rad
     resample_ess: float = num(0.5, 0.0, 1.0)  # resample when ESS < this fraction of N
@@ -163,26 +160,21 @@ class FilterConfig:
     beam_skip_threshold: float = num(0.3, 0.0, 1.0)
     beam_skip_error_threshold: float = num(0.9, 0.0, 1.0)
     beam_skip_max_spread: float = num(1.0, 0.0)  # m: skip only while the cloud is one hypothesis (0: always)
-    score_trim: float = num(
-        0.0, 0.0, 0.9
-    )  # share of worst-fitting beams left out of the score (people, moved furniture)
+    # share of worst-fitting beams left out of the score (people, moved furniture)
+    score_trim: float = num(0.0, 0.0, 0.9)
     converge_updates: int = num(1, 1)  # consecutive updates the rule must hold (thesis: the first one)
-    init_uniform_fraction: float = num(
-        0.0, 0.0, 0.9
-    )  # share of particles spread uniformly beside the VPR seeds
-    recovery_after_s: float = num(
-        0.0, 0.0
-    )  # not converged this long after (re)seeding: respread a share (0 = off)
-    recovery_fraction: float = num(
-        0.5, 0.0, 1.0
-    )  # share of the lightest particles respread uniformly on recovery
+    # share of particles spread uniformly beside the VPR seeds
+    init_uniform_fraction: float = num(0.0, 0.0, 0.9)
+    # not converged this long after (re)seeding: respread a share (0 = off)
+    recovery_after_s: float = num(0.0, 0.0)
+    # share of the lightest particles respread uniformly on recovery
+    recovery_fraction: float = num(0.5, 0.0, 1.0)
     converge_spread: float = num(0.3, 0.0, open_lo=True)  # m, particle spread (std of positions) bound
     mode_quota: float = num(0.0, 0.0, 0.5)  # share of particles each heavy mode keeps at resampling (0: AMCL)
     mode_max: int = num(8, 1)  # modes that get the quota (the heaviest)
     mode_min_mass: float = num(1e-3, 0.0, 0.5)  # a mode lighter than this share of the weight gets none
-    converge_dominance: float = num(
-        0.0, 0.0, 1.0
-    )  # > 0: converged needs the heaviest mode to hold this share, and bounds its own spread
+    # > 0: converged needs the heaviest mode to hold this share, and bounds its own spread
+    converge_dominance: float = num(0.0, 0.0, 1.0)
     time_limit_s: float = num(30.0, 0.0, open_lo=True)  # give up after this much bag time
 
 
@@ -196,57 +188,44 @@ class OutcomeConfig:
     margin: float = num(0.04, 0.0, 1.0)  # places whose scan fit is within this of the best are tied
     appearance_min: float = num(0.65, 0.0, 1.0)  # the images break a tie only for a place scoring this ...
     appearance_lead: float = num(0.15, 0.0, 1.0)  # ... and leading every tied rival by this
-    coverage_min: float = num(
-        0.0, 0.0, 1.0
-    )  # ... and only when the database saw every tied place (each pair of them) from this share of the spin's views
-    fit_trade: float = num(
-        0.0, 0.0
-    )  # ... plus this times the scan fit by which a rival fits better: fit and looks weighed together
-    max_see_through: float = num(
-        1.0, 0.0, 1.0
-    )  # a place where more of the scan's beams pass through the map's walls cannot be the answer
+    # ... and only when the database saw every tied place (each pair of them) from this share of the spin's views
+    coverage_min: float = num(0.0, 0.0, 1.0)
+    # ... plus this times the scan fit by which a rival fits better: fit and looks weighed together
+    fit_trade: float = num(0.0, 0.0)
+    # a place where more of the scan's beams pass through the map's walls cannot be the answer
+    max_see_through: float = num(1.0, 0.0, 1.0)
     see_through_tol: float = num(0.3, 0.0)  # m (+5 % of the range) a beam may end beyond the map's wall
-    scan_lead: float = num(
-        0.0, 0.0
-    )  # a tied place whose scan log-likelihood per beam (ray-cast beam model) trails the best by more than this is ruled out (0: off)
-    beam_min: float = num(
-        0.5
-    )  # ... and only when the best tied place's log-likelihood per beam is at least this (explains its beams well)
-    beam_contradict: float = num(
-        0.0, 0.0, 1.0
-    )  # a beam ruling stands only if no place it ruled out leads on appearance by this much (0: off)
-    beam_trade: float = num(
-        0.0, 0.0
-    )  # the images overrule a tied place the beams prefer only by this times its better log-likelihood per beam more
-    weak_beams: float = num(
-        -0.2
-    )  # the best place's log-likelihood per beam below this: the scan holds much the map lacks ...
-    weak_margin: float = num(
-        0.0, 0.0, 1.0
-    )  # ... and places within this fit of it are tied (0: never wider than margin)
+    # a tied place whose scan log-likelihood per beam (ray-cast beam model) trails the best by more than this is ruled out (0: off)
+    scan_lead: float = num(0.0, 0.0)
+    # ... and only when the best tied place's log-likelihood per beam is at least this (explains its beams well)
+    beam_min: float = num(0.5)
+    # a beam ruling stands only if no place it ruled out leads on appearance by this much (0: off)
+    beam_contradict: float = num(0.0, 0.0, 1.0)
+    # the images overrule a tied place the beams prefer only by this times its better log-likelihood per beam more
+    beam_trade: float = num(0.0, 0.0)
+    # the best place's log-likelihood per beam below this: the scan holds much the map lacks ...
+    weak_beams: float = num(-0.2)
+    # ... and places within this fit of it are tied (0: never wider than margin)
+    weak_margin: float = num(0.0, 0.0, 1.0)
     beam_sigma: float = num(0.08, 0.0, open_lo=True)  # m: range noise of that beam model
-    unconverged_min_fit: float = num(
-        0.93, 0.0, 1.0
-    )  # the filter did not converge: a clear candidate still answers when it fits this well
+    # the filter did not converge: a clear candidate still answers when it fits this well
+    unconverged_min_fit: float = num(0.93, 0.0, 1.0)
     settled_answers: bool = True  # ... or when the filter settled on it (one tight mode), its score low
     lookalikes: int = num(5, 1, 50)  # look-alike places the global scan matcher hands the outcome
     fit_scans: int = num(5, 1, 50)  # scan fit = mean over the filter's last this many weighed scans
-    separation_m: float = num(
-        1.0, 0.0, open_lo=True
-    )  # candidates closer than this (and the yaw) are one mode
+    # candidates closer than this (and the yaw) are one mode
+    separation_m: float = num(1.0, 0.0, open_lo=True)
     separation_deg: float = num(30.0, 0.0, 180.0, open_lo=True)
     view_radius: float = num(1.5, 0.0, open_lo=True)  # m: database images a predicted view may come from
     view_yaw_deg: float = num(30.0, 0.0, 180.0, open_lo=True)  # and how far their heading may differ
     view_sight: bool = True  # ... and only images in sight of the place on the map (not behind a wall)
     view_match: bool = True  # tied places also compared on views taken at like distances ...
-    view_match_slack: float = num(
-        0.2, 0.0
-    )  # m: ... at least the farther one's nearest view distance minus this; the images must agree on both
+    # m: ... at least the farther one's nearest view distance minus this; the images must agree on both
+    view_match_slack: float = num(0.2, 0.0)
     global_candidates: bool = True  # also weigh the global scan matcher's look-alikes (section scanmatch)
     map_twins: bool = True  # and the places where the map looks like it does at the best-fitting one:
-    twin_window: float = num(
-        0.1, 0.0, 1.0
-    )  # the map's own view from there fits them this close (0.2 also finds rooms of one shape furnished otherwise, and costs right answers)
+    # the map's own view from there fits them this close (0.2 also finds rooms of one shape furnished otherwise, and costs right answers)
+    twin_window: float = num(0.1, 0.0, 1.0)
     verify: Rerank = "none"  # none | orb | sift: tied places' predicted views checked with local features
     verify_queries: int = num(8, 1)  # spin images checked per tied place (evenly spaced over the turn)
     verify_views: int = num(2, 1)  # predicted database views checked per spin image (most alike first)
@@ -277,23 +256,27 @@ class ScanMatchConfig:
     """``--mode scan``: lidar-only global relocalization by matching a window's submap against
     the whole map (branch and bound, :mod:`vprtool.core.globalmatch`)."""
 
-    window_s: float = 10.0  # s of scans from --start when there is neither a spin nor --end
-    max_travel_m: float = 5.0  # drift cap: odometry path (m) from the reference scan fused
-    max_rotation_deg: float = 720.0  # drift cap: odometry rotation (deg) from the reference scan
-    max_range: float = 12.0  # m: longer beams are left out of the submap
-    voxel: float = 0.1  # m: submap downsampling cell
-    max_points: int = 200  # submap points matched at most (evenly spread by bearing)
-    resolution: float = 0.1  # m: search lattice (a whole multiple of the map's cell)
-    yaw_step_deg: float = 1.0  # deg between searched yaws
-    depth: int = 6  # pyramid levels: top blocks of 2^depth lattice cells
-    keep: int = 5  # distinct candidates kept (K)
-    window: float = 0.1  # every lattice pose within this score of the best is considered
-    min_fit: float = 0.45  # best fit below this: failed (sim spins: right answers fit >= 0.516)
-    margin: float = 0.03  # a rival within this fit of the best: ambiguous (sim: wrong bests led by <= 0.011)
-    min_separation_m: float = 1.0  # candidates closer (and within min_separation_deg) are one place
-    min_separation_deg: float = 30.0
-    track_max_scans: int = 40  # window scans after the submap that re-score the candidates (0: off)
-    track_min_step_m: float = 0.2  # m of odometry between two tracked scans
+    # s of scans from --start when there is neither a spin nor --end
+    window_s: float = num(10.0, 0.0, open_lo=True)
+    max_travel_m: float = num(5.0, 0.0)  # drift cap: odometry path (m) from the reference scan fused
+    max_rotation_deg: float = num(720.0, 0.0)  # drift cap: odometry rotation (deg) from the reference scan
+    max_range: float = num(12.0, 0.0, open_lo=True)  # m: longer beams are left out of the submap
+    voxel: float = num(0.1, 0.0, open_lo=True)  # m: submap downsampling cell
+    max_points: int = num(200, 1)  # submap points matched at most (evenly spread by bearing)
+    resolution: float = num(0.1, 0.0, open_lo=True)  # m: search lattice (a whole multiple of the map's cell)
+    yaw_step_deg: float = num(1.0, 0.0, open_lo=True)  # deg between searched yaws
+    depth: int = num(6, 0, 12)  # pyramid levels: top blocks of 2^depth lattice cells
+    keep: int = num(5, 1)  # distinct candidates kept (K)
+    window: float = num(0.1, 0.0)  # every lattice pose within this score of the best is considered
+    # best fit below this: failed (sim spins: right answers fit >= 0.516)
+    min_fit: float = num(0.45, 0.0, 1.0)
+    # a rival within this fit of the best: ambiguous (sim: wrong bests led by <= 0.011)
+    margin: float = num(0.03, 0.0)
+    # candidates closer (and within min_separation_deg) are one place
+    min_separation_m: float = num(1.0, 0.0, open_lo=True)
+    min_separation_deg: float = num(30.0, 0.0, 180.0)
+    track_max_scans: int = num(40, 0)  # window scans after the submap that re-score the candidates (0: off)
+    track_min_step_m: float = num(0.2, 0.0)  # m of odometry between two tracked scans
     beam_veto: bool = (
         True  # an answer whose beams a rival explains better (outcome.scan_lead, fit_trade): ambiguous
     )
@@ -550,6 +533,12 @@ def check_ranges(cfg: Config) -> None:
     if cfg.retrieval.whiten_dim is not None and cfg.retrieval.whiten_dim < 1:
         raise ConfigError(
             f"retrieval.whiten_dim = {cfg.retrieval.whiten_dim!r} is out of range: it must be >= 1 (or null: all)"
+        )
+    sm = cfg.scanmatch
+    if sm.window < sm.margin:
+        raise ConfigError(
+            f"scanmatch.window ({sm.window}) must be >= scanmatch.margin ({sm.margin}): "
+            "the search must see every rival the decision could count"
         )
     if cfg.detect.threshold is not None and not math.isfinite(cfg.detect.threshold):
         raise ConfigError(f"detect.threshold = {cfg.detect.threshold!r} must be a finite number")

@@ -44,7 +44,7 @@ from vprtool.io.mounts import prepare_scan
 from vprtool.io.odometry import scans
 from vprtool.io.roles import RobotBag, open_robot
 
-__all__ = ["ScanDetails", "check_config", "locate", "make_pyramid", "scan_relocalize", "scan_relocalize_in"]
+__all__ = ["ScanDetails", "locate", "make_pyramid", "scan_relocalize", "scan_relocalize_in"]
 
 
 class WindowInfo(TypedDict):
@@ -87,26 +87,6 @@ class ScanDetails(TypedDict, total=False):
     timings: dict[str, float]
 
 
-def check_config(s: ScanMatchConfig) -> None:
-    """Raise ConfigError for settings the search cannot run with (named by their --set key)."""
-    positive = ("max_range", "resolution", "yaw_step_deg", "window_s", "min_separation_m")
-    for key in positive:
-        v = float(getattr(s, key))
-        if not (math.isfinite(v) and v > 0):
-            raise ConfigError(
-                f"scanmatch.{key} must be a positive number, got {v}; fix it with --set scanmatch.{key}=..."
-            )
-    if not 0 <= s.depth <= 12:
-        raise ConfigError(f"scanmatch.depth must be in 0..12, got {s.depth}")
-    if s.keep < 1 or s.max_points < 1:
-        raise ConfigError("scanmatch.keep and scanmatch.max_points must be at least 1")
-    if s.margin < 0 or s.window < s.margin:
-        raise ConfigError(
-            f"scanmatch.window ({s.window}) must be >= scanmatch.margin ({s.margin}) >= 0: "
-            "the search must see every rival the decision could count"
-        )
-
-
 def _decide(cands: list[Candidate], s: ScanMatchConfig) -> Outcome:
     sep = math.radians(s.min_separation_deg)
     return decide(cands, **section_kwargs(decide, s), min_separation_rad=sep)
@@ -115,7 +95,6 @@ def _decide(cands: list[Candidate], s: ScanMatchConfig) -> Outcome:
 def make_pyramid(grid: OccupancyGrid, cfg: Config) -> MatchPyramid:
     """The search tables of ``grid`` for ``cfg`` (build once per map, reuse across windows)."""
     s = cfg.scanmatch
-    check_config(s)
     f = cfg.filter
     return build_pyramid(
         grid,
@@ -305,7 +284,6 @@ def scan_relocalize(
     Returns the outcome (candidates in ``map``, metres/radians, at the reference scan's stamp)
     and details (:class:`ScanDetails`).
     """
-    check_config(cfg.scanmatch)
     t_all = time.perf_counter()
     grid = map_path if isinstance(map_path, OccupancyGrid) else load_map(map_path)
     with open_bag(bag_path) as bag:
@@ -328,7 +306,6 @@ def scan_relocalize_in(
     roles from :func:`vprtool.io.roles.open_robot`), so that a caller which reads the same bag
     for other stages opens it, and reads its odometry, once. ``t_all``: the
     ``time.perf_counter()`` the caller's timing of this call started at."""
-    check_config(cfg.scanmatch)
     timings: dict[str, float] = {}
     t_all = time.perf_counter() if t_all is None else t_all
     s = cfg.scanmatch
