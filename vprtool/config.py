@@ -277,9 +277,10 @@ class ScanMatchConfig:
     min_separation_deg: float = num(30.0, 0.0, 180.0)
     track_max_scans: int = num(40, 0)  # window scans after the submap that re-score the candidates (0: off)
     track_min_step_m: float = num(0.2, 0.0)  # m of odometry between two tracked scans
-    beam_veto: bool = (
-        True  # an answer whose beams a rival explains better (outcome.scan_lead, fit_trade): ambiguous
-    )
+    # an answer whose beams a rival explains better (outcome.scan_lead, fit_trade): ambiguous
+    beam_veto: bool = True
+    # an answer a rival fits within scanmatch.margin over the scan points on mapped cells: ambiguous
+    mapped_veto: bool = True
 
 
 @dataclass

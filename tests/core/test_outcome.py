@@ -408,3 +408,29 @@ def test_a_beam_ruling_the_images_clearly_contradict_is_ambiguous():
     dim = replace(wrong, view_scores=(0.0,) * 8)
     low = replace(true, view_scores=(0.45,) * 8)
     assert decide([dim, low], **kw, beam_contradict=0.3).status == "converged"
+
+
+def test_mapped_veto_withholds_a_lead_that_rests_on_unmapped_cells():
+    """Held-out procedural 931 pos. 5 (static), --mode scan: a look-alike room fitted the
+    submap best (0.958 against the true room's 0.917) because the true room's map lacked part
+    of a wall; over the points on mapped cells the two fitted alike (0.960 and 0.957)."""
+    from vprtool.core.outcome import mapped_veto
+
+    wrong = Candidate(12.34, 7.47, -2.29, 0.5, None, 0.958, "scan", mapped_fit=0.960)
+    true = Candidate(7.75, 2.65, 0.84, 0.5, None, 0.917, "scan", mapped_fit=0.957)
+    out = decide([wrong, true], min_fit=0.45, margin=0.03)
+    assert out.status == "converged" and out.best is not None and out.best.x == 12.34
+    vetoed = mapped_veto(out, 0.03)
+    assert vetoed.status == "ambiguous" and vetoed.candidates == out.candidates
+    assert "leads only where the map is blank" in vetoed.reason and "0.957 against 0.960" in vetoed.reason
+    # The rival behind by more than the margin on mapped cells too: the answer stands.
+    behind = replace(true, mapped_fit=0.92)
+    kept = decide([wrong, behind], min_fit=0.45, margin=0.03)
+    assert mapped_veto(kept, 0.03) is kept
+    # Mapped fits unknown, or not converged: unchanged.
+    plain = decide([replace(wrong, mapped_fit=None), true], min_fit=0.45, margin=0.03)
+    assert mapped_veto(plain, 0.03) is plain
+    tie = decide([wrong, replace(true, scan_score=0.95)], min_fit=0.45, margin=0.03)
+    assert tie.status == "ambiguous" and mapped_veto(tie, 0.03) is tie
+    # result.json carries it
+    assert wrong.to_dict()["mapped_fit"] == 0.960

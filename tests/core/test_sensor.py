@@ -213,3 +213,28 @@ def test_sensor_models_on_one_map_build_its_tables_once() -> None:
     assert fresh._logp is not a._logp
     np.testing.assert_array_equal(fresh._logp, a._logp)
     assert grid.memo(("x",), lambda: [1]) is grid.memo(("x",), lambda: [2])
+
+
+def test_score_mapped_leaves_out_endpoints_on_unknown_cells() -> None:
+    grid = room()
+    lf = LikelihoodField(grid, sigma_hit=0.2, max_range=12.0, max_dist=2.0)
+    pose = np.array([3.0, 1.0, 0.4])
+    r = raycast(grid, pose, ANGLES, 12.0)
+    beams = lf.select_beams(r, ANGLES, count=360)
+    full = lf.score(pose, beams)[0]
+    # A fully mapped room: about the plain score (a few endpoints on the walls along the grid's
+    # edge fall just off it: not on a mapped cell, so not counted).
+    whole = lf.score_mapped(pose, beams)[0]
+    assert full <= whole <= full + 0.01
+    # Unmap the north wall and the floor before it: the plain score drops for the points that
+    # land there, the mapped score does not count them.
+    d = grid.data.copy()
+    d[-8:, :] = -1
+    part = OccupancyGrid(d, grid.resolution, grid.origin)
+    lp = LikelihoodField(part, sigma_hit=0.2, max_range=12.0, max_dist=2.0)
+    assert lp.score(pose, beams)[0] < full - 0.1
+    assert lp.score_mapped(pose, beams)[0] == pytest.approx(whole, abs=0.02)
+    # Several poses at once; a pose whose endpoints all fall off the map has none: NaN.
+    two = lp.score_mapped(np.array([pose, [100.0, 100.0, 0.0]]), beams)
+    assert two[0] == pytest.approx(lp.score_mapped(pose, beams)[0]) and math.isnan(two[1])
+    assert lp.score_mapped(pose, np.zeros((0, 2))).shape == (1,)

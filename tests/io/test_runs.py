@@ -60,7 +60,9 @@ def _result(**kw: object) -> RunResult:
         "hypotheses": ({"x": 1.2, "y": -0.5, "yaw": 0.7, "kept": True, "extent": [0.0, -1.0, 2.0, 0.0]},),
         "candidates": (
             Candidate(1.3, -0.45, 0.7, 0.6, 0.8, 0.9),
-            Candidate(4.0, 2.0, -3.0, 0.4, None, 0.85, view_scores=(0.5, 0.25), scan_ll=-0.75),
+            Candidate(
+                4.0, 2.0, -3.0, 0.4, None, 0.85, view_scores=(0.5, 0.25), scan_ll=-0.75, mapped_fit=0.83
+            ),
         ),
         "timings": {"vpr_s": 1.5, "filter_s": 3.25},
         "env": "static",
@@ -93,8 +95,9 @@ def test_result_round_trip(tmp_path: Path) -> None:
     assert doc["candidates"][0] == {
         "x": 1.3, "y": -0.45, "yaw": 0.7, "weight": 0.6, "appearance_score": 0.8, "scan_score": 0.9,
         "source": "", "appearance_coverage": None, "see_through": None, "view_scores": None, "scan_ll": None,
+        "mapped_fit": None,
     }  # fmt: skip
-    assert doc["candidates"][1]["scan_ll"] == -0.75
+    assert doc["candidates"][1]["scan_ll"] == -0.75 and doc["candidates"][1]["mapped_fit"] == 0.83
     assert doc["candidates"][1]["view_scores"] == [0.5, 0.25]
     # a view the database lacks is null in the file and NaN in the record
     doc["candidates"][1]["view_scores"] = [None, 0.5]

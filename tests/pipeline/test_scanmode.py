@@ -135,3 +135,48 @@ def test_candidates_carry_the_beam_evidence_and_the_veto_can_be_turned_off(tmp_p
     )
     assert off.status == "converged" and all(c.scan_ll is None for c in off.candidates)
     assert "beams_s" not in det_off["timings"]
+
+
+def two_rooms() -> OccupancyGrid:
+    """Two equal closed 4 m x 3 m rooms side by side (x 1..5 and 6..10, y 1..4), each with a
+    0.5 m block in the same corner: a shift of 5 m maps one onto the other."""
+    res = 0.05
+    d = np.full((100, 220), -1, dtype=np.int16)
+    for c0 in (20, 120):
+        d[20:80, c0 : c0 + 80] = 0
+        d[20, c0 : c0 + 80] = d[79, c0 : c0 + 80] = 100
+        d[20:80, c0] = d[20:80, c0 + 79] = 100
+        d[60:70, c0 + 60 : c0 + 70] = 100
+    return OccupancyGrid(d, res)
+
+
+def test_a_lead_that_rests_on_unmapped_cells_is_no_answer(tmp_path: Path) -> None:
+    """Held-out procedural 931 pos. 5 (static), --mode scan: the mapping run never saw part of
+    the true room's wall, so the scan's points on it fell on unknown cells and a look-alike
+    room mapped whole fitted better (0.958 against 0.917), 6.7 m off. Over the points on
+    mapped cells the two fitted alike (0.960, 0.957): the lead was only where the map is blank.
+    Here: two equal rooms, the robot spins in the left one; the map lacks 1.5 m of its north
+    wall and the floor before it (unknown cells, as a mapping run that never looked there)."""
+    world = two_rooms()
+    at = np.array([2.6, 2.2, 0.3])
+    spin_bag(tmp_path / "bag", world, at)
+    data = world.data.copy()
+    data[72:80, 40:70] = -1  # part of the left room's north wall was never mapped
+    save_map(OccupancyGrid(data, world.resolution), tmp_path / "map.yaml")
+    out, _ = scan_relocalize(tmp_path / "bag", tmp_path / "map.yaml", load_config("default"))
+    assert out.status == "ambiguous" and "leads only where the map is blank" in out.reason
+    true = [c for c in out.candidates if math.hypot(c.x - at[0], c.y - at[1]) < 0.3]
+    assert (
+        true and true[0].mapped_fit is not None and out.best is not None and out.best.mapped_fit is not None
+    )
+    assert true[0].scan_score < out.best.scan_score - 0.05  # the unmapped wall costs it the full fit
+    assert true[0].mapped_fit >= out.best.mapped_fit - 0.03  # not the fit on what the map knows
+    # Without the check the look-alike room is the answer, 5 m off.
+    off, _ = scan_relocalize(
+        tmp_path / "bag", tmp_path / "map.yaml", load_config("default", ["scanmatch.mapped_veto=false"])
+    )
+    assert off.status == "converged" and off.best is not None and abs(off.best.x - at[0] - 5.0) < 0.3
+    # The whole map: the two rooms tie, ambiguous on the fit itself.
+    save_map(world, tmp_path / "whole.yaml")
+    whole, _ = scan_relocalize(tmp_path / "bag", tmp_path / "whole.yaml", load_config("default"))
+    assert whole.status == "ambiguous" and "leads only where the map is blank" not in whole.reason

@@ -76,6 +76,10 @@ class Candidate:
     ``scan_ll``: the scan's mean log-likelihood per beam under a ray-cast beam model
     (:func:`vprtool.core.evidence.beam_evidence`, over the same scans for every candidate
     of one outcome; None: not known). Places the likelihood-field fit ties can differ here.
+    ``mapped_fit``: the scan fit over only the scan points that fall on mapped cells
+    (:meth:`vprtool.core.sensor.LikelihoodField.score_mapped`; None: not known). A place
+    whose fit lead comes from points the map has no cell for (a wall the mapping run never
+    saw) is not ahead on anything the map knows.
     ``view_near`` / ``view_far``: the same per-image agreement by the distance its database
     views were taken at (:func:`vprtool.core.evidence.view_profiles`: the nearest view's
     distance, and the best score among views at least 0, 0.1, 0.2 ... m away); with them,
@@ -96,6 +100,7 @@ class Candidate:
     scan_ll: float | None = None
     view_near: tuple[float, ...] | None = field(default=None, repr=False, compare=False)
     view_far: tuple[tuple[float, ...], ...] | None = field(default=None, repr=False, compare=False)
+    mapped_fit: float | None = None
 
     @property
     def pose(self) -> NDArray[np.float64]:
@@ -103,7 +108,8 @@ class Candidate:
 
     def to_dict(self) -> dict[str, float | str | list[float | None] | None]:
         """The result.json form (``x, y, yaw, weight, appearance_score, scan_score, source,
-        appearance_coverage, see_through, view_scores, scan_ll``; a NaN view score is null)."""
+        appearance_coverage, see_through, view_scores, scan_ll, mapped_fit``; a NaN view score
+        is null)."""
         return {
             "x": self.x,
             "y": self.y,
@@ -118,6 +124,7 @@ class Candidate:
             if self.view_scores is None
             else [float(v) if math.isfinite(v) else None for v in self.view_scores],
             "scan_ll": self.scan_ll,
+            "mapped_fit": self.mapped_fit,
         }
 
 
@@ -408,6 +415,39 @@ def beam_veto(out: Outcome, lead: float, fit_trade: float = 0.0) -> Outcome:
         f"{gap:.2f} m and {math.degrees(_yaw_gap(r.yaw, best.yaw)):.0f} deg away explains the scan better "
         f"({float(r.scan_ll or 0.0):.2f} per beam against {best.scan_ll:.2f}, fit {r.scan_score:.3f}; "
         f"lead allowed {lead:.2f} + {fit_trade:g} x the fit lead)",
+    )
+
+
+def mapped_veto(out: Outcome, margin: float) -> Outcome:
+    """A converged answer withheld when its lead rests on where the map is blank: a rival
+    whose scan fit over the points that fall on mapped cells (``mapped_fit``) comes within
+    ``margin`` of the answer's. A room the mapping run saw only in part loses fit at its true
+    pose for every point on a wall the map lacks, and a look-alike room mapped whole can then
+    lead by more than the margin on the full fit while leading on nothing the map knows. The
+    outcome is then ``ambiguous`` with the same candidates; otherwise (not converged, or
+    mapped fits unknown) it is returned as it is."""
+    best = out.best
+    if not out.converged or best is None or best.mapped_fit is None or not math.isfinite(best.mapped_fit):
+        return out
+    close = [
+        c
+        for c in out.candidates
+        if c is not best
+        and c.mapped_fit is not None
+        and math.isfinite(c.mapped_fit)
+        and c.mapped_fit >= best.mapped_fit - margin
+    ]
+    if not close:
+        return out
+    r = max(close, key=lambda c: float(c.mapped_fit or 0.0))
+    gap = math.hypot(r.x - best.x, r.y - best.y)
+    return Outcome(
+        "ambiguous",
+        best,
+        out.candidates,
+        f"the best fit ({best.scan_score:.3f}) leads only where the map is blank: over the scan points on "
+        f"mapped cells, a place {gap:.2f} m and {math.degrees(_yaw_gap(r.yaw, best.yaw)):.0f} deg away fits "
+        f"as well ({float(r.mapped_fit or 0.0):.3f} against {best.mapped_fit:.3f}, within {margin:g})",
     )
 
 

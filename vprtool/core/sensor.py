@@ -450,6 +450,32 @@ class LikelihoodField:
         occ[inside] = self._occupied[cr[..., 1][inside], cr[..., 0][inside]]
         return np.asarray(~np.any(occ & along, axis=1))
 
+    def score_mapped(self, poses: ArrayLike, beams: Beams | ArrayLike) -> NDArray[np.float64]:
+        """:meth:`score` over only the endpoints that fall on mapped cells (free or occupied,
+        inside the grid) at each pose (n, 3); NaN where none does. An endpoint in a cell the
+        map never observed says nothing against the pose: the wall it hit may be one the
+        mapping run did not see."""
+        p = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
+        pts = beams.points if isinstance(beams, Beams) else np.asarray(beams, dtype=np.float64).reshape(-1, 2)
+        out = np.full(p.shape[0], np.nan)
+        if pts.shape[0] == 0:
+            return out
+        c, s = np.cos(p[:, 2])[:, None], np.sin(p[:, 2])[:, None]
+        xy = np.stack(
+            [
+                p[:, 0:1] + c * pts[None, :, 0] - s * pts[None, :, 1],
+                p[:, 1:2] + s * pts[None, :, 0] + c * pts[None, :, 1],
+            ],
+            axis=-1,
+        )
+        d = np.asarray(self.grid.distance_at(xy, self.max_dist), dtype=np.float64)
+        mapped = self.grid.value_at(xy) >= 0
+        hit = np.where(mapped, np.exp(-(d**2) / (2.0 * self.sigma_hit**2)), 0.0)
+        n = mapped.sum(axis=1)
+        ok = n > 0
+        out[ok] = hit[ok].sum(axis=1) / n[ok]
+        return out
+
     def endpoint_distance(self, pose: ArrayLike, beams: Beams | ArrayLike) -> NDArray[np.float64]:
         """Distance (m, capped at ``max_dist``) from each endpoint at one pose to the map."""
         pts = beams.points if isinstance(beams, Beams) else np.asarray(beams, dtype=np.float64).reshape(-1, 2)

@@ -32,7 +32,7 @@ from vprtool.core.evidence import beam_evidence
 from vprtool.core.geometry import se2_between
 from vprtool.core.globalmatch import MatchPyramid, SearchStats, build_pyramid, match, track_candidates
 from vprtool.core.grid import OccupancyGrid
-from vprtool.core.outcome import Candidate, Outcome, beam_veto, decide
+from vprtool.core.outcome import Candidate, Outcome, beam_veto, decide, mapped_veto
 from vprtool.core.scan import deskew
 from vprtool.core.sensor import LikelihoodField
 from vprtool.core.spin import find_spins
@@ -129,9 +129,19 @@ def locate(sub: Submap, grid: OccupancyGrid, pyr: MatchPyramid, cfg: Config) -> 
         refine_free=grid.is_free,
     )
     dt = time.perf_counter() - t
+    mapped = lf.score_mapped(res.poses, pts) if len(res.poses) else np.zeros(0)
     cands = [
-        Candidate(float(p[0]), float(p[1]), float(p[2]), max(float(sc), 0.0), None, float(sc), "scan")
-        for p, sc in zip(res.poses, res.scores, strict=True)
+        Candidate(
+            float(p[0]),
+            float(p[1]),
+            float(p[2]),
+            max(float(sc), 0.0),
+            None,
+            float(sc),
+            "scan",
+            mapped_fit=float(m) if np.isfinite(m) else None,
+        )
+        for p, sc, m in zip(res.poses, res.scores, mapped, strict=True)
     ]
     out = _decide(cands, s)
     details: ScanDetails = {
@@ -178,7 +188,7 @@ def _track(
     # The tracked fit decides; the pose stays the one matched at the submap's reference scan
     # (tracking through many scans can lag by a metre in a long corridor; the match does not).
     cands = [
-        Candidate(c.x, c.y, c.yaw, max(float(sc), 0.0), None, float(sc), "scan+track")
+        replace(c, weight=max(float(sc), 0.0), scan_score=float(sc), source="scan+track")
         for c, sc in zip(out.candidates, scores, strict=True)
     ]
     new = _decide(cands, s)
@@ -369,6 +379,8 @@ def scan_relocalize_in(
         tic = time.perf_counter()
         out = _beam_checked(out, ranges[sub.ref], angles[sub.ref], rmin, laser, grid, cfg)
         timings["beams_s"] = time.perf_counter() - tic
+    if s.mapped_veto:
+        out = mapped_veto(out, s.margin)
     timings["total_s"] = time.perf_counter() - t_all
     details["window"] = {
         "start_s": (lo - bag_start) * 1e-9,

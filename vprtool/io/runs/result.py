@@ -213,6 +213,7 @@ def _candidate(c: Mapping[str, Any], where: str) -> Candidate:
         see_through=opt_num(c.get("see_through"), f"{where}.see_through"),
         view_scores=_view_scores(c.get("view_scores"), f"{where}.view_scores"),
         scan_ll=opt_num(c.get("scan_ll"), f"{where}.scan_ll"),
+        mapped_fit=opt_num(c.get("mapped_fit"), f"{where}.mapped_fit"),
     )
 
 
