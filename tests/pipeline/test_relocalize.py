@@ -289,6 +289,9 @@ def test_scan_mode_finds_the_robot_without_camera_or_database(lab: Path, tmp_pat
         assert math.hypot(r.final_pose.x - t[0], r.final_pose.y - t[1]) < 0.5
     doc = json.loads((tmp_path / "s" / r.name / "result.json").read_text())
     assert doc["mode"] == "scan" and doc["candidates"][0]["source"].startswith("scan")
+    assert all(c["mapped_fit"] is not None for c in doc["candidates"])
+    png = tmp_path / "s" / r.name / "candidates.png"
+    assert png.exists() and png.stat().st_size > 10_000  # the scan match's figure
 
 
 def test_a_database_from_another_building_is_refused(lab: Path, lab_db: Path, tmp_path: Path) -> None:

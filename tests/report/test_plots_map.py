@@ -109,6 +109,19 @@ def test_an_unsure_run_shows_every_candidate_numbered_and_no_zoom(grid: Occupanc
     assert [t.get_text() for t in ax.texts if t.get_text().isdigit()] == ["1", "2", "3"]
 
 
+def test_a_run_without_a_filter_shows_its_candidates_and_no_cloud(grid: OccupancyGrid) -> None:
+    """``--mode scan`` has no particles: its figure shows the candidates (or the answer) only,
+    without a 'particles (0)' legend entry or a zoom on nothing."""
+    none = np.zeros((0, 3))
+    unsure = plots_map.particles_figure(
+        grid, none, candidates=[[1.0, 1.0, 0.0], [5.0, 3.0, 1.0]], title="Scan match"
+    )
+    texts = _legend_texts(unsure)
+    assert "candidates (2, no answer)" in texts and not any(t.startswith("particles") for t in texts)
+    answer = plots_map.particles_figure(grid, none, estimate=[1.0, 1.0, 0.0], estimate_label="answer")
+    assert _legend_texts(answer) == ["answer"] and answer.axes[0].child_axes == []
+
+
 def _render(
     grid: OccupancyGrid, window: tuple[float, float, float, float], shown: tuple[float, ...]
 ) -> np.ndarray:

@@ -118,8 +118,16 @@ def scan_mode_bag(
             from vprtool.report.plots import plot_particles
 
             cands = np.array([[c.x, c.y, c.yaw] for c in out.candidates])
+            n = len(out.candidates)
             plot_particles(
-                grid, cands, estimate=best if out.converged else None, out_png=tmp / "candidates.png"
+                grid,
+                np.zeros((0, 3)),
+                estimate=best if out.converged else None,
+                estimate_label="answer",
+                candidates=None if out.converged else cands,
+                title=f"Scan match ({job.name}): {out.status}"
+                + ("" if out.converged else f", {n} candidate{'s' if n != 1 else ''}"),
+                out_png=tmp / "candidates.png",
             )
         timings["total_s"] = time.perf_counter() - t_start
         write_result(tmp, result)

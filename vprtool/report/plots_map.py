@@ -435,7 +435,8 @@ def particles_figure(
     ``seed`` and the ``true_pose``; a converged cloud (90 % of the particles within
     :data:`ZOOM_HALF_M` of the ``estimate``) gets a zoom inset around the estimate.
     ``candidates`` ``(k, 3)``: the places an ``ambiguous``/``failed`` run weighed, numbered
-    best first, so the figure shows why it names no pose."""
+    best first, so the figure shows why it names no pose. ``particles`` may be empty (a run
+    without a filter: its candidates and answer only)."""
     p = _points(particles)
     if p.shape[1] == 2:
         p = np.column_stack([p, np.full(p.shape[0], np.nan)])
@@ -445,7 +446,9 @@ def particles_figure(
     fig, ax = _map_axes(grid, extra, title or "Particle filter")
     L = _arrow_len(grid) * 0.6
     has_weights = weights is not None
-    if weights is not None:
+    if not len(p):
+        pass  # no cloud (``--mode scan``: only its candidates)
+    elif weights is not None:
         w = np.asarray(weights, dtype=np.float64).reshape(-1)
         order = np.argsort(w)
         sc = ax.scatter(
@@ -473,7 +476,7 @@ def particles_figure(
     if true_pose is not None:
         _pose_marker(ax, true_pose, "truth", "true pose", L * 2.5)
     _legend(ax)
-    if estimate is not None and not has_weights and candidates is None:
+    if estimate is not None and not has_weights and candidates is None and len(p):
         _zoom_inset(ax, grid, p, estimate, true_pose)
     return fig
 
