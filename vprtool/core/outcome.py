@@ -32,7 +32,7 @@ database views for, and a rival that fits the scan better needs a larger lead
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Literal
 
@@ -403,18 +403,16 @@ def beam_veto(out: Outcome, lead: float, fit_trade: float = 0.0) -> Outcome:
         if float(r.scan_ll or 0.0) - best.scan_ll
         > lead + fit_trade * max(0.0, best.scan_score - r.scan_score)
     ]
-    if not over:
-        return out
-    r = max(over, key=lambda c: float(c.scan_ll or 0.0))
-    gap = math.hypot(r.x - best.x, r.y - best.y)
-    return Outcome(
-        "ambiguous",
-        best,
-        out.candidates,
-        f"the best fit ({best.scan_score:.3f}) is contradicted by its beams: ray-cast along every beam, a place "
-        f"{gap:.2f} m and {math.degrees(_yaw_gap(r.yaw, best.yaw)):.0f} deg away explains the scan better "
-        f"({float(r.scan_ll or 0.0):.2f} per beam against {best.scan_ll:.2f}, fit {r.scan_score:.3f}; "
-        f"lead allowed {lead:.2f} + {fit_trade:g} x the fit lead)",
+    ll = best.scan_ll
+    return _withheld(
+        out,
+        over,
+        lambda c: float(c.scan_ll or 0.0),
+        "is contradicted by its beams: ray-cast along every beam,",
+        lambda r: (
+            f"explains the scan better ({float(r.scan_ll or 0.0):.2f} per beam against {ll:.2f}, "
+            f"fit {r.scan_score:.3f}; lead allowed {lead:.2f} + {fit_trade:g} x the fit lead)"
+        ),
     )
 
 
@@ -437,17 +435,37 @@ def mapped_veto(out: Outcome, margin: float) -> Outcome:
         and math.isfinite(c.mapped_fit)
         and c.mapped_fit >= best.mapped_fit - margin
     ]
-    if not close:
+    mine = best.mapped_fit
+    return _withheld(
+        out,
+        close,
+        lambda c: float(c.mapped_fit or 0.0),
+        "leads only where the map is blank: over the scan points on mapped cells,",
+        lambda r: f"fits as well ({float(r.mapped_fit or 0.0):.3f} against {mine:.3f}, within {margin:g})",
+    )
+
+
+def _withheld(
+    out: Outcome,
+    rivals: list[Candidate],
+    key: Callable[[Candidate], float],
+    head: str,
+    tail: Callable[[Candidate], str],
+) -> Outcome:
+    """``out`` as it is when no rival objects; else its answer withheld for the strongest of
+    ``rivals`` by ``key``: ``ambiguous``, the same candidates, and the reason "the best fit
+    (f) <head> a place <d> m and <a> deg away <tail(rival)>"."""
+    best = out.best
+    if not rivals or best is None:
         return out
-    r = max(close, key=lambda c: float(c.mapped_fit or 0.0))
-    gap = math.hypot(r.x - best.x, r.y - best.y)
+    rival = max(rivals, key=key)
+    gap = math.hypot(rival.x - best.x, rival.y - best.y)
+    deg = math.degrees(_yaw_gap(rival.yaw, best.yaw))
     return Outcome(
         "ambiguous",
         best,
         out.candidates,
-        f"the best fit ({best.scan_score:.3f}) leads only where the map is blank: over the scan points on "
-        f"mapped cells, a place {gap:.2f} m and {math.degrees(_yaw_gap(r.yaw, best.yaw)):.0f} deg away fits "
-        f"as well ({float(r.mapped_fit or 0.0):.3f} against {best.mapped_fit:.3f}, within {margin:g})",
+        f"the best fit ({best.scan_score:.3f}) {head} a place {gap:.2f} m and {deg:.0f} deg away {tail(rival)}",
     )
 
 

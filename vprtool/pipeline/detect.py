@@ -25,7 +25,6 @@ the chosen detector's), ``score.png`` (like thesis Fig. 3.4), ``events.json`` an
 
 from __future__ import annotations
 
-import dataclasses
 import os
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
@@ -119,8 +118,6 @@ def track(
     initial_pose: tuple[float, float, float] | None = None,
     progress: Progress | None = None,
     *,
-    scan_topic: str | None = None,
-    odom_topic: str | None = None,
     init_sigma_xy: float | None = None,
     init_sigma_yaw: float | None = None,
     rng: np.random.Generator | None = None,
@@ -130,23 +127,16 @@ def track(
     Filter settings from ``cfg.filter`` (particles, alphas, sensor model, beams, update
     thresholds, resampling); ``cfg.detect.alpha_fast/alpha_slow`` for w_fast/w_slow.
     ``init_sigma_xy`` (m) / ``init_sigma_yaw`` (rad): spread of the initial particles around
-    the initial pose (default ``cfg.detect.init_sigma_xy``/``init_sigma_yaw`` when the config
-    has them, else 0.1 m / 0.1 rad: the robot is localised when tracking starts).
+    the initial pose (default ``cfg.detect.init_sigma_xy`` / ``init_sigma_yaw``: the robot is
+    localised when tracking starts). Topics come from ``cfg.topics`` (auto-detected when unset).
     Returns the trace and :class:`TrackInfo` (topics, initial pose, laser pose, notes).
     """
     f = cfg.filter
     d = cfg.detect
-    sx = init_sigma_xy if init_sigma_xy is not None else float(getattr(d, "init_sigma_xy", 0.1))
-    sy = init_sigma_yaw if init_sigma_yaw is not None else float(getattr(d, "init_sigma_yaw", 0.1))
+    sx = init_sigma_xy if init_sigma_xy is not None else d.init_sigma_xy
+    sy = init_sigma_yaw if init_sigma_yaw is not None else d.init_sigma_yaw
     rng = rng if rng is not None else np.random.default_rng(cfg.seed)
     grid = load_map(Path(map_yaml))
-    if scan_topic is not None or odom_topic is not None:
-        cfg = dataclasses.replace(
-            cfg,
-            topics=dataclasses.replace(
-                cfg.topics, scan=scan_topic or cfg.topics.scan, odom=odom_topic or cfg.topics.odom
-            ),
-        )
     notes: list[str] = []
     with open_bag(bag_path) as bag:
         robot = open_robot(bag, cfg, ("scan", "odom"))
@@ -283,8 +273,6 @@ def detect(
     initial_pose: tuple[float, float, float] | None = None,
     progress: Progress | None = None,
     *,
-    scan_topic: str | None = None,
-    odom_topic: str | None = None,
     true_kidnap_times_s: Sequence[float] | None = None,
     tolerance_s: float = 2.0,
     overwrite: bool = False,
@@ -304,9 +292,7 @@ def detect(
         raise ConfigError(f"detect.min_duration_s must be >= 0, got {d.min_duration_s}")
     out = Path(out_dir)
     with staged_output(out, overwrite, "kidnap detection", inputs=[Path(bag), Path(map_yaml)]) as tmp:
-        trace, info = track(
-            bag, map_yaml, cfg, initial_pose, progress, scan_topic=scan_topic, odom_topic=odom_topic
-        )
+        trace, info = track(bag, map_yaml, cfg, initial_pose, progress)
         if trace.t_s.size == 0:
             raise RunError(
                 f"the filter never updated on {bag}: the robot did not move more than "
