@@ -180,3 +180,28 @@ def test_a_lead_that_rests_on_unmapped_cells_is_no_answer(tmp_path: Path) -> Non
     save_map(world, tmp_path / "whole.yaml")
     whole, _ = scan_relocalize(tmp_path / "bag", tmp_path / "whole.yaml", load_config("default"))
     assert whole.status == "ambiguous" and "leads only where the map is blank" not in whole.reason
+
+
+def test_a_tracked_window_of_a_real_log_is_decided_on_the_tracked_fit(datasets: Path, tmp_path: Path) -> None:
+    """Real Freiburg-079 laser log, a 60 s window that drives: the submap is matched, then the
+    candidates are followed through later scans and the tracked fit decides. The submap's fit
+    on mapped cells does not compare with that fit (fused over metres of drifting odometry it
+    is blurrier), so it takes no part: with it, rivals 0.1-0.2 behind on the tracked fit
+    looked "as good" on mapped cells and 6 of 20 right answers of the benchmark's windows were
+    withheld."""
+    from vprtool.io.bags import open_bag
+    from vprtool.pipeline.carmen import import_carmen
+
+    log = datasets / "carmen" / "freiburg-079-corrected.log.gz"
+    if not log.exists():
+        pytest.skip(f"{log} not found")
+    res = import_carmen(log, tmp_path / "fr", seed=0)
+    out, det = scan_relocalize(res.bag, res.map_yaml, load_config("default"), 423.406377, 483.406377)
+    assert det["track"]["track_scores"] and out.status == "converged", out.reason
+    assert all(c.mapped_fit is None for c in out.candidates) and out.best is not None
+    with open_bag(res.bag) as bag:
+        t_ref = bag.start_ns + int(det["ref_t_s"] * 1e9)
+        gt = min(((abs(t - t_ref), m.pose) for _, t, m in bag.messages("/ground_truth")), key=lambda r: r[0])[
+            1
+        ]
+    assert math.hypot(out.best.x - gt[0], out.best.y - gt[1]) < 0.5

@@ -77,7 +77,8 @@ class Candidate:
     (:func:`vprtool.core.evidence.beam_evidence`, over the same scans for every candidate
     of one outcome; None: not known). Places the likelihood-field fit ties can differ here.
     ``mapped_fit``: the scan fit over only the scan points that fall on mapped cells
-    (:meth:`vprtool.core.sensor.LikelihoodField.score_mapped`; None: not known). A place
+    (:meth:`vprtool.core.sensor.LikelihoodField.score_mapped`; None: not known, or the fit
+    that decides is another, e.g. ``--mode scan``'s tracked fit). A place
     whose fit lead comes from points the map has no cell for (a wall the mapping run never
     saw) is not ahead on anything the map knows.
     ``view_near`` / ``view_far``: the same per-image agreement by the distance its database

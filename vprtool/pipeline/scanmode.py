@@ -187,8 +187,13 @@ def _track(
     poses, scores = track_candidates(start, motions, scorers)
     # The tracked fit decides; the pose stays the one matched at the submap's reference scan
     # (tracking through many scans can lag by a metre in a long corridor; the match does not).
+    # The tracked fit decides, so the submap's fit on mapped cells (mapped_fit) no longer
+    # compares with it: a submap fused over metres of drifting odometry fits blurrier than one
+    # scan, and on the real Freiburg log it let rivals 0.1-0.2 behind on the tracked fit look
+    # "as good" on mapped cells. Following the candidates through later scans is the stronger
+    # test of a look-alike place anyway.
     cands = [
-        replace(c, weight=max(float(sc), 0.0), scan_score=float(sc), source="scan+track")
+        replace(c, weight=max(float(sc), 0.0), scan_score=float(sc), source="scan+track", mapped_fit=None)
         for c, sc in zip(out.candidates, scores, strict=True)
     ]
     new = _decide(cands, s)
