@@ -130,18 +130,13 @@ def locate(sub: Submap, grid: OccupancyGrid, pyr: MatchPyramid, cfg: Config) -> 
     )
     dt = time.perf_counter() - t
     mapped = lf.score_mapped(res.poses, pts) if len(res.poses) else np.zeros(0)
-    cands = [
-        Candidate(
-            float(p[0]),
-            float(p[1]),
-            float(p[2]),
-            max(float(sc), 0.0),
-            None,
-            float(sc),
-            "scan",
-            mapped_fit=float(m) if np.isfinite(m) else None,
-        )
+    fits = [
+        (float(p[0]), float(p[1]), float(p[2]), float(sc), float(m))
         for p, sc, m in zip(res.poses, res.scores, mapped, strict=True)
+    ]
+    cands = [
+        Candidate(x, y, t, max(sc, 0.0), None, sc, "scan", mapped_fit=m if math.isfinite(m) else None)
+        for x, y, t, sc, m in fits
     ]
     out = _decide(cands, s)
     details: ScanDetails = {
@@ -187,11 +182,8 @@ def _track(
     poses, scores = track_candidates(start, motions, scorers)
     # The tracked fit decides; the pose stays the one matched at the submap's reference scan
     # (tracking through many scans can lag by a metre in a long corridor; the match does not).
-    # The tracked fit decides, so the submap's fit on mapped cells (mapped_fit) no longer
-    # compares with it: a submap fused over metres of drifting odometry fits blurrier than one
-    # scan, and on the real Freiburg log it let rivals 0.1-0.2 behind on the tracked fit look
-    # "as good" on mapped cells. Following the candidates through later scans is the stronger
-    # test of a look-alike place anyway.
+    # The tracked fit decides: the fused submap's fit on mapped cells does not compare with it
+    # (blurrier over metres of drift; on the real Freiburg log it made rivals look as good).
     cands = [
         replace(c, weight=max(float(sc), 0.0), scan_score=float(sc), source="scan+track", mapped_fit=None)
         for c, sc in zip(out.candidates, scores, strict=True)
