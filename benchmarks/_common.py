@@ -350,7 +350,9 @@ DB_SOURCES = (
 
 
 def source_hash(paths: tuple[str, ...]) -> str:
-    """SHA-256 (12 hex) of the named source files' / folders' ``.py`` contents."""
+    """SHA-256 (12 hex) of the named source files' / folders' ``.py`` code: the syntax tree
+    without docstrings, so editing a comment, a docstring or the layout keeps the cached data
+    sets (re-simulating them all takes hours); a file that does not parse counts as its bytes."""
     import hashlib
 
     h = hashlib.sha256()
@@ -359,8 +361,29 @@ def source_hash(paths: tuple[str, ...]) -> str:
         files = sorted(p.rglob("*.py")) if p.is_dir() else [p] if p.is_file() else []
         for f in files:
             h.update(str(f.relative_to(ROOT)).encode())
-            h.update(f.read_bytes())
+            h.update(_code_of(f.read_bytes()))
     return h.hexdigest()[:12]
+
+
+def _code_of(src: bytes) -> bytes:
+    """A module's code as its syntax tree, docstrings left out (comments never reach it)."""
+    import ast
+
+    try:
+        tree = ast.parse(src)
+    except SyntaxError:
+        return src
+    for node in ast.walk(tree):
+        body = getattr(node, "body", None)
+        if (
+            isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef))
+            and body
+            and isinstance(body[0], ast.Expr)
+            and isinstance(body[0].value, ast.Constant)
+            and isinstance(body[0].value.value, str)
+        ):
+            node.body = body[1:] or [ast.Pass()]
+    return ast.dump(tree, include_attributes=False).encode()
 
 
 def content_key(obj: Any) -> str:

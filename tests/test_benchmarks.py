@@ -176,3 +176,28 @@ def test_pad_database_keeps_real_rows(tmp_path: Path) -> None:
     spread = np.linalg.norm(desc.std(axis=0))
     assert np.all(d.min(axis=1) < 0.2 * spread)
     assert np.all(np.abs(big.poses[n:, 2]) <= math.pi)
+
+
+def test_source_hash_ignores_comments_and_docstrings_not_code(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The cache key of the simulated data sets: a comment or docstring edit keeps it (the
+    data sets take hours to re-simulate), a code edit changes it."""
+    monkeypatch.setattr(_common, "ROOT", tmp_path)
+    pkg = tmp_path / "pkg"
+    pkg.mkdir()
+    f = pkg / "m.py"
+    f.write_text('"""Module."""\n\n\ndef g(x):\n    """Doc."""\n    return x + 1  # one\n')
+    base = _common.source_hash(("pkg",))
+    f.write_text(
+        '"""Another module doc."""\n\n\ndef g(x):\n    # a comment\n    """Other doc."""\n\n    return x + 1\n'
+    )
+    assert _common.source_hash(("pkg",)) == base
+    f.write_text('"""Module."""\n\n\ndef g(x):\n    """Doc."""\n    return x + 2\n')
+    assert _common.source_hash(("pkg",)) != base
+    f.write_text("def g(:\n")  # does not parse: its bytes count
+    broken = _common.source_hash(("pkg",))
+    f.write_text("def g(:  \n")
+    assert _common.source_hash(("pkg",)) != broken
+    (pkg / "n.py").write_text("x = 1\n")  # a new file counts
+    assert _common.source_hash(("pkg",)) != _common.source_hash(("pkg/m.py",))
