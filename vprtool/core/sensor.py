@@ -375,17 +375,7 @@ class LikelihoodField:
         keep = max(1, int(math.ceil((1.0 - min(trim, 0.99)) * nb)))
         out = np.empty(p.shape[0], dtype=np.float64)
         for s in range(0, p.shape[0], 512):
-            q = p[s : s + 512]
-            c, sn = np.cos(q[:, 2])[:, None], np.sin(q[:, 2])[:, None]
-            xy = np.stack(
-                [
-                    q[:, 0:1] + c * pts[None, :, 0] - sn * pts[None, :, 1],
-                    q[:, 1:2] + sn * pts[None, :, 0] + c * pts[None, :, 1],
-                ],
-                axis=-1,
-            )
-            d = self.grid.distance_at(xy, self.max_dist).astype(np.float64)
-            hit = np.exp(-(d**2) / (2.0 * self.sigma_hit**2))
+            _, hit = self._endpoint_hits(p[s : s + 512], pts)
             top = -np.partition(-hit, keep - 1, axis=1)[:, :keep]
             out[s : s + 512] = top.mean(axis=1)
         return out
@@ -460,21 +450,28 @@ class LikelihoodField:
         out = np.full(p.shape[0], np.nan)
         if pts.shape[0] == 0:
             return out
-        c, s = np.cos(p[:, 2])[:, None], np.sin(p[:, 2])[:, None]
+        xy, hit = self._endpoint_hits(p, pts)
+        mapped = self.grid.value_at(xy) >= 0
+        n = mapped.sum(axis=1)
+        ok = n > 0
+        out[ok] = np.where(mapped, hit, 0.0)[ok].sum(axis=1) / n[ok]
+        return out
+
+    def _endpoint_hits(
+        self, poses: NDArray[np.float64], pts: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The map-frame end points (n, b, 2) of ``base_link`` points ``pts`` (b, 2) at each
+        pose (n, 3), and each one's ``exp(-d² / (2 sigma_hit²))`` (n, b), float64."""
+        c, s = np.cos(poses[:, 2])[:, None], np.sin(poses[:, 2])[:, None]
         xy = np.stack(
             [
-                p[:, 0:1] + c * pts[None, :, 0] - s * pts[None, :, 1],
-                p[:, 1:2] + s * pts[None, :, 0] + c * pts[None, :, 1],
+                poses[:, 0:1] + c * pts[None, :, 0] - s * pts[None, :, 1],
+                poses[:, 1:2] + s * pts[None, :, 0] + c * pts[None, :, 1],
             ],
             axis=-1,
         )
-        d = np.asarray(self.grid.distance_at(xy, self.max_dist), dtype=np.float64)
-        mapped = self.grid.value_at(xy) >= 0
-        hit = np.where(mapped, np.exp(-(d**2) / (2.0 * self.sigma_hit**2)), 0.0)
-        n = mapped.sum(axis=1)
-        ok = n > 0
-        out[ok] = hit[ok].sum(axis=1) / n[ok]
-        return out
+        d = self.grid.distance_at(xy, self.max_dist).astype(np.float64)
+        return xy, np.exp(-(d**2) / (2.0 * self.sigma_hit**2))
 
     def endpoint_distance(self, pose: ArrayLike, beams: Beams | ArrayLike) -> NDArray[np.float64]:
         """Distance (m, capped at ``max_dist``) from each endpoint at one pose to the map."""
