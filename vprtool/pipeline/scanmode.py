@@ -129,14 +129,19 @@ def locate(sub: Submap, grid: OccupancyGrid, pyr: MatchPyramid, cfg: Config) -> 
         refine_free=grid.is_free,
     )
     dt = time.perf_counter() - t
-    mapped = lf.score_mapped(res.poses, pts) if len(res.poses) else np.zeros(0)
-    fits = [
-        (float(p[0]), float(p[1]), float(p[2]), float(sc), float(m))
-        for p, sc, m in zip(res.poses, res.scores, mapped, strict=True)
-    ]
+    mapped = lf.score_mapped(res.poses, pts)
     cands = [
-        Candidate(x, y, t, max(sc, 0.0), None, sc, "scan", mapped_fit=m if math.isfinite(m) else None)
-        for x, y, t, sc, m in fits
+        Candidate(
+            float(p[0]),
+            float(p[1]),
+            float(p[2]),
+            max(float(sc), 0.0),
+            None,
+            float(sc),
+            "scan",
+            mapped_fit=float(m) if np.isfinite(m) else None,
+        )
+        for p, sc, m in zip(res.poses, res.scores, mapped, strict=True)
     ]
     out = _decide(cands, s)
     details: ScanDetails = {
