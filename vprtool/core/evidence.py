@@ -261,13 +261,13 @@ def verified_views(
     Global descriptors of two rooms furnished from the same catalogue are close; which
     poster hangs on *this* wall, seen from *here*, is not. For ``queries`` spin images
     spread evenly over the turn, each candidate predicts its views as in
-    :attr:`ViewProfile.scores`; the ``views`` predicted database images most alike in the global
+    :func:`view_profiles`; the ``views`` predicted database images most alike in the global
     descriptor are checked, the best count is taken, and ``min(count / full, 1)`` is the
     entry. NaN for the images not checked and where the candidate predicts no view.
     ``inliers(pairs)``: the counts (RANSAC inliers of local features,
     :class:`vprtool.models.rerank.Reranker`) for an (n, 2) array of distinct
     ``(query index, db index)`` pairs, asked once for all of them, so the caller may check
-    them in parallel. Arguments otherwise as in :attr:`ViewProfile.scores`.
+    them in parallel. Arguments otherwise as in :func:`view_profiles`.
     """
     cand = np.asarray(candidates, dtype=np.float64).reshape(-1, 3)
     rel = np.asarray(query_rel, dtype=np.float64).reshape(-1, 3)
