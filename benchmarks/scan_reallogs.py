@@ -162,7 +162,11 @@ def main() -> int:
                 assert fp is not None
                 ge, gey = near(t_s, gt, fp.t_s, (fp.x, fp.y, fp.yaw))
                 gwithin = ge <= lo and gey <= lo_yaw
-                row.update(global_wall_s=gwall, global_error_m=ge, global_error_deg=gey)
+                row.update(
+                    global_wall_s=gwall, global_error_m=ge, global_error_deg=gey, global_fit=r.final_fit
+                )
+                if r.candidates:
+                    row["global_see_through"] = r.candidates[0].see_through
                 # the same honest outcome as every mode: converged (right or wrong), ambiguous, failed
                 row["global"] = ("success" if gwithin else "wrong") if r.converged else r.status
                 msg += f" | global {row['global']} ({ge:.2f} m, {gey:.0f} deg) {gwall:.1f} s"

@@ -84,6 +84,10 @@ def test_benchmark_smoke(name: str, tmp_path: Path, bench_cache: Path) -> None:
         # Each run's kidnap place is split by the database's spin coverage there.
         assert re.search(r"spin coverage procedural seed \d+: \d+ % of the free space", p.stdout), tail
         assert re.search(r"\| procedural \| vpr \| spin_(covered|thin) \| [1-9]", p.stdout), tail
+    if name == "wrong_map.py":
+        # Every run on a wrong map is counted, and a converged one is confident wrong.
+        assert results[0].name == "wrong_map_confident_wrong"
+        assert re.search(r"\| procedural100 → procedural101 \| global \| [1-9]", p.stdout), tail
     if name == "bench_reloc.py":
         first = results[0]
         assert first.name == "reloc_one"  # default configuration vs model.runtime=torch
