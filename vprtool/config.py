@@ -211,6 +211,10 @@ class OutcomeConfig:
     # the filter did not converge: a clear candidate still answers when it fits this well
     unconverged_min_fit: float = num(0.93, 0.0, 1.0)
     settled_answers: bool = True  # ... or when the filter settled on it (one tight mode), its score low
+    # no images (--mode global): an answer fitting under this (0: off) ...
+    lidar_min_fit: float = num(0.0, 0.0, 1.0)
+    # ... with more than this share of its beams through the map's walls fails: a bag on another building's map
+    lidar_see_through: float = num(0.15, 0.0, 1.0)
     lookalikes: int = num(5, 1, 50)  # look-alike places the global scan matcher hands the outcome
     fit_scans: int = num(5, 1, 50)  # scan fit = mean over the filter's last this many weighed scans
     # candidates closer than this (and the yaw) are one mode

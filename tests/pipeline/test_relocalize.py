@@ -413,6 +413,41 @@ def test_a_clear_candidate_answers_even_when_the_filter_did_not_converge(
         assert math.hypot(a.final_pose.x - t[0], a.final_pose.y - t[1]) < 0.3
 
 
+def test_lidar_only_answers_need_outcome_lidar_min_fit_and_images_are_exempt(
+    lab: Path, lab_db: Path, tmp_path: Path
+) -> None:
+    """outcome.lidar_min_fit / lidar_see_through: with no images (--mode global) an answer
+    fitting under the one with more of its beams through the map's walls than the other fails,
+    its candidates still listed (a bag on another building's map does both there:
+    benchmarks/wrong_map.py). A true answer, its beams short of the walls, stands; vpr mode,
+    whose images tie the bag to the map, is not held to it."""
+    job = [lab / "bags" / "trial_01_static"]
+    glob = {"filter.particles": 3000, "filter.time_limit_s": 15}
+    (a,) = relocalize(job, lab / "map.yaml", tmp_path / "a", None, "global", small_cfg(**glob), plots=False)
+    assert a.status == "converged", a.reason
+    assert a.final_fit is not None and a.final_fit >= 0.9
+    t = _truth_at(lab, a.name, a.final_pose.t_s, a.bag_start_ns)
+    assert math.hypot(a.final_pose.x - t[0], a.final_pose.y - t[1]) < 0.3
+    # A true answer sends few beams through the walls: it stands unless that is ruled out too.
+    high = {**glob, "outcome.lidar_min_fit": 0.9999}
+    (h,) = relocalize(job, lab / "map.yaml", tmp_path / "h", None, "global", small_cfg(**high), plots=False)
+    assert h.status == "converged", h.reason
+    assert h.candidates[0].see_through is not None and h.candidates[0].see_through <= 0.15
+    strict = {**high, "outcome.lidar_see_through": 0.0}
+    (b,) = relocalize(job, lab / "map.yaml", tmp_path / "b", None, "global", small_cfg(**strict), plots=False)
+    # (a real scan: some beam of it ends a little beyond some mapped wall)
+    assert (a.candidates[0].see_through or 0.0) > 0.0
+    assert b.status == "failed" and not b.converged
+    assert f"best scan fit {a.final_fit:.3f} is below outcome.lidar_min_fit 1.00 and" in b.reason
+    assert "outcome.lidar_see_through 0 %" in b.reason and "another building" in b.reason
+    best = b.candidates[0]
+    assert math.hypot(best.x - a.final_pose.x, best.y - a.final_pose.y) < 0.3
+    result = json.loads((tmp_path / "b" / b.name / "result.json").read_text())
+    assert result["status"] == "failed" and result["candidates"]
+    (c,) = relocalize(job, lab / "map.yaml", tmp_path / "c", lab_db, "vpr", small_cfg(**strict), plots=False)
+    assert c.status == "converged", c.reason
+
+
 def test_a_settled_filter_answers_with_the_candidates_when_its_score_stays_low(
     lab: Path, lab_db: Path, tmp_path: Path
 ) -> None:

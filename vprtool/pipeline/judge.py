@@ -315,30 +315,51 @@ def judge(
         cands, **section_kwargs(decide, o), min_separation_m=o.separation_m, min_separation_rad=sep_rad
     )
     if not filter_converged:
-        # The filter's cloud went elsewhere or stayed wide, yet the candidates may still
-        # name the place (the global matcher's pose, refined): only on clearer evidence.
-        if out.status == "converged" and out.best is not None:
-            if out.best.scan_score >= o.unconverged_min_fit:
-                return Outcome(
-                    "converged",
-                    out.best,
-                    out.candidates,
-                    f"{out.reason} (the filter did not converge; the candidate's fit is above "
-                    f"{o.unconverged_min_fit:.2f})",
-                )
-            if (
-                o.settled_answers
-                and filter_settled
-                and same_mode(out.best.pose, final_pose, o.separation_m, sep_rad)
-            ):
-                # Two sources agree: the filter settled on this very place over its last
-                # updates, and the candidates' evidence names it against every rival.
-                return Outcome(
-                    "converged",
-                    out.best,
-                    out.candidates,
-                    f"{out.reason} (the filter settled here, its score under "
-                    f"filter.converge_score {cfg.filter.converge_score:.2f}: the scan holds much the map lacks)",
-                )
-        return Outcome("failed", None, out.candidates, "the filter did not converge")
+        out = _unconverged(out, o, cfg, filter_settled, final_pose, sep_rad)
+    if spin is None and out.status == "converged" and out.best is not None:
+        # No images tie the bag to this map. A bag from another building fits it up to ~0.9
+        # somewhere and sends many beams through its walls there (benchmarks/wrong_map.py);
+        # people round the robot pull a true fit that low too, but only shorten its beams.
+        through_walls = out.best.see_through if out.best.see_through is not None else 1.0
+        if out.best.scan_score < o.lidar_min_fit and through_walls > o.lidar_see_through:
+            return Outcome(
+                "failed",
+                None,
+                out.candidates,
+                f"best scan fit {out.best.scan_score:.3f} is below outcome.lidar_min_fit {o.lidar_min_fit:.2f} "
+                f"and {100 * through_walls:.0f} % of its beams pass through the map's walls (over "
+                f"outcome.lidar_see_through {100 * o.lidar_see_through:.0f} %): with no images to tie the bag "
+                "to this map, that is what a bag from another building reaches on it",
+            )
     return out
+
+
+def _unconverged(
+    out: Outcome, o: OutcomeConfig, cfg: Config, filter_settled: bool, final_pose: np.ndarray, sep_rad: float
+) -> Outcome:
+    """The outcome when the filter did not converge: the candidates may still name the place
+    (the global matcher's pose, refined), only on clearer evidence."""
+    if out.status == "converged" and out.best is not None:
+        if out.best.scan_score >= o.unconverged_min_fit:
+            return Outcome(
+                "converged",
+                out.best,
+                out.candidates,
+                f"{out.reason} (the filter did not converge; the candidate's fit is above "
+                f"{o.unconverged_min_fit:.2f})",
+            )
+        if (
+            o.settled_answers
+            and filter_settled
+            and same_mode(out.best.pose, final_pose, o.separation_m, sep_rad)
+        ):
+            # Two sources agree: the filter settled on this very place over its last
+            # updates, and the candidates' evidence names it against every rival.
+            return Outcome(
+                "converged",
+                out.best,
+                out.candidates,
+                f"{out.reason} (the filter settled here, its score under "
+                f"filter.converge_score {cfg.filter.converge_score:.2f}: the scan holds much the map lacks)",
+            )
+    return Outcome("failed", None, out.candidates, "the filter did not converge")
