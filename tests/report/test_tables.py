@@ -21,6 +21,7 @@ from vprtool.report.tables import (
     table_json,
     table_markdown,
     table_rich,
+    unanswered_lines,
     write_table,
 )
 
@@ -100,3 +101,23 @@ def test_run_and_pairing_tables() -> None:
     assert "| ground truth | vpr | stray |" in pairing_markdown(missing)
     assert "every ground truth" in pairing_markdown([])
     assert "stray" in _render(pairing_rich(missing))
+
+
+def test_unanswered_lines_say_why_each_run_names_no_answer() -> None:
+    from vprtool.io.runs import RunResult
+
+    runs = [
+        RunResult("a", "vpr", status="converged", reason="best scan fit 0.990; next distinct place 0.700"),
+        RunResult(
+            "b",
+            "global",
+            status="failed",
+            reason="best scan fit 0.867 is below outcome.lidar_min_fit 0.90 and",
+        ),
+        RunResult("c", "vpr", status="ambiguous", reason="2 places fit alike"),
+        RunResult("d", "vpr", status="failed", reason=""),
+    ]
+    assert unanswered_lines(runs) == [
+        "b: failed: best scan fit 0.867 is below outcome.lidar_min_fit 0.90 and",
+        "c: ambiguous: 2 places fit alike",
+    ]

@@ -110,7 +110,7 @@ def relocalize_cmd(
     shared: Shared,
 ) -> None:
     from vprtool.pipeline.relocalize import event_start_s, relocalize
-    from vprtool.report.tables import relocalization_rows
+    from vprtool.report.tables import relocalization_rows, unanswered_lines
 
     if after_event is not None:
         start = event_start_s(after_event)
@@ -132,6 +132,8 @@ def relocalize_cmd(
     for r in rows:
         table.add_row(*r)
     out.print(table)
+    for line in unanswered_lines(results):
+        out.print(line, markup=False, highlight=False, soft_wrap=True)
     for name, _bag, why in results.failures:
         err.print(f"{name}: {why}", markup=False, highlight=False)
     if results.failures:

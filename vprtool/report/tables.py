@@ -252,3 +252,9 @@ def relocalization_rows(results: Sequence[Any]) -> tuple[list[str], list[list[st
             ]
         )
     return header, rows
+
+
+def unanswered_lines(results: Sequence[Any]) -> list[str]:
+    """One line per run that names no answer (ambiguous or failed): its name, status and why,
+    as ``result.json`` says it — what the summary table has no room for."""
+    return [f"{r.name}: {r.status}: {r.reason}" for r in results if r.status != "converged" and r.reason]
