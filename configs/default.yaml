@@ -61,6 +61,7 @@ outcome:
   beam_trade: 2.0      # and the images overrule a place the beams prefer by d only with a lead 2 x d larger (added after a held-out wrong answer, README)
   weak_beams: -0.2     # a best place explaining its beams worse than this (people, moved furniture) ...
   weak_margin: 0.1     # ... ties every place within 0.1 of its fit (added after 4 held-out wrong answers in dynamic runs, README)
+  weak_beam_trade: 0.0 # ... and there the images pay nothing for a rival's slightly better beams: those are as unsure (README)
   lidar_min_fit: 0.9   # --mode global (no images): an answer fitting under 0.9 ...
   lidar_see_through: 0.15  # ... with over 15 % of its beams through the map's walls fails: a bag on another building's map (benchmarks/wrong_map.py; people only shorten beams)
 detect:

@@ -208,6 +208,8 @@ class OutcomeConfig:
     # ... and places within this fit of it are tied (0: never wider than margin)
     weak_margin: float = num(0.0, 0.0, 1.0)
     beam_sigma: float = num(0.08, 0.0, open_lo=True)  # m: range noise of that beam model
+    # ... and there the images pay this (not beam_trade) for a rival's better beams (None: beam_trade)
+    weak_beam_trade: float | None = None
     # the filter did not converge: a clear candidate still answers when it fits this well
     unconverged_min_fit: float = num(0.93, 0.0, 1.0)
     settled_answers: bool = True  # ... or when the filter settled on it (one tight mode), its score low

@@ -434,3 +434,29 @@ def test_mapped_veto_withholds_a_lead_that_rests_on_unmapped_cells():
     assert tie.status == "ambiguous" and mapped_veto(tie, 0.03) is tie
     # result.json carries it
     assert wrong.to_dict()["mapped_fit"] == 0.960
+
+
+def test_weak_beams_also_spare_the_images_the_rivals_better_beams() -> None:
+    """outcome.weak_beam_trade: when the best place explains its beams poorly (the tie is
+    widened), a rival's slightly better beams are as unsure as a fit lead, so the images pay
+    weak_beam_trade for them, not beam_trade (fresh lab 934 position 4: a crowd, the truth
+    0.79 against 0.53 on the views, the rival's beams 0.09 per beam better)."""
+    kw = {
+        "min_fit": 0.85,
+        "margin": 0.04,
+        "appearance_min": 0.5,
+        "appearance_lead": 0.15,
+        "coverage_min": 0.4,
+        "weak_beams": -0.2,
+        "weak_margin": 0.1,
+        "beam_trade": 2.0,
+    }
+    truth, rival = _beamed(1, -0.85, 0.79, fit=0.946), _beamed(6, -0.76, 0.53, fit=0.908)
+    out = decide([truth, rival], **kw)  # the lead 0.26 must reach 0.15 + 2 x 0.09 = 0.33
+    assert out.status == "ambiguous" and "the tie widened to 0.100" in out.reason
+    out = decide([truth, rival], **kw, weak_beam_trade=0.0)
+    assert out.status == "converged" and out.best is not None and out.best.x == 1
+    assert "images pick this one" in out.reason
+    # a scan the map explains well: beam_trade applies as before
+    good = [_beamed(1, 0.85, 0.79, fit=0.946), _beamed(6, 0.94, 0.53, fit=0.935)]
+    assert decide(good, **kw, weak_beam_trade=0.0).status == "ambiguous"

@@ -206,6 +206,7 @@ def decide(
     weak_margin: float = 0.0,
     view_match_slack: float = 0.2,
     beam_contradict: float = 0.0,
+    weak_beam_trade: float | None = None,
 ) -> Outcome:
     """Turn candidates into ``converged`` / ``ambiguous`` / ``failed`` (see the module docstring).
 
@@ -233,7 +234,9 @@ def decide(
     pairwise image comparison a rival whose ``scan_ll`` is better by d then needs a lead
     ``beam_trade`` × d larger. When the best place explains its beams poorly (``scan_ll``
     below ``weak_beams``: people or moved furniture the map lacks fill the scan), fit
-    differences are less sure and the tie widens to ``weak_margin`` (:func:`tie_margin`).
+    differences are less sure and the tie widens to ``weak_margin`` (:func:`tie_margin`); so
+    are beam differences, and the images then pay ``weak_beam_trade`` (None: ``beam_trade``)
+    for a rival's better beams.
     When two tied modes both carry ``view_near``/``view_far``, the answer must also win the
     comparison on the views taken at least (the farther of the two nearest) −
     ``view_match_slack`` m from each (:func:`vprtool.core.evidence.matched_views`), for a
@@ -277,6 +280,8 @@ def decide(
         else f"; the tie widened to {wide:.3f}, for the best place explains the scan's beams poorly "
         f"({float(top.scan_ll or 0.0):.2f} per beam, below {weak_beams:.2f}: people or furniture the map lacks)"
     )
+    if wide > margin and weak_beam_trade is not None:
+        beam_trade = weak_beam_trade  # a poorly explained scan: its beams' preference is as unsure
     margin = wide
 
     def settle() -> Outcome:
