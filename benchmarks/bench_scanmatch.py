@@ -13,8 +13,9 @@ free pose at least 0.4 m from any wall, downsampled as scan mode does (``scanmat
 - ``baseline``: brute force at the same lattice and yaw step
   (:func:`vprtool.core.globalmatch.brute_force`: every free cell x every yaw, the same
   compiled kernel, on both cores) — also the exactness check: the branch-and-bound optimum
-  must equal the brute-force maximum (score to 1e-12, same pose), and its leaves must be
-  exactly the poses brute force finds within the window. At 8000 m² the brute force is
+  must equal the brute-force maximum (score to 1e-12, same pose), and its candidates must be
+  exactly those brute force picks (same non-maximum suppression) from every pose it finds
+  within the window. At 8000 m² the brute force is
   skipped unless ``--brute-8000`` (it takes minutes).
 
 Goal (issue 18): 2000 m² in <= 1 s on 2 cores.
@@ -207,10 +208,18 @@ def main() -> int:
                 want = np.array(
                     [pyr.origin[0] + (u + 0.5) * pyr.resolution, pyr.origin[1] + (v + 0.5) * pyr.resolution]
                 )
+                # the picks brute force makes from every pose within the window
+                jj, vv, uu = np.nonzero(bf >= top - s.window - 1e-12)
+                yaws = gm.yaw_grid(yaw_step)
+                sep = (s.keep, s.min_separation_m, math.radians(s.min_separation_deg))
+                idx = gm._pick(pyr, yaws, jj, uu, vv, bf[jj, vv, uu], *sep)
                 exact = (
                     abs(top - float(res.lattice_scores[0])) <= 1e-12
                     and bool(np.allclose(want, res.lattice_poses[0, :2]))
-                    and res.stats["leaves"] == int(np.count_nonzero(bf >= top - s.window - 1e-12))
+                    and np.array_equal(bf[jj, vv, uu][idx], res.lattice_scores)
+                    and np.array_equal(
+                        gm._lattice_poses(pyr, yaws, jj[idx], uu[idx], vv[idx]), res.lattice_poses
+                    )
                 )
                 exact_all &= exact
                 line += f"; brute force {base[-1]:.2f} s, {'exact' if exact else 'NOT EXACT'}"

@@ -60,7 +60,7 @@ def test_branch_and_bound_is_exact_against_brute_force(depth: int) -> None:
     pyr = gm.build_pyramid(grid, 0.1, reach=10.0, depth=depth)
     yaw_step = math.radians(6.0)
     bf = gm.brute_force(pyr, pts, yaw_step)
-    res = gm.match(pyr, pts, yaw_step, keep=3, window=0.3)
+    res = gm.match(pyr, pts, yaw_step, keep=3, window=0.3, exhaustive=True)
     assert math.isclose(res.lattice_scores[0], float(bf.max()), rel_tol=0, abs_tol=1e-12)
     j, v, u = np.unravel_index(int(np.argmax(bf)), bf.shape)
     yaws = gm.yaw_grid(yaw_step)
@@ -68,6 +68,51 @@ def test_branch_and_bound_is_exact_against_brute_force(depth: int) -> None:
     assert np.allclose(res.lattice_poses[0], want)
     # every pose within the window is a leaf: the leaf count equals brute force's
     assert res.stats["leaves"] == int(np.count_nonzero(bf >= bf.max() - 0.3 - 1e-12))
+
+
+@pytest.mark.parametrize("keep", [1, 3, 12])
+def test_stopping_once_the_picks_settle_gives_the_exhaustive_picks(keep: int) -> None:
+    # A settling search stops lowering its threshold once the best `keep` distinct poses are
+    # known; it must pick exactly what collecting every pose within the window picks, with
+    # fewer leaves when it stops early (keep 1, 3) and the same picks when the window runs
+    # out of distinct places first (keep 12).
+    grid = room(9.0, 6.0, features=True)
+    lf = _field(grid)
+    rng = np.random.default_rng(keep)
+    stopped_early = 0
+    for _ in range(4):
+        true = np.array([rng.uniform(1.5, 8.0), rng.uniform(1.5, 5.5), rng.uniform(-math.pi, math.pi)])
+        if not grid.is_free(true[None, :2])[0]:
+            continue
+        pts = scan_points(grid, true, 90)
+        pyr = gm.build_pyramid(grid, 0.1, reach=10.0, depth=4)
+        kw = dict(
+            keep=keep, window=0.5, refine_score=lambda p, pts=pts: lf.score(p, pts), refine_free=grid.is_free
+        )
+        full = gm.match(pyr, pts, math.radians(3.0), exhaustive=True, **kw)
+        fast = gm.match(pyr, pts, math.radians(3.0), **kw)
+        assert np.array_equal(full.lattice_poses, fast.lattice_poses)
+        assert np.array_equal(full.lattice_scores, fast.lattice_scores)
+        assert np.array_equal(full.poses, fast.poses) and np.array_equal(full.scores, fast.scores)
+        assert fast.stats["leaves"] <= full.stats["leaves"]
+        stopped_early += fast.stats["leaves"] < full.stats["leaves"]
+    if keep < 12:
+        assert stopped_early > 0
+
+
+def test_pick_breaks_exact_ties_by_lattice_index_not_by_search_order() -> None:
+    grid = room(4.0, 3.0, features=False)
+    pyr = gm.build_pyramid(grid, 0.1, reach=2.0, depth=2)
+    yaws = gm.yaw_grid(math.radians(90.0))
+    yi = np.array([2, 0, 1], dtype=np.int64)
+    u = np.array([5, 30, 5], dtype=np.int64)
+    v = np.array([5, 20, 5], dtype=np.int64)
+    sc = np.array([0.5, 0.5, 0.5])
+    first = gm._pick(pyr, yaws, yi, u, v, sc, 3, 1.0, math.radians(30.0))
+    o = np.array([2, 0, 1])
+    second = gm._pick(pyr, yaws, yi[o], u[o], v[o], sc[o], 3, 1.0, math.radians(30.0))
+    # the same leaves in another order give the same picks (by yaw index: 0, 1, 2)
+    assert [int(yi[i]) for i in first] == [int(yi[o][i]) for i in second] == [0, 1, 2]
 
 
 def test_pyramid_levels_bound_their_blocks() -> None:

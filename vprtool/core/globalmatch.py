@@ -293,10 +293,17 @@ class MatchResult:
 
 
 def _nms(
-    poses: NDArray[np.float64], scores: NDArray[np.float64], keep: int, sep_m: float, sep_rad: float
+    poses: NDArray[np.float64],
+    scores: NDArray[np.float64],
+    keep: int,
+    sep_m: float,
+    sep_rad: float,
+    order: NDArray[np.int64] | None = None,
 ) -> NDArray[np.int64]:
-    """Indices of the best ``keep`` poses, each farther than the separations from better ones."""
-    order = np.argsort(-scores, kind="stable")
+    """Indices of the best ``keep`` poses, each farther than the separations from better ones.
+    ``order``: the poses best first (default: by score, ties in index order)."""
+    if order is None:
+        order = np.argsort(-scores, kind="stable")
     chosen: list[int] = []
     for i in order:
         if len(chosen) >= keep:
@@ -319,10 +326,14 @@ def _lattice_search(
     window: float,
     min_score: float,
     beam: int,
+    settle: tuple[int, float, float] | None = None,
 ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], NDArray[np.float64], SearchStats]:
     """Branch and bound: every free lattice pose scoring >= max(min_score, best - window).
 
-    Returns yaw indices, cells u, v, scores (unsorted) and stats.
+    ``settle = (keep, sep_m, sep_rad)``: stop as soon as the best ``keep`` distinct poses
+    (:func:`_pick`) are known; the leaves returned are then those down to the last threshold,
+    a subset holding every pose that can be picked. Returns yaw indices, cells u, v, scores
+    (unsorted) and stats.
     """
     off = _offsets(pyr, pts, yaws)
     n_pts = float(pts.shape[0])
@@ -387,9 +398,10 @@ def _lattice_search(
     counts = [0] * (D + 1)
     counts[D] = int(b.size)
 
-    def lower_to(thr: float) -> None:
+    def lower_to(thr: float, dead: float) -> None:
         """Expand every node whose bound reaches ``thr``; leaves reaching it are collected.
-        Nodes expanded by an earlier (higher) threshold are not visited again."""
+        Nodes expanded by an earlier (higher) threshold are not visited again, and nodes
+        bounded below ``dead`` (no later threshold goes that low) are dropped."""
         new: tuple[NDArray[np.int64], ...] | None = None
         for k in range(D, -1, -1):
             py, pu, pv, pb = pending[k]
@@ -404,7 +416,8 @@ def _lattice_search(
                     np.concatenate([pb, cb]),
                 )
             admit = pb >= thr - eps
-            pending[k] = (py[~admit], pu[~admit], pv[~admit], pb[~admit])
+            live = ~admit & (pb >= dead - eps)
+            pending[k] = (py[live], pu[live], pv[live], pb[live])
             if k == 0:
                 leaves.append((py[admit], pu[admit], pv[admit], pb[admit]))
             else:
@@ -416,13 +429,32 @@ def _lattice_search(
     thr = max(floor, min(1.0, float(b.max()) if b.size else 0.0) - 0.1)
     passes = 0
     best = -math.inf
+    step = _SETTLE_STEP
     while True:
         passes += 1
-        lower_to(thr)
+        # thresholds never go below the floor, nor, once a leaf is known, below best - window
+        lower_to(thr, max(floor, best - window) if math.isfinite(best) else floor)
         best = max([best] + [float(lf[3].max()) for lf in leaves if lf[3].size])
         if thr <= floor or best - window >= thr - eps:
             break
-        thr = max(floor, best - window if math.isfinite(best) else thr - 0.1)
+        if not math.isfinite(best):
+            thr = max(floor, thr - 0.1)
+            continue
+        low = max(floor, best - window)
+        if settle is not None:
+            # Every leaf not yet collected scores below thr - eps, so below every leaf
+            # collected: once those hold ``keep`` distinct picks, nothing left can change
+            # them. Lower the threshold in growing steps until they do (each pass expands
+            # only what it newly admits: a step too small costs one pass, not nodes).
+            got = [np.concatenate(c) for c in zip(*leaves, strict=True)]
+            ok = got[3] >= max(min_score, best - window) - eps
+            got = [g[ok] for g in got]
+            if _pick(pyr, yaws, got[0], got[1], got[2], got[3], *settle).size >= settle[0]:
+                break
+            thr = max(low, thr - step)
+            step *= 2.0
+        else:
+            thr = low
     yi = np.concatenate([lf[0] for lf in leaves])
     u = np.concatenate([lf[1] for lf in leaves])
     v = np.concatenate([lf[2] for lf in leaves])
@@ -439,6 +471,41 @@ def _lattice_search(
     return yi, u, v, b, stats
 
 
+_SETTLE_STEP = 0.01  # score: the first step down of a settling search's threshold (then doubled)
+
+
+def _lattice_poses(
+    pyr: MatchPyramid,
+    yaws: NDArray[np.float64],
+    yi: NDArray[np.int64],
+    u: NDArray[np.int64],
+    v: NDArray[np.int64],
+) -> NDArray[np.float64]:
+    """Lattice leaves as poses (k, 3): their search cells' centres and yaws (``map``)."""
+    ox, oy = pyr.origin
+    return np.column_stack(
+        [ox + (u + 0.5) * pyr.resolution, oy + (v + 0.5) * pyr.resolution, yaws[yi]]
+    ).reshape(-1, 3)
+
+
+def _pick(
+    pyr: MatchPyramid,
+    yaws: NDArray[np.float64],
+    yi: NDArray[np.int64],
+    u: NDArray[np.int64],
+    v: NDArray[np.int64],
+    sc: NDArray[np.float64],
+    keep: int,
+    sep_m: float,
+    sep_rad: float,
+) -> NDArray[np.int64]:
+    """The best ``keep`` distinct leaves (indices): by score, exact ties broken by yaw index,
+    then cell row, then column, so the picks do not depend on the order the search found
+    the leaves in."""
+    order = np.lexsort((u, v, yi, -sc)).astype(np.int64)
+    return _nms(_lattice_poses(pyr, yaws, yi, u, v), sc, keep, sep_m, sep_rad, order)
+
+
 def match(
     pyr: MatchPyramid,
     points: ArrayLike,
@@ -452,6 +519,7 @@ def match(
     beam: int = 256,
     refine_score: Any = None,
     refine_free: Any = None,
+    exhaustive: bool = False,
 ) -> MatchResult:
     """The best ``keep`` distinct poses of the robot (``base_link`` in ``map``) for ``points``.
 
@@ -464,19 +532,20 @@ def match(
     refined by :func:`vprtool.core.scanmatch.refine` on it and scored with it; a refined pose
     that ``refine_free(xy)`` says is not free keeps its lattice pose. Without it the lattice
     poses and scores are returned. ``beam``: nodes per level of the incumbent's beam search
-    (speed only; the result does not depend on it).
+    (speed only; the result does not depend on it). ``exhaustive``: collect every pose within
+    the window (``stats["leaves"]`` counts them all) instead of stopping once the ``keep``
+    picks are settled; the picks are the same either way.
     """
     if keep < 1:
         raise ValueError("keep must be >= 1")
     pts = _check_points(pyr, points)
     yaws = yaw_grid(yaw_step)
-    yi, u, v, sc, stats = _lattice_search(pyr, pts, yaws, max(0.0, window), min_score, beam)
-    ox, oy = pyr.origin
-    lat = np.column_stack(
-        [ox + (u + 0.5) * pyr.resolution, oy + (v + 0.5) * pyr.resolution, yaws[yi]]
-    ).reshape(-1, 3)
-    idx = _nms(lat, sc, keep, min_separation_m, min_separation_rad)
-    lat_p, lat_s = lat[idx], sc[idx]
+    sep = (keep, float(min_separation_m), float(min_separation_rad))
+    yi, u, v, sc, stats = _lattice_search(
+        pyr, pts, yaws, max(0.0, window), min_score, beam, None if exhaustive else sep
+    )
+    idx = _pick(pyr, yaws, yi, u, v, sc, *sep)
+    lat_p, lat_s = _lattice_poses(pyr, yaws, yi[idx], u[idx], v[idx]), sc[idx]
     if refine_score is None:
         return MatchResult(lat_p.copy(), lat_s.copy(), lat_p, lat_s, stats)
     ref_p = np.empty_like(lat_p)
