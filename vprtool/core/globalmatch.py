@@ -388,15 +388,19 @@ def _lattice_search(
     stats["incumbent"] = incumbent
     floor = max(min_score, incumbent - window)
     eps = 1e-12  # keep ties with the threshold (float sums of equal values)
-    empty = np.zeros(0, dtype=np.int64)
-    # pending[k]: nodes of level k bounded but not expanded (bound below the threshold so far)
-    pending: list[tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]] = [
-        (empty, empty, empty, np.zeros(0)) for _ in range(D + 1)
-    ]
-    pending[D] = (yi, u, v, b)
-    leaves: list[tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]] = []
+    Nodes = tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]
+    # pending[k]: chunks of level-k nodes bounded but not expanded (bound below the threshold
+    # so far), each with its highest and lowest bound, so that a pass touches only the chunks
+    # it admits from or drops from; in the order they were bounded.
+    pending: list[list[tuple[Nodes, float, float]]] = [[] for _ in range(D + 1)]
+    if b.size:
+        pending[D].append(((yi, u, v, b), float(b.max()), float(b.min())))
+    leaves: list[Nodes] = []
     counts = [0] * (D + 1)
     counts[D] = int(b.size)
+
+    def take(n: Nodes, m: NDArray[np.bool_]) -> Nodes:
+        return n[0][m], n[1][m], n[2][m], n[3][m]
 
     def lower_to(thr: float, dead: float) -> None:
         """Expand every node whose bound reaches ``thr``; leaves reaching it are collected.
@@ -404,24 +408,33 @@ def _lattice_search(
         bounded below ``dead`` (no later threshold goes that low) are dropped."""
         new: tuple[NDArray[np.int64], ...] | None = None
         for k in range(D, -1, -1):
-            py, pu, pv, pb = pending[k]
+            chunks = pending[k]
             if new is not None and new[0].size:
                 cy, cu, cv = children(k + 1, *new)
                 cb = bound(k, cy, cu, cv)
                 counts[k] += int(cb.size)
-                py, pu, pv, pb = (
-                    np.concatenate([py, cy]),
-                    np.concatenate([pu, cu]),
-                    np.concatenate([pv, cv]),
-                    np.concatenate([pb, cb]),
-                )
-            admit = pb >= thr - eps
-            live = ~admit & (pb >= dead - eps)
-            pending[k] = (py[live], pu[live], pv[live], pb[live])
+                if cb.size:
+                    chunks.append(((cy, cu, cv, cb), float(cb.max()), float(cb.min())))
+            admitted: list[Nodes] = []
+            kept: list[tuple[Nodes, float, float]] = []
+            for nodes, hi, lo in chunks:
+                if hi < thr - eps and lo >= dead - eps:
+                    kept.append((nodes, hi, lo))  # nothing to admit, nothing to drop
+                    continue
+                admit = nodes[3] >= thr - eps
+                if admit.any():
+                    admitted.append(take(nodes, admit))
+                live = ~admit & (nodes[3] >= dead - eps)
+                if live.any():
+                    rest = take(nodes, live)
+                    kept.append((rest, float(rest[3].max()), float(rest[3].min())))
+            pending[k] = kept
+            got = [np.concatenate(c) for c in zip(*admitted, strict=True)] if admitted else None
             if k == 0:
-                leaves.append((py[admit], pu[admit], pv[admit], pb[admit]))
+                if got is not None:
+                    leaves.append((got[0], got[1], got[2], got[3]))
             else:
-                new = (py[admit], pu[admit], pv[admit])
+                new = (got[0], got[1], got[2]) if got is not None else None
 
     # Thresholds from high to low: a high one prunes hard and is cheap. Once the best leaf b
     # satisfies b - window >= threshold, every pose within the window of the optimum has been
@@ -455,10 +468,9 @@ def _lattice_search(
             step *= 2.0
         else:
             thr = low
-    yi = np.concatenate([lf[0] for lf in leaves])
-    u = np.concatenate([lf[1] for lf in leaves])
-    v = np.concatenate([lf[2] for lf in leaves])
-    b = np.concatenate([lf[3] for lf in leaves])
+    none = np.zeros(0, dtype=np.int64)
+    yi, u, v = (np.concatenate([none] + [lf[i] for lf in leaves]) for i in range(3))
+    b = np.concatenate([np.zeros(0)] + [lf[3] for lf in leaves])
     stats["nodes"] = counts[::-1]
     stats["passes"] = passes
     if b.size:
