@@ -24,6 +24,12 @@ closure in 2D LIDAR SLAM", ICRA 2016), written here from the paper's description
   can score within ``window`` of the optimum: every pose within ``window`` of it has been
   found — exactly, checked against :func:`brute_force` in the tests. (A high first threshold
   prunes hard: on real maps it takes 10-50x fewer nodes than starting at the incumbent.)
+  Nodes bounded below every threshold still to come (the floor, then best - window) are
+  dropped. :func:`match` needs only the best ``keep`` distinct poses, so by default it stops
+  lowering the threshold as soon as the leaves found hold ``keep`` of them: every leaf not yet
+  found scores below all found, so cannot change the picks (``exhaustive=True`` collects the
+  whole window; the picks are the same, checked in the tests and by
+  ``benchmarks/bench_scanmatch.py`` against brute force).
 - **Free space.** The robot stands in free space: leaves are only the search cells that are
   free in the map, and blocks without a free cell are never expanded (a max-pooled free mask).
 - **Tracking** (:func:`track_candidates`): look-alike places are told apart by following
