@@ -212,14 +212,13 @@ def main() -> int:
                 jj, vv, uu = np.nonzero(bf >= top - s.window - 1e-12)
                 yaws = gm.yaw_grid(yaw_step)
                 sep = (s.keep, s.min_separation_m, math.radians(s.min_separation_deg))
-                idx = gm._pick(pyr, yaws, jj, uu, vv, bf[jj, vv, uu], *sep)
+                window = gm.Leaves(jj, uu, vv, bf[jj, vv, uu])
+                picked = window.take(gm.pick_leaves(pyr, yaws, window, sep))
                 exact = (
                     abs(top - float(res.lattice_scores[0])) <= 1e-12
                     and bool(np.allclose(want, res.lattice_poses[0, :2]))
-                    and np.array_equal(bf[jj, vv, uu][idx], res.lattice_scores)
-                    and np.array_equal(
-                        gm._lattice_poses(pyr, yaws, jj[idx], uu[idx], vv[idx]), res.lattice_poses
-                    )
+                    and np.array_equal(picked.score, res.lattice_scores)
+                    and np.array_equal(picked.poses(pyr, yaws), res.lattice_poses)
                 )
                 exact_all &= exact
                 line += f"; brute force {base[-1]:.2f} s, {'exact' if exact else 'NOT EXACT'}"

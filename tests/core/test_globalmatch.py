@@ -108,9 +108,10 @@ def test_pick_breaks_exact_ties_by_lattice_index_not_by_search_order() -> None:
     u = np.array([5, 30, 5], dtype=np.int64)
     v = np.array([5, 20, 5], dtype=np.int64)
     sc = np.array([0.5, 0.5, 0.5])
-    first = gm._pick(pyr, yaws, yi, u, v, sc, 3, 1.0, math.radians(30.0))
+    sep = (3, 1.0, math.radians(30.0))
+    first = gm.pick_leaves(pyr, yaws, gm.Leaves(yi, u, v, sc), sep)
     o = np.array([2, 0, 1])
-    second = gm._pick(pyr, yaws, yi[o], u[o], v[o], sc[o], 3, 1.0, math.radians(30.0))
+    second = gm.pick_leaves(pyr, yaws, gm.Leaves(yi[o], u[o], v[o], sc[o]), sep)
     # the same leaves in another order give the same picks (by yaw index: 0, 1, 2)
     assert [int(yi[i]) for i in first] == [int(yi[o][i]) for i in second] == [0, 1, 2]
 

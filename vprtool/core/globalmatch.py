@@ -47,8 +47,9 @@ numbers bit for bit.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, TypedDict
+from typing import Any, NamedTuple, TypedDict
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -58,11 +59,14 @@ from vprtool.core.grid import OCCUPIED, OccupancyGrid
 from vprtool.core.scanmatch import refine
 
 __all__ = [
+    "Leaves",
     "MatchPyramid",
     "MatchResult",
+    "Separation",
     "brute_force",
     "build_pyramid",
     "match",
+    "pick_leaves",
     "track_candidates",
     "yaw_grid",
 ]
@@ -299,17 +303,10 @@ class MatchResult:
 
 
 def _nms(
-    poses: NDArray[np.float64],
-    scores: NDArray[np.float64],
-    keep: int,
-    sep_m: float,
-    sep_rad: float,
-    order: NDArray[np.int64] | None = None,
+    poses: NDArray[np.float64], order: NDArray[np.int64], keep: int, sep_m: float, sep_rad: float
 ) -> NDArray[np.int64]:
-    """Indices of the best ``keep`` poses, each farther than the separations from better ones.
-    ``order``: the poses best first (default: by score, ties in index order)."""
-    if order is None:
-        order = np.argsort(-scores, kind="stable")
+    """Indices of the best ``keep`` poses (``order``: their indices, best first), each farther
+    than the separations from better ones."""
     chosen: list[int] = []
     for i in order:
         if len(chosen) >= keep:
@@ -325,6 +322,53 @@ def _nms(
     return np.asarray(chosen, dtype=np.int64)
 
 
+_SETTLE_STEP = 0.01  # score: the first step down of a settling search's threshold (then doubled)
+
+
+class Leaves(NamedTuple):
+    """Lattice nodes of the search: yaw indices, search cells (u, v) and scores (for nodes
+    above the leaves: their bounds)."""
+
+    yi: NDArray[np.int64]
+    u: NDArray[np.int64]
+    v: NDArray[np.int64]
+    score: NDArray[np.float64]
+
+    def take(self, m: NDArray[np.bool_] | NDArray[np.int64]) -> Leaves:
+        return Leaves(self.yi[m], self.u[m], self.v[m], self.score[m])
+
+    def poses(self, pyr: MatchPyramid, yaws: NDArray[np.float64]) -> NDArray[np.float64]:
+        """As poses (k, 3): the search cells' centres and the yaws (``map``)."""
+        ox, oy = pyr.origin
+        r = pyr.resolution
+        return np.column_stack([ox + (self.u + 0.5) * r, oy + (self.v + 0.5) * r, yaws[self.yi]]).reshape(
+            -1, 3
+        )
+
+    @staticmethod
+    def join(parts: Sequence[Leaves]) -> Leaves:
+        def cat(i: int) -> NDArray[Any]:
+            return np.concatenate(
+                [np.zeros(0, dtype=np.int64 if i < 3 else np.float64)] + [p[i] for p in parts]
+            )
+
+        return Leaves(cat(0), cat(1), cat(2), cat(3))
+
+
+#: (keep, min_separation_m, min_separation_rad): how many distinct poses, and how far apart.
+Separation = tuple[int, float, float]
+
+
+def pick_leaves(
+    pyr: MatchPyramid, yaws: NDArray[np.float64], leaves: Leaves, sep: Separation
+) -> NDArray[np.int64]:
+    """The best ``sep[0]`` distinct leaves (indices): by score, exact ties broken by yaw index,
+    then cell row, then column, so the picks do not depend on the order the search found
+    the leaves in."""
+    order = np.lexsort((leaves.u, leaves.v, leaves.yi, -leaves.score)).astype(np.int64)
+    return _nms(leaves.poses(pyr, yaws), order, *sep)
+
+
 def _lattice_search(
     pyr: MatchPyramid,
     pts: NDArray[np.float64],
@@ -332,14 +376,13 @@ def _lattice_search(
     window: float,
     min_score: float,
     beam: int,
-    settle: tuple[int, float, float] | None = None,
-) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], NDArray[np.float64], SearchStats]:
+    settle: Separation | None = None,
+) -> tuple[Leaves, SearchStats]:
     """Branch and bound: every free lattice pose scoring >= max(min_score, best - window).
 
-    ``settle = (keep, sep_m, sep_rad)``: stop as soon as the best ``keep`` distinct poses
-    (:func:`_pick`) are known; the leaves returned are then those down to the last threshold,
-    a subset holding every pose that can be picked. Returns yaw indices, cells u, v, scores
-    (unsorted) and stats.
+    ``settle``: stop as soon as the best distinct poses (:func:`pick_leaves`) are known; the
+    leaves returned are then those down to the last threshold, a subset holding every pose
+    that can be picked. Returns the leaves (unsorted) and stats.
     """
     off = _offsets(pyr, pts, yaws)
     n_pts = float(pts.shape[0])
@@ -394,19 +437,15 @@ def _lattice_search(
     stats["incumbent"] = incumbent
     floor = max(min_score, incumbent - window)
     eps = 1e-12  # keep ties with the threshold (float sums of equal values)
-    Nodes = tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]
     # pending[k]: chunks of level-k nodes bounded but not expanded (bound below the threshold
     # so far), each with its highest and lowest bound, so that a pass touches only the chunks
     # it admits from or drops from; in the order they were bounded.
-    pending: list[list[tuple[Nodes, float, float]]] = [[] for _ in range(D + 1)]
+    pending: list[list[tuple[Leaves, float, float]]] = [[] for _ in range(D + 1)]
     if b.size:
-        pending[D].append(((yi, u, v, b), float(b.max()), float(b.min())))
-    leaves: list[Nodes] = []
+        pending[D].append((Leaves(yi, u, v, b), float(b.max()), float(b.min())))
+    leaves: list[Leaves] = []
     counts = [0] * (D + 1)
     counts[D] = int(b.size)
-
-    def take(n: Nodes, m: NDArray[np.bool_]) -> Nodes:
-        return n[0][m], n[1][m], n[2][m], n[3][m]
 
     def lower_to(thr: float, dead: float) -> None:
         """Expand every node whose bound reaches ``thr``; leaves reaching it are collected.
@@ -420,27 +459,26 @@ def _lattice_search(
                 cb = bound(k, cy, cu, cv)
                 counts[k] += int(cb.size)
                 if cb.size:
-                    chunks.append(((cy, cu, cv, cb), float(cb.max()), float(cb.min())))
-            admitted: list[Nodes] = []
-            kept: list[tuple[Nodes, float, float]] = []
+                    chunks.append((Leaves(cy, cu, cv, cb), float(cb.max()), float(cb.min())))
+            admitted: list[Leaves] = []
+            kept: list[tuple[Leaves, float, float]] = []
             for nodes, hi, lo in chunks:
                 if hi < thr - eps and lo >= dead - eps:
                     kept.append((nodes, hi, lo))  # nothing to admit, nothing to drop
                     continue
-                admit = nodes[3] >= thr - eps
+                admit = nodes.score >= thr - eps
                 if admit.any():
-                    admitted.append(take(nodes, admit))
-                live = ~admit & (nodes[3] >= dead - eps)
+                    admitted.append(nodes.take(admit))
+                live = ~admit & (nodes.score >= dead - eps)
                 if live.any():
-                    rest = take(nodes, live)
-                    kept.append((rest, float(rest[3].max()), float(rest[3].min())))
+                    rest = nodes.take(live)
+                    kept.append((rest, float(rest.score.max()), float(rest.score.min())))
             pending[k] = kept
-            got = [np.concatenate(c) for c in zip(*admitted, strict=True)] if admitted else None
+            got = Leaves.join(admitted)
             if k == 0:
-                if got is not None:
-                    leaves.append((got[0], got[1], got[2], got[3]))
+                leaves.append(got)
             else:
-                new = (got[0], got[1], got[2]) if got is not None else None
+                new = (got.yi, got.u, got.v)
 
     # Thresholds from high to low: a high one prunes hard and is cheap. Once the best leaf b
     # satisfies b - window >= threshold, every pose within the window of the optimum has been
@@ -453,7 +491,7 @@ def _lattice_search(
         passes += 1
         # thresholds never go below the floor, nor, once a leaf is known, below best - window
         lower_to(thr, max(floor, best - window) if math.isfinite(best) else floor)
-        best = max([best] + [float(lf[3].max()) for lf in leaves if lf[3].size])
+        best = max([best] + [float(lf.score.max()) for lf in leaves if lf.score.size])
         if thr <= floor or best - window >= thr - eps:
             break
         if not math.isfinite(best):
@@ -465,63 +503,24 @@ def _lattice_search(
             # collected: once those hold ``keep`` distinct picks, nothing left can change
             # them. Lower the threshold in growing steps until they do (each pass expands
             # only what it newly admits: a step too small costs one pass, not nodes).
-            got = [np.concatenate(c) for c in zip(*leaves, strict=True)]
-            ok = got[3] >= max(min_score, best - window) - eps
-            got = [g[ok] for g in got]
-            if _pick(pyr, yaws, got[0], got[1], got[2], got[3], *settle).size >= settle[0]:
+            found = Leaves.join(leaves)
+            found = found.take(found.score >= max(min_score, best - window) - eps)
+            if pick_leaves(pyr, yaws, found, settle).size >= settle[0]:
                 break
             thr = max(low, thr - step)
             step *= 2.0
         else:
             thr = low
-    none = np.zeros(0, dtype=np.int64)
-    yi, u, v = (np.concatenate([none] + [lf[i] for lf in leaves]) for i in range(3))
-    b = np.concatenate([np.zeros(0)] + [lf[3] for lf in leaves])
+    out = Leaves.join(leaves)
     stats["nodes"] = counts[::-1]
     stats["passes"] = passes
-    if b.size:
+    if out.score.size:
         thr = max(min_score, best - window)
-        keep = b >= thr - eps
-        yi, u, v, b = yi[keep], u[keep], v[keep], b[keep]
+        out = out.take(out.score >= thr - eps)
     stats["threshold"] = thr
-    stats["leaves"] = int(b.size)
+    stats["leaves"] = int(out.score.size)
     stats["evaluated"] = int(sum(stats["nodes"]))
-    return yi, u, v, b, stats
-
-
-_SETTLE_STEP = 0.01  # score: the first step down of a settling search's threshold (then doubled)
-
-
-def _lattice_poses(
-    pyr: MatchPyramid,
-    yaws: NDArray[np.float64],
-    yi: NDArray[np.int64],
-    u: NDArray[np.int64],
-    v: NDArray[np.int64],
-) -> NDArray[np.float64]:
-    """Lattice leaves as poses (k, 3): their search cells' centres and yaws (``map``)."""
-    ox, oy = pyr.origin
-    return np.column_stack(
-        [ox + (u + 0.5) * pyr.resolution, oy + (v + 0.5) * pyr.resolution, yaws[yi]]
-    ).reshape(-1, 3)
-
-
-def _pick(
-    pyr: MatchPyramid,
-    yaws: NDArray[np.float64],
-    yi: NDArray[np.int64],
-    u: NDArray[np.int64],
-    v: NDArray[np.int64],
-    sc: NDArray[np.float64],
-    keep: int,
-    sep_m: float,
-    sep_rad: float,
-) -> NDArray[np.int64]:
-    """The best ``keep`` distinct leaves (indices): by score, exact ties broken by yaw index,
-    then cell row, then column, so the picks do not depend on the order the search found
-    the leaves in."""
-    order = np.lexsort((u, v, yi, -sc)).astype(np.int64)
-    return _nms(_lattice_poses(pyr, yaws, yi, u, v), sc, keep, sep_m, sep_rad, order)
+    return out, stats
 
 
 def match(
@@ -559,11 +558,11 @@ def match(
     pts = _check_points(pyr, points)
     yaws = yaw_grid(yaw_step)
     sep = (keep, float(min_separation_m), float(min_separation_rad))
-    yi, u, v, sc, stats = _lattice_search(
+    found, stats = _lattice_search(
         pyr, pts, yaws, max(0.0, window), min_score, beam, None if exhaustive else sep
     )
-    idx = _pick(pyr, yaws, yi, u, v, sc, *sep)
-    lat_p, lat_s = _lattice_poses(pyr, yaws, yi[idx], u[idx], v[idx]), sc[idx]
+    picked = found.take(pick_leaves(pyr, yaws, found, sep))
+    lat_p, lat_s = picked.poses(pyr, yaws), picked.score
     if refine_score is None:
         return MatchResult(lat_p.copy(), lat_s.copy(), lat_p, lat_s, stats)
     ref_p = np.empty_like(lat_p)
@@ -576,7 +575,7 @@ def match(
             p, s = lat_p[i].copy(), float(np.asarray(refine_score(lat_p[i][None, :]))[0])
         ref_p[i], ref_s[i] = p, s
     # Refinement can walk two lattice peaks onto one pose: merge again, best first.
-    j = _nms(ref_p, ref_s, keep, min_separation_m, min_separation_rad)
+    j = _nms(ref_p, np.argsort(-ref_s, kind="stable"), keep, min_separation_m, min_separation_rad)
     return MatchResult(ref_p[j], ref_s[j], lat_p, lat_s, stats)
 
 
