@@ -17,6 +17,11 @@ free pose at least 0.4 m from any wall, downsampled as scan mode does (``scanmat
   exactly those brute force picks (same non-maximum suppression) from every pose it finds
   within the window. At 8000 m² the brute force is
   skipped unless ``--brute-8000`` (it takes minutes).
+- ``lookalike``: a query with 12 people round the robot, as the look-alike search inside vpr
+  and global mode runs it (``keep`` = ``outcome.lookalikes``): stopping once the picks settle
+  (the product) vs
+  collecting every pose within the window (``exhaustive=True``, the code before 2026-12-25);
+  the picks must be the same (counted in ``scanmatch_exact``).
 
 Goal (issue 18): 2000 m² in <= 1 s on 2 cores.
 
@@ -27,7 +32,9 @@ RESULT lines (first = headline):
     scanmatch_2000m2     ours=<s> baseline=<brute-force s> ratio=<speed-up>
     scanmatch_500m2      the same at 500 m²
     scanmatch_8000m2     ours (baseline when brute-forced)
-    scanmatch_exact      1 when every brute-forced query matched exactly, else 0
+    scanmatch_lookalike_<area>  ours=<settling s> baseline=<exhaustive s> ratio (same picks)
+    scanmatch_exact      1 when every brute-forced query matched exactly and every settling
+                         search picked what the exhaustive one did, else 0
     scanmatch_found      share of queries whose best candidate is within 0.5 m / 15 deg of the truth
     scanmatch_pyramid_2000m2  pyramid build time
 """
@@ -100,9 +107,11 @@ def office(area_m2: float, rng: np.random.Generator) -> OccupancyGrid:
 
 
 def query(
-    grid: OccupancyGrid, rng: np.random.Generator, voxel: float, max_points: int
+    grid: OccupancyGrid, rng: np.random.Generator, voxel: float, max_points: int, people: int = 0
 ) -> tuple[np.ndarray, np.ndarray]:
-    """A free pose (>= 0.4 m from walls) and its 360-degree scan as base_link points."""
+    """A free pose (>= 0.4 m from walls) and its 360-degree scan as base_link points;
+    ``people``: that many 0.5 m wide people stand 0.6-3 m from the robot and cut the beams
+    they block short."""
     dist = grid.distance_field(2.0)
     rows, cols = np.nonzero((dist >= 0.4) & grid.free_mask())
     k = int(rng.integers(rows.size))
@@ -112,6 +121,10 @@ def query(
     )
     ang = np.linspace(-math.pi, math.pi, 360, endpoint=False)
     r = raycast(grid, pose, ang, 12.0) + rng.normal(0.0, 0.02, ang.size)
+    for _ in range(people):
+        d, at = rng.uniform(0.6, 3.0), rng.uniform(-math.pi, math.pi)
+        blocked = np.abs((ang - at + math.pi) % (2.0 * math.pi) - math.pi) <= math.atan2(0.25, d)
+        r[blocked] = np.minimum(r[blocked], d)
     ok = np.isfinite(r) & (r < 12.0)
     pts = np.column_stack([r[ok] * np.cos(ang[ok]), r[ok] * np.sin(ang[ok])])
     pts = voxel_downsample(pts, voxel)
@@ -122,14 +135,23 @@ def query(
 
 
 def run_match(
-    pyr: gm.MatchPyramid, pts: np.ndarray, yaw_step: float, s: Any, lf: LikelihoodField, grid: OccupancyGrid
+    pyr: gm.MatchPyramid,
+    pts: np.ndarray,
+    yaw_step: float,
+    s: Any,
+    lf: LikelihoodField,
+    grid: OccupancyGrid,
+    keep: int | None = None,
+    exhaustive: bool = False,
 ) -> gm.MatchResult:
-    """What scan mode does with a submap: the search and the refinement of its candidates."""
+    """What scan mode does with a submap: the search and the refinement of its candidates
+    (``keep``: as many as the look-alike search asks for, default scan mode's)."""
     return gm.match(
         pyr,
         pts,
         yaw_step,
-        keep=s.keep,
+        keep=s.keep if keep is None else keep,
+        exhaustive=exhaustive,
         window=s.window,
         min_separation_m=s.min_separation_m,
         min_separation_rad=math.radians(s.min_separation_deg),
@@ -177,6 +199,7 @@ def main() -> int:
         free_m2 = pyr.free_cells * pyr.resolution**2
         ours: list[float] = []
         base: list[float] = []
+        settle: list[tuple[float, float]] = []
         for qi in range(nq):
             pose, pts = query(grid, rng, s.voxel, s.max_points)
 
@@ -223,7 +246,30 @@ def main() -> int:
                 exact_all &= exact
                 line += f"; brute force {base[-1]:.2f} s, {'exact' if exact else 'NOT EXACT'}"
             print(line, flush=True)
+            # The look-alike search inside vpr/global mode: keep = outcome.lookalikes; stopping
+            # once the picks settle vs collecting the whole window (same picks), on a scan
+            # with 12 people round the robot (a crowd: the fit drops, the window fills up).
+            look = max(s.keep, cfg.outcome.lookalikes)
+            _, crowd = query(grid, rng, s.voxel, s.max_points, people=12)
+            t = time.perf_counter()
+            quick_res = run_match(pyr, crowd, yaw_step, s, lf, grid, keep=look)
+            t_settle = time.perf_counter() - t
+            t = time.perf_counter()
+            full_res = run_match(pyr, crowd, yaw_step, s, lf, grid, keep=look, exhaustive=True)
+            settle.append((t_settle, time.perf_counter() - t))
+            same = np.array_equal(quick_res.poses, full_res.poses) and np.array_equal(
+                quick_res.lattice_poses, full_res.lattice_poses
+            )
+            exact_all &= same
+            print(
+                f"    look-alike search (keep {look}, crowded scan, best {quick_res.lattice_scores[0]:.2f}): "
+                f"{t_settle:.3f} s settling, {settle[-1][1]:.3f} s exhaustive, "
+                f"{'same picks' if same else 'PICKS DIFFER'}",
+                flush=True,
+            )
         rows[name] = {
+            "settle": statistics.median(a for a, _ in settle),
+            "settle_base": statistics.median(b for _, b in settle),
             "ours": statistics.median(ours),
             "base": statistics.median(base) if base else math.nan,
             "pyramid": t_pyr,
@@ -240,6 +286,7 @@ def main() -> int:
             lines.append(result_line(f"scanmatch_{name}", r["ours"], r["base"], "s"))
         else:
             lines.append(value_line(f"scanmatch_{name}", r["ours"], "s"))
+        lines.append(result_line(f"scanmatch_lookalike_{name}", r["settle"], r["settle_base"], "s"))
     lines.append(value_line("scanmatch_exact", 1.0 if exact_all else 0.0))
     lines.append(value_line("scanmatch_found", found / max(total, 1)))
     lines.append(value_line("scanmatch_pyramid_2000m2", rows["2000m2"]["pyramid"], "s"))
