@@ -105,3 +105,27 @@ def test_in_parts_covers_the_range_once() -> None:
     _accel.in_parts(lambda a, b: seen.append((a, b)), 10)
     assert seen == [(0, 10)]  # small: on this thread, in one call
     assert _accel.threads() >= 1
+
+
+def test_no_two_compiled_kernels_share_one_python_function() -> None:
+    """numba's on-disk cache keys a kernel by its Python function (name, line, signature), not
+    by its options: a serial and a parallel kernel compiled from one function share the cache
+    entry, and whichever compiles first stands in for both in every later process. That once
+    left the look-alike search on one core (2x slower on 2 cores). One function, one kernel."""
+    if not _accel.ENABLED:
+        pytest.skip("numba is not installed (pip extra 'fast')")
+    import importlib
+    import pkgutil
+
+    import vprtool.core
+
+    kernels: dict[int, dict[int, str]] = {}  # Python function -> its dispatchers (where found)
+    for info in pkgutil.iter_modules(vprtool.core.__path__):
+        mod = importlib.import_module(f"vprtool.core.{info.name}")
+        for name, obj in vars(mod).items():
+            fn = getattr(obj, "py_func", None)
+            if fn is not None and hasattr(obj, "targetoptions"):
+                kernels.setdefault(id(fn), {}).setdefault(id(obj), f"{info.name}.{name}")
+    assert any("globalmatch._bounds_nb" in d.values() for d in kernels.values())
+    shared = [sorted(d.values()) for d in kernels.values() if len(d) > 1]
+    assert not shared, f"compiled from one Python function each: {shared}"

@@ -101,13 +101,15 @@ def _bounds_loop(table: Any, base: Any, yi: Any, off: Any, out: Any) -> None:  #
 
 # Nodes are independent: numba spreads them over the cores (each sum stays sequential, so the
 # bits do not depend on the thread count). No fastmath: the compiled sum must add in the numpy
-# path's order to give the same bits.
+# path's order to give the same bits. One compiled variant only: numba's on-disk cache keys a
+# function by its name, line and signature, not by ``parallel``, so a serial twin compiled from
+# the same loop would share its cache entry and, compiled first, stand in for the parallel one
+# in every later process (measured: 2x slower searches on 2 cores). The parallel kernel is as
+# fast as a serial one down to a few nodes (7 us at 10 nodes, 2026-12-25).
 _prange: Any = _accel._numba.prange if _accel.ENABLED else range
 _bounds_nb: Any = (
     _accel._numba.njit(cache=True, nogil=True, parallel=True)(_bounds_loop) if _accel.ENABLED else None
 )
-_PARALLEL_MIN = 4096  # fewer nodes: the serial loop (thread start-up costs more than it saves)
-_bounds_serial: Any = _accel._numba.njit(cache=True, nogil=True)(_bounds_loop) if _accel.ENABLED else None
 
 
 def _bounds(
@@ -120,7 +122,7 @@ def _bounds(
     if base.shape[0] == 0:
         return out
     if _bounds_nb is not None:
-        (_bounds_nb if base.shape[0] >= _PARALLEL_MIN else _bounds_serial)(table, base, yi, off, out)
+        _bounds_nb(table, base, yi, off, out)
     else:
         # Chunks keep the (nodes x points) gather in cache.
         step = max(1, (1 << 16) // max(1, off.shape[1]))
