@@ -369,7 +369,7 @@ def test_beam_veto_withholds_an_answer_whose_beams_a_rival_explains_better():
     """procedural 923 pos. 6 (people round the robot), --mode scan: the submap fits a wrong
     room best (0.712 against 0.655) while 40 % of its beams pass through that room's walls;
     the true room explains the beams far better (-0.43 per beam against -2.47)."""
-    from vprtool.core.outcome import beam_veto
+    from vprtool.core.vetoes import beam_veto
 
     wrong = Candidate(13.4, 3.5, 2.37, 0.5, None, 0.712, "scan", None, 0.40, None, -2.47)
     true = Candidate(15.1, 8.0, -2.38, 0.5, None, 0.655, "scan", None, 0.08, None, -0.43)
@@ -414,7 +414,7 @@ def test_mapped_veto_withholds_a_lead_that_rests_on_unmapped_cells():
     """Held-out procedural 931 pos. 5 (static), --mode scan: a look-alike room fitted the
     submap best (0.958 against the true room's 0.917) because the true room's map lacked part
     of a wall; over the points on mapped cells the two fitted alike (0.960 and 0.957)."""
-    from vprtool.core.outcome import mapped_veto
+    from vprtool.core.vetoes import mapped_veto
 
     wrong = Candidate(12.34, 7.47, -2.29, 0.5, None, 0.958, "scan", mapped_fit=0.960)
     true = Candidate(7.75, 2.65, 0.84, 0.5, None, 0.917, "scan", mapped_fit=0.957)

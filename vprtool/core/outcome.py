@@ -32,7 +32,7 @@ database views for, and a rival that fits the scan better needs a larger lead
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Literal
 
@@ -48,12 +48,12 @@ __all__ = [
     "Outcome",
     "Status",
     "beam_keeps",
-    "beam_veto",
     "decide",
     "merge_modes",
     "normalise_weights",
     "same_mode",
     "tie_margin",
+    "yaw_gap",
 ]
 
 
@@ -144,7 +144,8 @@ class Outcome:
         return self.status == "converged"
 
 
-def _yaw_gap(a: float, b: float) -> float:
+def yaw_gap(a: float, b: float) -> float:
+    """The absolute wrapped difference of two yaws (radians), in [0, pi]."""
     d = (a - b + math.pi) % (2.0 * math.pi) - math.pi
     return abs(d)
 
@@ -166,7 +167,7 @@ def same_mode(a: ArrayLike, b: ArrayLike, min_separation_m: float, min_separatio
     p, q = np.asarray(a, dtype=np.float64).ravel(), np.asarray(b, dtype=np.float64).ravel()
     return (
         math.hypot(float(p[0] - q[0]), float(p[1] - q[1])) < min_separation_m
-        and _yaw_gap(float(p[2]), float(q[2])) < min_separation_rad
+        and yaw_gap(float(p[2]), float(q[2])) < min_separation_rad
     )
 
 
@@ -357,7 +358,7 @@ def decide(
             top,
             modes,
             f"two places fit alike: {top.scan_score:.3f} and {r.scan_score:.3f} (margin {margin:.3f}), "
-            f"{gap:.2f} m and {math.degrees(_yaw_gap(r.yaw, top.yaw)):.0f} deg apart",
+            f"{gap:.2f} m and {math.degrees(yaw_gap(r.yaw, top.yaw)):.0f} deg apart",
         )
 
     out = settle()
@@ -389,90 +390,6 @@ def beam_keeps(
         i == w or lls[i] >= lls[w] - scan_lead - fit_trade * max(0.0, fits[i] - fits[w])
         for i in range(len(lls))
     ]
-
-
-def beam_veto(out: Outcome, lead: float, fit_trade: float = 0.0) -> Outcome:
-    """A converged answer withheld when the ray-cast beam model prefers a rival: one whose
-    ``scan_ll`` beats the answer's by more than ``lead`` plus ``fit_trade`` times the
-    likelihood-field fit by which the answer fits better. The likelihood field looks only at
-    beam end points, and a crowd around the robot can make a wrong place's walls catch them;
-    the beams that pass through that place's walls (low log-likelihood, high ``see_through``)
-    say so. The outcome is then ``ambiguous`` with the same candidates; otherwise (not
-    converged, ``lead`` <= 0, or log-likelihoods unknown) it is returned as it is."""
-    best = out.best
-    if not out.converged or best is None or lead <= 0.0 or best.scan_ll is None:
-        return out
-    rivals = [c for c in out.candidates if c is not best and c.scan_ll is not None]
-    over = [
-        r
-        for r in rivals
-        if float(r.scan_ll or 0.0) - best.scan_ll
-        > lead + fit_trade * max(0.0, best.scan_score - r.scan_score)
-    ]
-    ll = best.scan_ll
-    return _withheld(
-        out,
-        over,
-        lambda c: float(c.scan_ll or 0.0),
-        "is contradicted by its beams: ray-cast along every beam,",
-        lambda r: (
-            f"explains the scan better ({float(r.scan_ll or 0.0):.2f} per beam against {ll:.2f}, "
-            f"fit {r.scan_score:.3f}; lead allowed {lead:.2f} + {fit_trade:g} x the fit lead)"
-        ),
-    )
-
-
-def mapped_veto(out: Outcome, margin: float) -> Outcome:
-    """A converged answer withheld when its lead rests on where the map is blank: a rival
-    whose scan fit over the points that fall on mapped cells (``mapped_fit``) comes within
-    ``margin`` of the answer's. A room the mapping run saw only in part loses fit at its true
-    pose for every point on a wall the map lacks, and a look-alike room mapped whole can then
-    lead by more than the margin on the full fit while leading on nothing the map knows. The
-    outcome is then ``ambiguous`` with the same candidates; otherwise (not converged, or
-    mapped fits unknown) it is returned as it is."""
-    best = out.best
-    if not out.converged or best is None or best.mapped_fit is None or not math.isfinite(best.mapped_fit):
-        return out
-    close = [
-        c
-        for c in out.candidates
-        if c is not best
-        and c.mapped_fit is not None
-        and math.isfinite(c.mapped_fit)
-        and c.mapped_fit >= best.mapped_fit - margin
-    ]
-    mine = best.mapped_fit
-    return _withheld(
-        out,
-        close,
-        lambda c: float(c.mapped_fit or 0.0),
-        "leads only where the map is blank: over the scan points on mapped cells,",
-        lambda r: f"fits as well ({float(r.mapped_fit or 0.0):.3f} against {mine:.3f}, within {margin:g})",
-    )
-
-
-def _withheld(
-    out: Outcome,
-    rivals: list[Candidate],
-    key: Callable[[Candidate], float],
-    head: str,
-    tail: Callable[[Candidate], str],
-) -> Outcome:
-    """``out`` as it is when no rival objects; else its answer withheld for the strongest of
-    ``rivals`` by ``key``: ``ambiguous``, the same candidates, and the reason "the best fit
-    (f) <head> a place <d> m and <a> deg away <tail(rival)>"."""
-    best = out.best
-    if not rivals or best is None:
-        return out
-    rival = max(rivals, key=key)
-    gap = math.hypot(rival.x - best.x, rival.y - best.y)
-    deg = math.degrees(_yaw_gap(rival.yaw, best.yaw))
-    return Outcome(
-        "ambiguous",
-        best,
-        out.candidates,
-        f"the best fit ({best.scan_score:.3f}) {head} a place {gap:.2f} m and {deg:.0f} deg away {tail(rival)}",
-    )
 
 
 def _by_beams(
@@ -542,7 +459,7 @@ def _ambiguous_by_look(
         ranked,
         f"{len(tied)} places fit alike (scan {w.scan_score:.3f} and {r.scan_score:.3f}, margin {margin:.3f}) "
         f"and {why}; the nearest rival is "
-        f"{gap:.2f} m and {math.degrees(_yaw_gap(r.yaw, w.yaw)):.0f} deg away",
+        f"{gap:.2f} m and {math.degrees(yaw_gap(r.yaw, w.yaw)):.0f} deg away",
     )
 
 

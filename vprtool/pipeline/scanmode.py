@@ -32,11 +32,12 @@ from vprtool.core.evidence import beam_evidence
 from vprtool.core.geometry import se2_between
 from vprtool.core.globalmatch import MatchPyramid, SearchStats, build_pyramid, match, track_candidates
 from vprtool.core.grid import OccupancyGrid
-from vprtool.core.outcome import Candidate, Outcome, beam_veto, decide, mapped_veto
+from vprtool.core.outcome import Candidate, Outcome, decide
 from vprtool.core.scan import deskew
 from vprtool.core.sensor import LikelihoodField
 from vprtool.core.spin import find_spins
 from vprtool.core.submap import Submap, build_submap, split_window
+from vprtool.core.vetoes import beam_veto, mapped_veto
 from vprtool.errors import ConfigError, RunError
 from vprtool.io.bags import open_bag
 from vprtool.io.maps import load_map
@@ -213,7 +214,7 @@ def _beam_checked(
 ) -> Outcome:
     """The candidates with the reference scan's ray-cast beam evidence (``see_through``,
     ``scan_ll``: :func:`vprtool.core.evidence.beam_evidence`), and the answer withheld when the
-    beams prefer a rival (:func:`vprtool.core.outcome.beam_veto`, with the judge's
+    beams prefer a rival (:func:`vprtool.core.vetoes.beam_veto`, with the judge's
     ``outcome.scan_lead`` and ``outcome.fit_trade``): the submap's fit looks only at where
     beams end, and in a crowd a wrong place's walls can catch them."""
     o = cfg.outcome
