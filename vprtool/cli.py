@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import sys
 import traceback
+from collections.abc import Callable
 from typing import Annotated, Any
 
 import typer
@@ -85,74 +86,107 @@ def _root(
 
 
 # --- the command table (registration order = the order --help lists them) ------------------
-bag_app.command("info")(inspect.bag_info)
-app.command(
-    "check",
-    short_help="Preflight: can this bag serve build-db, relocalize and detect?",
-    help="Check a bag before build-db, relocalize and detect: topics, frames, mounts, odometry, spin; "
-    "with --map and --db, that the database lies in the map and where a spin finds its views. One line per problem with the fix; "
-    "exit 0 when the bag is usable. Example: vprtool check run.bag --map map.yaml --db db",
-)(inspect.check_cmd)
-map_app.command("info")(inspect.map_info_cmd)
-app.command(
-    "sim",
-    short_help="Simulate bags, a saved map and Vicon ground truth.",
-    help="Write realistic bags, a saved map and Vicon ground truth (static + dynamic trials). "
-    "Example: vprtool sim work/lab --world lab --trials 10 --seed 1; "
-    "vprtool sim work/kidnap --scenario kidnap --trials 1 --env static",
-)(data.sim_cmd)
-app.command(
-    "build-db",
-    short_help="Build the image database from a mapping bag.",
-    help="Build an image/pose database from a mapping bag (extract, sparsify 15 cm / 10 deg, embed). "
-    "Example: vprtool build-db work/lab/bags/mapping --out work/db",
-)(chain.build_db_cmd)
-app.command(
-    "relocalize",
-    short_help="Relocalize kidnapped robots (VPR + DBSCAN + particle filter).",
-    help="Relocalize kidnapped robots: query spin, top-N retrieval, DBSCAN, particle filter on the map. "
-    "Example: vprtool relocalize work/lab/manifest.json --db work/db --map work/lab/map.yaml --out work/runs/vpr",
-)(chain.relocalize_cmd)
-app.command(
-    "evaluate",
-    short_help="Score runs against ground truth: Table 5.1 and plots.",
-    help="Score relocalization runs against (Vicon) ground truth: Table 5.1, error plots, vpr vs global. "
-    "Example: vprtool evaluate work/runs/vpr work/runs/global --gt work/lab/manifest.json --out work/report",
-)(chain.evaluate_cmd)
-app.command(
-    "demo",
-    short_help="Run the whole chain on the bundled samples.",
-    help="Run the whole chain on the bundled samples (build-db, relocalize vpr + global, evaluate). "
-    "Example: vprtool demo --out demo-out",
-)(chain.demo_cmd)
-app.command(
-    "detect",
-    short_help="Find kidnap events in a recorded run.",
-    help="Find kidnap events in a recorded run with a tracking particle filter (max-weight, entropy, w_fast/w_slow). "
-    "Example: vprtool detect run.bag --map map.yaml --out detect",
-)(chain.detect_cmd)
-import_app.command(
-    "carmen",
-    help="Convert a CARMEN laser log (FLASER lines, .log or .log.gz) to a ROS 2 bag, a map and ground truth. "
-    "Example: vprtool import carmen intel-corrected.log.gz --out intel",
-)(data.import_carmen_cmd)
-db_app.command(
-    "info",
-    help="Counts, extent, backbone and thresholds of a database; with --map, its spin coverage: the share of the "
-    "free space where a spin finds database views for outcome.coverage_min of its turn (less: look-alike places "
-    "there end ambiguous). Example: vprtool db info db --map map.yaml",
-)(inspect.db_info_cmd)
-db_app.command(
-    "sparsify",
-    help="Write a sparser copy of a database (distance OR yaw threshold), without re-embedding. "
-    "Example: vprtool db sparsify db --out db-30cm --min-dist 0.3 --min-yaw-deg 20",
-)(inspect.db_sparsify_cmd)
-db_app.command(
-    "plot",
-    help="Plot database poses as arrows on the map (dense path vs sparse database, like thesis Figs 3.2/3.3); "
-    "--coverage shades the free space by the share of a spin's turn with database views instead. "
-    "Example: vprtool db plot db --map map.yaml --out db.png",
-)(inspect.db_plot_cmd)
+# One row a command: group, name, short help (None: the first sentence of the help), help
+# (None: the function's docstring), function.
+_COMMANDS: tuple[tuple[typer.Typer, str, str | None, str | None, Callable[..., Any]], ...] = (
+    (bag_app, "info", None, None, inspect.bag_info),
+    (
+        app,
+        "check",
+        "Preflight: can this bag serve build-db, relocalize and detect?",
+        "Check a bag before build-db, relocalize and detect: topics, frames, mounts, odometry, spin; "
+        "with --map and --db, that the database lies in the map and where a spin finds its views. "
+        "One line per problem with the fix; exit 0 when the bag is usable. "
+        "Example: vprtool check run.bag --map map.yaml --db db",
+        inspect.check_cmd,
+    ),
+    (map_app, "info", None, None, inspect.map_info_cmd),
+    (
+        app,
+        "sim",
+        "Simulate bags, a saved map and Vicon ground truth.",
+        "Write realistic bags, a saved map and Vicon ground truth (static + dynamic trials). "
+        "Example: vprtool sim work/lab --world lab --trials 10 --seed 1; "
+        "vprtool sim work/kidnap --scenario kidnap --trials 1 --env static",
+        data.sim_cmd,
+    ),
+    (
+        app,
+        "build-db",
+        "Build the image database from a mapping bag.",
+        "Build an image/pose database from a mapping bag (extract, sparsify 15 cm / 10 deg, embed). "
+        "Example: vprtool build-db work/lab/bags/mapping --out work/db",
+        chain.build_db_cmd,
+    ),
+    (
+        app,
+        "relocalize",
+        "Relocalize kidnapped robots (VPR + DBSCAN + particle filter).",
+        "Relocalize kidnapped robots: query spin, top-N retrieval, DBSCAN, particle filter on the map. "
+        "Example: vprtool relocalize work/lab/manifest.json --db work/db --map work/lab/map.yaml --out work/runs/vpr",
+        chain.relocalize_cmd,
+    ),
+    (
+        app,
+        "evaluate",
+        "Score runs against ground truth: Table 5.1 and plots.",
+        "Score relocalization runs against (Vicon) ground truth: Table 5.1, error plots, vpr vs global. "
+        "Example: vprtool evaluate work/runs/vpr work/runs/global --gt work/lab/manifest.json --out work/report",
+        chain.evaluate_cmd,
+    ),
+    (
+        app,
+        "demo",
+        "Run the whole chain on the bundled samples.",
+        "Run the whole chain on the bundled samples (build-db, relocalize vpr + global, evaluate). "
+        "Example: vprtool demo --out demo-out",
+        chain.demo_cmd,
+    ),
+    (
+        app,
+        "detect",
+        "Find kidnap events in a recorded run.",
+        "Find kidnap events in a recorded run with a tracking particle filter (max-weight, entropy, "
+        "w_fast/w_slow). Example: vprtool detect run.bag --map map.yaml --out detect",
+        chain.detect_cmd,
+    ),
+    (
+        import_app,
+        "carmen",
+        None,
+        "Convert a CARMEN laser log (FLASER lines, .log or .log.gz) to a ROS 2 bag, a map and ground truth. "
+        "Example: vprtool import carmen intel-corrected.log.gz --out intel",
+        data.import_carmen_cmd,
+    ),
+    (
+        db_app,
+        "info",
+        None,
+        "Counts, extent, backbone and thresholds of a database; with --map, its spin coverage: the share of the "
+        "free space where a spin finds database views for outcome.coverage_min of its turn (less: look-alike places "
+        "there end ambiguous). Example: vprtool db info db --map map.yaml",
+        inspect.db_info_cmd,
+    ),
+    (
+        db_app,
+        "sparsify",
+        None,
+        "Write a sparser copy of a database (distance OR yaw threshold), without re-embedding. "
+        "Example: vprtool db sparsify db --out db-30cm --min-dist 0.3 --min-yaw-deg 20",
+        inspect.db_sparsify_cmd,
+    ),
+    (
+        db_app,
+        "plot",
+        None,
+        "Plot database poses as arrows on the map (dense path vs sparse database, like thesis Figs 3.2/3.3); "
+        "--coverage shades the free space by the share of a spin's turn with database views instead. "
+        "Example: vprtool db plot db --map map.yaml --out db.png",
+        inspect.db_plot_cmd,
+    ),
+)
+for _group, _name, _short, _help, _fn in _COMMANDS:
+    _group.command(_name, short_help=_short, help=_help)(_fn)
 
 polish_help((app, bag_app, map_app, db_app, import_app))
 
