@@ -196,14 +196,12 @@ def test_errors():
         pf.init_gaussian([], 0.5, 0.5, 10, np.random.default_rng(0))
 
 
-def test_score_poses_and_scan_points():
+def test_scan_points():
     g = room()
     lf = LikelihoodField(g, max_range=MAX_RANGE, beams=30)
     pf = ParticleFilter(lf)
     truth = np.array([2.2, 0.3, 0.4])
     r = raycast(g, truth, ANGLES, MAX_RANGE)
-    s = pf.score_poses(np.array([truth, truth + [1.5, 1.0, 2.0]]), r, ANGLES)
-    assert s[0] > 0.95 and s[1] < 0.5
     pts = pf.scan_points(truth, r, ANGLES)
     assert pts.shape == (int(np.isfinite(r).sum()), 2)  # every valid beam, not just 30
     assert np.all(lf.endpoint_distance(np.zeros(3), pts) < 0.06)

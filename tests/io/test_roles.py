@@ -11,7 +11,7 @@ from vprtool.config import FramesConfig, TopicsConfig
 from vprtool.core.types import Image, LaserScan, Odometry, Transform
 from vprtool.errors import BagError
 from vprtool.io.bags import BagWriter, open_bag
-from vprtool.io.roles import resolve_frames, resolve_topics, role_lines
+from vprtool.io.roles import resolve_frames, resolve_topics
 
 S = 1_000_000_000
 T0 = 1_700_000_000 * S
@@ -53,8 +53,7 @@ def test_auto_detects_one_topic_per_role_and_frames_from_headers(tmp_path: Path)
         )
         # BagInfo works as well as the reader
         assert resolve_topics(bag.info(), TopicsConfig(), need=("scan",)).scan == "/scan"
-        lines = role_lines(t, f)
-        assert "base frame    base_footprint  (child_frame_id of /odom)" in lines
+        assert f.sources["base"] == "child_frame_id of /odom"
 
 
 def test_two_odometry_topics_list_both_and_the_flag(tmp_path: Path) -> None:

@@ -16,7 +16,6 @@ from vprtool.report.tables import (
     pairing_rich,
     runs_csv,
     runs_markdown,
-    runs_rich,
     table_csv,
     table_json,
     table_markdown,
@@ -96,7 +95,6 @@ def test_run_and_pairing_tables() -> None:
     assert lines[2].startswith("vpr,p1_dynamic,dynamic,p1,0.734000,,0.328000,5.000000,true,6.500000,true")
     md = runs_markdown(runs)
     assert "| vpr | p1_static | static | p1 | 0.666 | 10.0 | 0.340 | 3.0 | yes | 4.00 | yes |" in md
-    assert "p1_dynamic" in _render(runs_rich(runs))
     missing = [("ground truth", "vpr", "stray"), ("result", "global", "t3")]
     assert "| ground truth | vpr | stray |" in pairing_markdown(missing)
     assert "every ground truth" in pairing_markdown([])

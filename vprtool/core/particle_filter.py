@@ -522,19 +522,6 @@ class ParticleFilter:
             return self.sensor.score_occluded(pose, beams, self.score_max_occluded, self.score_short_margin)
         return float(self.sensor.score(pose, beams, self.score_trim)[0])
 
-    def score_poses(
-        self,
-        poses: ArrayLike,
-        ranges: ArrayLike,
-        angles: ArrayLike,
-        range_min: float = 0.0,
-        range_max: float | None = None,
-    ) -> NDArray[np.float64]:
-        """Convergence score in [0, 1] of a scan at given poses (n, 3) in ``map`` (e.g. to
-        check VPR hypotheses against the scan before seeding)."""
-        beams = self.sensor.select_beams(ranges, angles, range_min, range_max)
-        return self.sensor.score(poses, beams, self.score_trim)
-
     def scan_points(
         self,
         pose: ArrayLike,

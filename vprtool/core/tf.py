@@ -204,11 +204,6 @@ class TfBuffer:
             self._paths.clear()
         edge.add(int(tf.t_ns), pose)
 
-    def add_many(self, tfs: list[Transform], static: bool = False) -> None:
-        """Add several transforms (e.g. one TFMessage)."""
-        for tf in tfs:
-            self.add(tf, static=static)
-
     # ----------------------------------------------------------------- queries
 
     @property

@@ -280,18 +280,6 @@ def resolve_frames(bag: Any, frames: FramesConfig, topics: Topics, tf: TfBuffer 
     return Frames(map_f, odom_f, base_f, laser_f, cam_f, src)
 
 
-def role_lines(t: Topics, f: Frames | None) -> list[str]:
-    """Human-readable ``role  topic/frame`` lines (for ``bag info`` and ``check``)."""
-    odom = "TF " + (f"{f.odom}→{f.base}" if f else "odom→base") if t.odom_from_tf else (t.odom or "-")
-    lines = [f"scan topic    {t.scan or '-'}", f"odom topic    {odom}", f"image topic   {t.image or '-'}"]
-    if f is not None:
-        for role in ("map", "odom", "base", "laser", "camera"):
-            name = getattr(f, role)
-            how = f.sources.get(role, "")
-            lines.append(f"{role + ' frame':<13} {name or '-'}" + (f"  ({how})" if how and name else ""))
-    return lines
-
-
 def tf_tree(bag: Any, tf: TfBuffer | None = None) -> list[str]:
     """One line per TF edge: ``parent → child  static`` or ``parent → child  dynamic 20.0 Hz``."""
     buf = tf if tf is not None else bag.read_tf()

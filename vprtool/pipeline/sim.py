@@ -23,7 +23,6 @@ Everything is drawn from seeded generators; the same seed and config give byte-i
 from __future__ import annotations
 
 import dataclasses
-import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -379,8 +378,3 @@ def simulate(
     return SimResult(
         out_dir, out_dir / "manifest.json", out_dir / "map.yaml", cfg.world, int(seed), runs, timings
     )
-
-
-def remove_output(out_dir: Path) -> None:
-    """Delete a simulator output folder (used by tests and the CLI's --overwrite)."""
-    shutil.rmtree(out_dir, ignore_errors=True)

@@ -182,16 +182,6 @@ def runs_markdown(runs: Sequence[RunMetrics]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def runs_rich(runs: Sequence[RunMetrics], title: str = "Runs") -> Table:
-    """Rich table of every run's errors (failures in red); not printed."""
-    t = Table(title=title, title_style="bold")
-    for i, h in enumerate(_RUN_HEADERS):
-        t.add_column(h, justify="left" if i < 4 else "right")
-    for r in runs:
-        t.add_row(*[_run_cell(r, k) for k in RUN_FIELDS], style=None if r.success else "red")
-    return t
-
-
 def pairing_rich(missing: Sequence[tuple[str, str, str]], title: str = "Not evaluated") -> Table:
     """Rich table of runs and ground truth left unpaired: rows ``(what, mode, name)``."""
     t = Table(title=title, title_style="bold yellow")

@@ -160,10 +160,6 @@ class GridStructure:
     def __post_init__(self) -> None:
         self._dist: NDArray[np.float32] | None = None
 
-    def tiles_shape(self) -> tuple[int, int]:
-        h, w = self.occupied.shape
-        return (-(-h // self.tile_cells), -(-w // self.tile_cells))
-
     def bounds(self) -> tuple[float, float, float, float]:
         h, w = self.occupied.shape
         ox, oy, _ = self.origin

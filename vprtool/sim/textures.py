@@ -90,10 +90,6 @@ class TextureAtlas:
     def count(self) -> int:
         return int(self.levels.shape[1])
 
-    def mean_colors(self) -> NDArray[np.float64]:
-        """Average RGB (0..1) of each texture."""
-        return np.asarray(self.levels[-1].reshape(self.count, -1, 3).mean(axis=1) / 255.0)
-
 
 class TextureBuilder:
     """Accumulates textures, then freezes them into a :class:`TextureAtlas`."""
