@@ -5,6 +5,8 @@ Poses are ``(x, y, yaw)`` in metres and radians; yaw wrapped to (-pi, pi].
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -74,9 +76,9 @@ def se2_between(a: ArrayLike, b: ArrayLike) -> FloatArray:
 
 def transform_points(pose: ArrayLike, pts: ArrayLike) -> FloatArray:
     """Map 2-D points (…, 2) from the pose's local frame into its parent frame."""
-    p = np.asarray(pose, dtype=np.float64)
+    p = np.asarray(pose, dtype=np.float64).reshape(3)
     q = np.asarray(pts, dtype=np.float64)
-    c, s = float(np.cos(p[2])), float(np.sin(p[2]))
+    c, s = math.cos(p[2]), math.sin(p[2])
     x = p[0] + c * q[..., 0] - s * q[..., 1]
     y = p[1] + s * q[..., 0] + c * q[..., 1]
     return np.stack([x, y], axis=-1)

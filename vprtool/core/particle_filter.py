@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from vprtool.core.choices import ScoreModel
-from vprtool.core.geometry import circular_mean, wrap_angle
+from vprtool.core.geometry import circular_mean, transform_points, wrap_angle
 from vprtool.core.motion import sample_motion_odometry, wrap_scalar
 from vprtool.core.pf_modes import cluster_labels, heaviest_modes, resample_modes, systematic_resample
 from vprtool.core.pf_modes import logsumexp as _logsumexp
@@ -532,10 +532,7 @@ class ParticleFilter:
     ) -> NDArray[np.float64]:
         """Map-frame (x, y) of every valid scan endpoint seen from ``pose`` (for plots)."""
         beams = self.sensor.select_beams(ranges, angles, range_min, range_max, count=np.asarray(ranges).size)
-        q = np.asarray(pose, dtype=np.float64).reshape(3)
-        c, s = math.cos(q[2]), math.sin(q[2])
-        pts = beams.points
-        return np.stack([q[0] + c * pts[:, 0] - s * pts[:, 1], q[1] + s * pts[:, 0] + c * pts[:, 1]], axis=-1)
+        return transform_points(pose, beams.points)
 
     # --- output -------------------------------------------------------------------------
     def estimate(self) -> Estimate:

@@ -47,6 +47,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from vprtool.core import _accel
+from vprtool.core.geometry import transform_points
 from vprtool.core.grid import OccupancyGrid
 
 _CHUNK_ELEMS = 1 << 15  # particles x beams per chunk: stays in L2, and the small product stays below
@@ -418,9 +419,7 @@ class LikelihoodField:
         lx, ly, _ = (float(v) for v in self.laser_pose)
         c, s = math.cos(pose[2]), math.sin(pose[2])
         o = np.array([pose[0] + c * lx - s * ly, pose[1] + s * lx + c * ly])
-        end = np.column_stack(
-            [pose[0] + c * pts[:, 0] - s * pts[:, 1], pose[1] + s * pts[:, 0] + c * pts[:, 1]]
-        )
+        end = transform_points(pose, pts)
         d = end - o
         r = np.hypot(d[:, 0], d[:, 1])
         unit = d / np.maximum(r, 1e-12)[:, None]
@@ -476,7 +475,5 @@ class LikelihoodField:
     def endpoint_distance(self, pose: ArrayLike, beams: Beams | ArrayLike) -> NDArray[np.float64]:
         """Distance (m, capped at ``max_dist``) from each endpoint at one pose to the map."""
         pts = beams.points if isinstance(beams, Beams) else np.asarray(beams, dtype=np.float64).reshape(-1, 2)
-        q = np.asarray(pose, dtype=np.float64).reshape(3)
-        c, s = math.cos(q[2]), math.sin(q[2])
-        xy = np.stack([q[0] + c * pts[:, 0] - s * pts[:, 1], q[1] + s * pts[:, 0] + c * pts[:, 1]], axis=-1)
+        xy = transform_points(pose, pts)
         return np.asarray(self.grid.distance_at(xy, self.max_dist), dtype=np.float64)

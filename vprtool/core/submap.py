@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from vprtool.core.geometry import se2_between, wrap_angle
+from vprtool.core.geometry import se2_between, transform_points, wrap_angle
 
 __all__ = ["Submap", "build_submap", "split_window", "voxel_downsample"]
 
@@ -134,8 +134,7 @@ def build_submap(
         r, th = r[ok], th[ok]
         lx = lp[0] + r * np.cos(th + lp[2])
         ly = lp[1] + r * np.sin(th + lp[2])
-        c, s = math.cos(q[2]), math.sin(q[2])
-        chunks.append(np.column_stack([q[0] + c * lx - s * ly, q[1] + s * lx + c * ly]))
+        chunks.append(transform_points(q, np.column_stack([lx, ly])))
     raw = np.vstack(chunks) if chunks else np.zeros((0, 2))
     pts = voxel_downsample(raw, voxel)
     if max_points is not None and pts.shape[0] > max_points > 0:
