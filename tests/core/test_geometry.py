@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -57,3 +59,11 @@ def test_interpolate_pose_shortest_arc() -> None:
     p = g.interpolate_pose([0, 0, np.deg2rad(170)], [2, 4, np.deg2rad(-170)], 0.5)
     assert p[0] == pytest.approx(1) and p[1] == pytest.approx(2)
     assert abs(g.angle_diff(p[2], np.pi)) < 1e-9
+
+
+def test_yaw_gap_is_the_wrapped_absolute_difference() -> None:
+    assert g.yaw_gap(0.1, -0.1) == pytest.approx(0.2)
+    assert g.yaw_gap(3.1, -3.1) == pytest.approx(2 * math.pi - 6.2)  # across the ±pi seam
+    assert g.yaw_gap(0.0, math.pi) == pytest.approx(math.pi)
+    assert g.yaw_gap(5 * math.pi, 0.0) == pytest.approx(math.pi)
+    assert g.yaw_gap(1.0, 1.0 + 4 * math.pi) == pytest.approx(0.0, abs=1e-12)

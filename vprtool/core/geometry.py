@@ -25,6 +25,12 @@ def angle_diff(a: ArrayLike, b: ArrayLike) -> FloatArray:
     return wrap_angle(np.asarray(a, dtype=np.float64) - np.asarray(b, dtype=np.float64))
 
 
+def yaw_gap(a: float, b: float) -> float:
+    """The absolute wrapped difference of two yaws (radians, scalars), in [0, pi]."""
+    d = (a - b + math.pi) % (2.0 * math.pi) - math.pi
+    return abs(d)
+
+
 def circular_mean(angles: ArrayLike, weights: ArrayLike | None = None) -> float:
     """Circular (vector) mean of angles in radians; optional non-negative weights.
 

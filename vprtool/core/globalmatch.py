@@ -55,6 +55,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from vprtool.core import _accel
+from vprtool.core.geometry import yaw_gap
 from vprtool.core.grid import OCCUPIED, OccupancyGrid
 from vprtool.core.scanmatch import refine
 
@@ -315,7 +316,7 @@ def _nms(
             break
         ok = True
         for c in chosen:
-            dyaw = abs((poses[i, 2] - poses[c, 2] + math.pi) % (2.0 * math.pi) - math.pi)
+            dyaw = yaw_gap(poses[i, 2], poses[c, 2])
             if math.hypot(poses[i, 0] - poses[c, 0], poses[i, 1] - poses[c, 1]) < sep_m and dyaw < sep_rad:
                 ok = False
                 break

@@ -40,6 +40,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from vprtool.core.evidence import matched_views, paired_lead
+from vprtool.core.geometry import yaw_gap
 
 Status = Literal["converged", "ambiguous", "failed"]
 
@@ -53,7 +54,6 @@ __all__ = [
     "normalise_weights",
     "same_mode",
     "tie_margin",
-    "yaw_gap",
 ]
 
 
@@ -142,12 +142,6 @@ class Outcome:
     @property
     def converged(self) -> bool:
         return self.status == "converged"
-
-
-def yaw_gap(a: float, b: float) -> float:
-    """The absolute wrapped difference of two yaws (radians), in [0, pi]."""
-    d = (a - b + math.pi) % (2.0 * math.pi) - math.pi
-    return abs(d)
 
 
 def normalise_weights(cands: Iterable[Candidate]) -> tuple[Candidate, ...]:

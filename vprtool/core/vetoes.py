@@ -14,7 +14,8 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
-from vprtool.core.outcome import Candidate, Outcome, yaw_gap
+from vprtool.core.geometry import yaw_gap
+from vprtool.core.outcome import Candidate, Outcome
 
 __all__ = ["beam_veto", "mapped_veto"]
 

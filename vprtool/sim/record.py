@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from vprtool.core.geometry import se2_compose, se2_inverse
+from vprtool.core.geometry import se2_compose, se2_inverse, yaw_gap
 from vprtool.core.trajectory import Trajectory
 from vprtool.core.types import Image, LaserScan, Odometry, Progress, Transform
 from vprtool.io.groundtruth import write_timestamped_csv, write_vicon_tracker_csv
@@ -347,7 +347,7 @@ def record_run(
                     if (
                         last_kf is None
                         or np.hypot(*(mid[:2] - last_kf[:2])) >= KEYFRAME_M
-                        or abs((mid[2] - last_kf[2] + np.pi) % (2 * np.pi) - np.pi) >= KEYFRAME_RAD
+                        or yaw_gap(mid[2], last_kf[2]) >= KEYFRAME_RAD
                     ):
                         mapper.add_scan(se2_compose(est, laser_off), angles, ranges, lidar.range_max)
                         last_kf = mid
