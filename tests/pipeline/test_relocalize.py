@@ -66,8 +66,10 @@ def test_result_json_has_the_contract_keys(vpr_runs: tuple[Path, list]) -> None:
         "timings",
         "bag_start_ns",
         "trigger_t_s",
+        "recoveries",
     ):
         assert key in r
+    assert isinstance(r["recoveries"], int) and r["recoveries"] >= 0
     assert set(r["initial_pose"]) == {"x", "y", "yaw", "t_s"}
     assert r["mode"] == "vpr" and r["clusters"] and r["hypotheses"]
     stages = ("read_s", "query_images_s", "embed_s", "retrieval_s", "cluster_s", "scan_check_s", "filter_s")
@@ -406,6 +408,8 @@ def test_a_clear_candidate_answers_even_when_the_filter_did_not_converge(
     strict = small_cfg(**never, **{"outcome.unconverged_min_fit": 1.0, "outcome.settled_answers": False})
     (b,) = relocalize(job, lab / "map.yaml", tmp_path / "b", lab_db, "vpr", strict, plots=False)
     assert b.status == "failed" and "no convergence within 4 s" in b.reason
+    # not converged 1.5 s after seeding, twice in 4 s: half the cloud respread each time
+    assert json.loads((tmp_path / "b" / b.name / "result.json").read_text())["recoveries"] >= 2
     assert a.status in ("converged", "ambiguous")
     if a.status == "converged":
         assert "the filter did not converge" in a.reason and a.final_fit is not None and a.final_fit >= 0.93

@@ -191,6 +191,7 @@ def relocalize_bag(
         hypotheses=[h.to_dict() for h in hyps],
         candidates=candidates,
         timings=timings,
+        extra={"recoveries": run.recoveries},
     )
     t3 = time.perf_counter()
     with atomic_dir(run_dir / job.name, overwrite=True) as tmp:
