@@ -417,8 +417,7 @@ class LikelihoodField:
         free, like a ray that leaves the map).
         """
         lx, ly, _ = (float(v) for v in self.laser_pose)
-        c, s = math.cos(pose[2]), math.sin(pose[2])
-        o = np.array([pose[0] + c * lx - s * ly, pose[1] + s * lx + c * ly])
+        o = transform_points(pose, np.array([lx, ly]))  # the laser, in map
         end = transform_points(pose, pts)
         d = end - o
         r = np.hypot(d[:, 0], d[:, 1])
