@@ -123,7 +123,7 @@ def query(
     r = raycast(grid, pose, ang, 12.0) + rng.normal(0.0, 0.02, ang.size)
     for _ in range(people):
         d, at = rng.uniform(0.6, 3.0), rng.uniform(-math.pi, math.pi)
-        blocked = np.abs((ang - at + math.pi) % (2.0 * math.pi) - math.pi) <= math.atan2(0.25, d)
+        blocked = np.abs(angle_diff(ang, at)) <= math.atan2(0.25, d)
         r[blocked] = np.minimum(r[blocked], d)
     ok = np.isfinite(r) & (r < 12.0)
     pts = np.column_stack([r[ok] * np.cos(ang[ok]), r[ok] * np.sin(ang[ok])])
